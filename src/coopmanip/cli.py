@@ -14,9 +14,16 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib import import_module
 from pathlib import Path
 
 __all__ = ["main"]
+
+#: Modules that add their own subcommands: each has ``add_parser(sub)``, which adds a
+#: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
+_COMMAND_MODULES: tuple[str, ...] = (
+    # one module per line
+)
 
 
 def _progress_bar(desc: str, quiet: bool):
@@ -323,6 +330,8 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--no-animations", action="store_true", help="skip the animations")
     rp.add_argument("--quiet", "-q", action="store_true")
     rp.set_defaults(func=_cmd_reproduce)
+    for module in _COMMAND_MODULES:
+        import_module(module).add_parser(sub)
     return p
 
 

@@ -8,6 +8,8 @@ applied last; the value is parsed as a TOML literal (``3``, ``0.2``, ``"line"``,
 
 from __future__ import annotations
 
+import hashlib
+import json
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -25,6 +27,7 @@ __all__ = [
     "apply_overrides",
     "parse_override",
     "dumps",
+    "scenario_hash",
 ]
 
 _PRESET_PKG = "coopmanip.scenario.presets"
@@ -165,3 +168,18 @@ def dumps(resolved: dict[str, Any]) -> str:
     top = {k: v for k, v in resolved.items() if not isinstance(v, dict)}
     tables = {k: v for k, v in resolved.items() if isinstance(v, dict)}
     return tomli_w.dumps({**top, **tables})
+
+
+def scenario_hash(resolved: dict[str, Any], seed: int | None = None) -> str:
+    """Identity of a resolved scenario (and, if given, a seed): 16 hex digits of SHA-256.
+
+    Computed over canonical JSON (sorted keys, no whitespace), so it does not depend on
+    key order or on how the TOML was written; two scenarios that resolve to the same
+    fields have the same hash. This is the key of a run in campaigns, in the network
+    runtime's handshake and in provenance records.
+    """
+    payload = {"scenario": resolved}
+    if seed is not None:
+        payload["seed"] = int(seed)
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
