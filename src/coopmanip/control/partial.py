@@ -2,7 +2,8 @@
 
 Each robot computes its own force from its own copy of the seven quantities of Sec. III
 (m, J, z_C(t), z_i(t), S, v_C(t), omega(t)) and applies no torque (eq. 4). With exact
-knowledge the closed loop is exactly ``dv_C/dt = u_C``, ``domega/dt = u_omega`` (NOTES.md).
+knowledge the closed loop is exactly ``dv_C/dt = u_C``, ``domega/dt = u_omega``
+(docs/paper-notes.md, "Prop. III.1").
 """
 
 from __future__ import annotations

@@ -428,7 +428,8 @@ def zeta_bar_estimate(
       ``controller.twist_source = "sensors"``): the team's twist error is taken as that of
       the least-squares twist from all n measured contact velocities, per component std
       ``s_v = sigma sqrt(1/n + |z_C|^2/S)`` for ``v_C`` and ``s_w = sigma/sqrt(S)`` for
-      omega (the team average of the robots' own estimates, as in NOTES.md). After the
+      omega (the team average of the robots' own estimates, as in docs/paper-notes.md,
+      "Twist noise model"). After the
       law's low-pass (``controller.xhat_tau = tau``, sampled every ``T = period_steps dt``;
       ``a = T/(tau + T)``) the error is AR(1) with rms increment
       ``a s sqrt(2/(2 - a))`` per sample, so ``|zeta_dot|_rms = factor a s sqrt(2/(2-a)) / T``

@@ -2,7 +2,7 @@
 
 Excitation ``f_i = k_z cos(nu (t - T2)) z_i_hat^perp + f_bar(t)`` with a common force
 ``f_bar`` rotating at ``nu_f`` (so ``v_C`` stays bounded). Then ``F = n f_bar``,
-``T = sum z_i^perp.f_i = k_z S cos(...)`` and (NOTES.md, Step 3)::
+``T = sum z_i^perp.f_i = k_z S cos(...)`` and (docs/paper-notes.md, "Step 3")::
 
     J domega/dt = T + (R(psi) z_C^B)^perp . F = T + z_C^B . p_dot,   p_dot = -R(psi)^T F^perp
 

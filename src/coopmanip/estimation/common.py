@@ -111,7 +111,7 @@ def edge_sums(state: np.ndarray, n_in: int, psi: float) -> tuple:
 
 @njit
 def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
-    """Rotation rate from this robot's fresh edges (NOTES.md correction 1), rad/s.
+    """Rotation rate from this robot's fresh edges (docs/paper-notes.md, "Correction 1"), rad/s.
 
     ``omega = sum_j z_ij^perp . w_ij / sum_j |z_ij|^2`` with ``z_ij = R(psi) z_ij^B``;
     NaN if no edge is fresh. First-order insensitive to an error in ``psi``.

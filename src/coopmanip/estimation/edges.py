@@ -5,7 +5,8 @@ and no force, so the load spins in place (``F = 0``) with
 ``omega(t) = (n tau_0 T1 / (2 pi J)) (1 - cos(2 pi t / T1)) >= 0`` starting from rest:
 the rotation rate never changes sign and returns to zero at ``T1``.
 
-Fit (NOTES.md, Step 1): with ``w_ij = v~_i - v~_j = omega z_ij^perp`` and ``omega > 0`` the
+Fit (docs/paper-notes.md, "Step 1"): with ``w_ij = v~_i - v~_j = omega z_ij^perp`` and
+``omega > 0`` the
 unit axis of the edge is ``a = -w_hat^perp`` and ``z_ij(t) = d_ij a(t)`` with a constant
 ``d_ij = |z_ij|``. Integrating, ``I(t) = int w_ij = d_ij a(t) - z_ij(t_a)``. Both sides go
 through the *same* first-order low-pass (time constant ``C_FTAU``; none when 0), so they

@@ -1,6 +1,7 @@
 """Step 4 of Sec. IV-A: the CoM velocity ``v_C`` and the mass ``m``.
 
-``v_C_hat = v~_i - omega_hat (z_i_hat + z_C_hat)^perp`` (NOTES.md correction 2). With the
+``v_C_hat = v~_i - omega_hat (z_i_hat + z_C_hat)^perp`` (docs/paper-notes.md,
+"Correction 2"). With the
 common force ``f_bar(t)`` applied by every robot, ``m v_C(t) = m v_C(t_0) + P(t)`` with the
 noise-free regressor ``P = n sum f_bar(t_l) dt`` (zero-order-hold impulse, world frame).
 ``1/m`` is the least-squares slope of ``v_C_hat`` on ``P``, common to both components

@@ -274,7 +274,7 @@ def estimator_step(
     s = np.sin(psi)
 
     if stamp >= 0 and stage >= 7:
-        # own v_C estimate at the pair time (NOTES.md correction 2)
+        # own v_C estimate at the pair time (docs/paper-notes.md, "Correction 2")
         p0 = state[E.S_PSI]
         c0 = np.cos(p0)
         s0 = np.sin(p0)

@@ -47,7 +47,7 @@ def rotate_into(c: float, s: float, vx: float, vy: float, out: np.ndarray, k: in
 
 
 def gamma(p1_then: np.ndarray, p2_then: np.ndarray, p1_now: np.ndarray) -> np.ndarray:
-    """Rigid transport, eq. (8) as corrected in NOTES.md.
+    """Rigid transport, eq. (8) as corrected in docs/paper-notes.md, "Correction 3".
 
     ``p1`` and ``p2`` are vectors between body points (e.g. ``z_ij`` and ``z_C``), world
     frame, m. Writing ``p2 = alpha p1 + beta p1^perp`` at time ``t'`` with

@@ -4,7 +4,7 @@ State vector ``q = [p_Cx, p_Cy, theta, v_Cx, v_Cy, omega]`` (world frame; m, rad
 rad/s). The body frame has its origin at the centre of mass C and coincides with the world
 frame at ``theta = 0``; contact points and the outline are fixed in it (``*_body``).
 
-Dynamics (NOTES.md, eq. 1)::
+Dynamics (docs/paper-notes.md, "Dynamics, eq. (1)")::
 
     m dv_C/dt = sum_i f_i
     J domega/dt = sum_i [ (p_Ci - p_C)^perp^T f_i + tau_i ]

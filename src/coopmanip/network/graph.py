@@ -2,7 +2,7 @@
 
 A :class:`CommGraph` is an undirected, connected, simple graph on robots ``0 .. n-1``.
 Communication is bidirectional (robot ``i`` hears ``j`` iff ``j`` hears ``i``), as assumed
-by the average-consensus steps of the paper (NOTES.md, "Consensus").
+by the average-consensus steps of the paper (docs/paper-notes.md, "Consensus").
 
 Storage
 -------

@@ -34,7 +34,8 @@ def twist_from_sensors(
     """Twist from this robot's and its neighbours' measured contact velocities.
 
     With known body-frame ``z_i``, ``z_j`` and attitude ``(c, s) = (cos, sin)``:
-    ``omega = sum_j z_ij^perp.(v_i - v_j) / sum_j |z_ij|^2`` (NOTES.md correction 1, pooled
+    ``omega = sum_j z_ij^perp.(v_i - v_j) / sum_j |z_ij|^2`` (docs/paper-notes.md,
+    "Correction 1", pooled
     over neighbours, weighted by ``|z_ij|^2``) and ``v_C = v_i - omega (z_i + z_C)^perp``
     (correction 2). Neighbours' velocities arrive one round late, so they are paired with
     this robot's own measurement of the previous round (``S_PREV_*``).

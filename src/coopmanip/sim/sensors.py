@@ -1,7 +1,7 @@
 """Sensors: each robot measures the velocity of its own contact point, and nothing else.
 
 ``v~_Ci = v_Ci + eta_i`` with ``eta_i ~ N(0, sigma^2 I_2)`` (world frame, m/s; sigma is the
-standard deviation per component, NOTES.md correction 4); the standard-normal draws
+standard deviation per component, docs/paper-notes.md, "Correction 4"); the standard-normal draws
 ``noise`` come from a seeded numpy ``Generator`` (the engine draws them in blocks).
 With ``period > 1`` control steps the sensor samples at a lower rate and
 holds its last sample (``M_FRESH`` tells the robot which steps are new).
