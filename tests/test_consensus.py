@@ -315,7 +315,8 @@ def test_best_constant_rate_on_line(n, expected):
     err = _err_norms(traj, x0.mean(0))
     measured = _asymptotic_rate(err, 1e-8 * err[0])
     assert measured == pytest.approx(expected, abs=1e-3)
-    # worst case (Fiedler-vector disagreement): rounds per factor 1000, NOTES: ~20 and ~140
+    # worst case (Fiedler-vector disagreement): rounds per factor 1000, ~20 and ~140
+    # (docs/paper-notes.md, "Consensus")
     v2 = np.linalg.eigh(net.L)[1][:, 1]
     traj = C.run_rounds("avg", 1.0 + v2, net.indptr, net.indices, rounds=200, eps=eps)
     err = _err_norms(traj, 1.0)

@@ -176,7 +176,7 @@ def test_grid() -> None:
 
 
 # --------------------------------------------------------------------------------------
-# best-constant contraction (NOTES.md: 0.707 for n = 4, 0.951 for n = 10)
+# best-constant contraction (docs/paper-notes.md, "Consensus": 0.707 for n = 4, 0.951 for n = 10)
 # --------------------------------------------------------------------------------------
 
 
@@ -190,7 +190,7 @@ def test_best_constant_line_contraction(n: int, expected: float) -> None:
     assert math.isclose(rho, max(abs(1 - eps * lam2), abs(1 - eps * lamn)), rel_tol=1e-10)
     assert math.isclose(rho, (lamn - lam2) / (lamn + lam2), rel_tol=1e-10)
     assert round(rho, 3) == expected
-    # rounds per factor 1000 quoted in NOTES.md: about 20 and 140
+    # rounds per factor 1000 quoted in docs/paper-notes.md, "Consensus": about 20 and 140
     rounds = math.log(1e-3) / math.log(rho)
     assert abs(rounds - {4: 20, 10: 140}[n]) < 0.1 * {4: 20, 10: 140}[n]
 

@@ -233,7 +233,8 @@ def test_sufficient_bound_makes_V_decrease_and_the_printed_one_does_not():
 def test_rules_reaching_time_and_time_varying_gain():
     assert T.rho_constant(0.2, 1.0, 0.1, 0.05) == pytest.approx(0.2 + 0.2 + 0.1 + 0.05)
     assert T.rho_constant(0.2, 0.5, 0.1) == pytest.approx(0.4 + 0.2 + 0.2)
-    assert T.reaching_time(0.45, 0.5) == pytest.approx(0.9)  # NOTES.md: eq. 14 says 0.9 s
+    # eq. (14): 0.45 / 0.5 = 0.9 s (docs/paper-notes.md, "Sec. IV-C and eq. (14)")
+    assert T.reaching_time(0.45, 0.5) == pytest.approx(0.9)
     c0, c1 = T.rho_time_varying(1.0, 0.1, 0.05)
     assert (c0, c1) == pytest.approx((0.15, 2.0))
     # with lambda_min and |I - G|, rho(t) = c0 + c1 |xd_dot(t)| is above the bound at every t
