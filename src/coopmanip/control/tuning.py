@@ -138,8 +138,8 @@ def rho_constant(xd_bar: float, g_bar: float, zeta_bar: float, eps: float = 0.0)
     ``xd_bar`` bounds ``|xd_dot^d|``, ``g_bar`` bounds ``|G-hat|``, ``zeta_bar`` bounds
     ``|zeta_dot|`` (module docstring), ``eps >= 0``. It follows from the printed (13) with
     ``|1 - |G|| <= 1 + |G|``; it is sufficient only when ``g_bar`` is replaced by a lower
-    bound of ``lambda_min(sym G)`` and ``|I - G| <= 1 + g_bar`` (always true for
-    ``g_bar <= |G|``), see :func:`rho_bound`.
+    bound of ``lambda_min(sym G)`` and ``|I - G| <= 1 + g_bar`` (true whenever
+    ``g_bar >= |G|``, by the triangle inequality), see :func:`rho_bound`.
     """
     if not g_bar > 0.0:
         raise ValueError(f"rho_constant: g_bar must be > 0, got {g_bar!r}")
