@@ -38,13 +38,19 @@ def run(
     overrides: list[str] | None = None,
     *,
     plots: bool = True,
+    overwrite: bool = False,
 ) -> RunResult:
-    """Simulate a scenario (preset name, TOML path, or resolved dict); optionally save it."""
+    """Simulate a scenario (preset name, TOML path, or a raw or resolved dict), with
+    ``overrides`` (``"dotted.key=value"``, as ``--set``) applied; optionally save it to the
+    run directory ``out`` (a non-empty one is refused unless ``overwrite``)."""
     from coopmanip.runner import run_scenario
-    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.scenario.loader import _resolve_base, apply_overrides, load_scenario
     from coopmanip.scenario.schema import validate
 
-    resolved = (
-        validate(scenario) if isinstance(scenario, dict) else load_scenario(scenario, overrides)
-    )
-    return run_scenario(resolved, out, plots=plots)
+    if isinstance(scenario, dict):
+        raw = _resolve_base(dict(scenario), None, 0)
+        raw = apply_overrides(raw, list(overrides)) if overrides else raw
+        resolved = validate(raw)
+    else:
+        resolved = load_scenario(scenario, overrides)
+    return run_scenario(resolved, out, plots=plots, overwrite=overwrite)

@@ -5,8 +5,11 @@
 ``coopmanip reproduce [--out DIR]``, ``coopmanip export-mjcf SCENARIO -o FILE``,
 ``coopmanip tune SCENARIO [--write FILE]`` (exit 1 when controller.rho is below the bound).
 
-User errors (bad scenario, missing run directory, ...) print one line
-``coopmanip: error: ...`` on stderr and exit with status 2; no traceback.
+User errors (:class:`coopmanip.errors.CoopmanipError`: a bad scenario, a missing run
+directory, ...) print one line ``coopmanip: error: ...`` on stderr and exit with status 2;
+any other exception is a bug (traceback, exit 70). Exit statuses: 0 ok, 1 ``tune``: rho
+below the bound, 2 user error, 3 estimation failed, 4 the run diverged, 70 internal error,
+130 interrupted (SIGINT), 143 terminated (SIGTERM); see :mod:`coopmanip.errors`.
 """
 
 from __future__ import annotations
@@ -51,47 +54,89 @@ def _progress_bar(desc: str, quiet: bool):
     return update, bar.close
 
 
+def _warn(lines: Sequence[str]) -> None:
+    for line in lines:
+        print(f"warning: {line}", file=sys.stderr)
+
+
+def _fmt_s(x: object, spec: str = ".3g") -> str:
+    return format(x, spec) if isinstance(x, int | float) else "n/a"
+
+
+def _run_summary(run, out: Path, plots: bool) -> list[str]:
+    """The lines printed after a run: first whether it worked, then the details."""
+    m = run.metrics or {}
+    files = "trajectory.npz, scenario.toml, metrics.json" + (", figures" if plots else "")
+    lines = [f"wrote {out}/ ({files})"]
+    tc = run.control_start
+    start = f"of the control start at t = {tc:g} s" if tc is not None else "of the start"
+    if tc is not None and tc > float(run.t[-1]):
+        return [*lines, "no control phase in this run (it ended before t_control)"]
+    thr = m.get("threshold", 1e-3)
+    if m.get("converged"):
+        lines.append(
+            f"converged: |e| < {thr:g} within {_fmt_s(m.get('convergence_time'), '.3f')} s "
+            f"{start}; steady-state max |e| = {_fmt_s(m.get('ss_max_error'))}"
+        )
+    elif m.get("reaching_time") is not None:
+        lines.append(
+            f"tracking: |e| entered its steady-state band {_fmt_s(m.get('reaching_band'), '.2g')}"
+            f" within {_fmt_s(m.get('reaching_time'), '.2f')} s {start} (|e0| = "
+            f"{_fmt_s(m.get('e0_norm'))}); steady-state max |e| = "
+            f"{_fmt_s(m.get('ss_max_error'))}, RMS {_fmt_s(m.get('ss_rms_error'))}"
+        )
+    else:
+        lines.append(
+            "not converged: |e| never entered a steady-state band; final |e| = "
+            f"{_fmt_s(m.get('final_error'))}"
+        )
+    if tc is not None and tc < float(run.t[-1]) and run.m_hat is not None:
+        from coopmanip.reproduce import trial_metrics
+
+        tm = trial_metrics(run)
+        if "m_err" in tm:
+            lines.append(
+                f"estimates at t_control: |m_hat - m| <= {tm['m_err']:.3g} kg, "
+                f"|J_hat - J| <= {tm['J_err']:.3g} kg m^2, |z_C_hat - z_C| <= "
+                f"{tm['zC_err']:.3g} m, median |z_i_hat - z_i| = {tm['zi_err_median']:.3g} m"
+            )
+    return lines
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from coopmanip.runner import run_scenario
+    from coopmanip.errors import EXIT_DIVERGED
+    from coopmanip.io.rundir import check_output_dir
+    from coopmanip.runner import STATUS_DIVERGED, run_scenario
+    from coopmanip.scenario.checks import advisories
     from coopmanip.scenario.loader import load_scenario
 
+    out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
     scenario = load_scenario(args.scenario, args.set)
-    out = Path(args.out)
+    _warn(advisories(scenario))
     update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
     try:
-        run = run_scenario(scenario, out, progress=update, plots=not args.no_plots)
+        run = run_scenario(
+            scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
+        )
     except KeyboardInterrupt:
         close()
-        print(f"interrupted: partial results written to {out}", file=sys.stderr)
-        return 130
+        if (out / "metrics.json").is_file():
+            print(f"interrupted: partial results written to {out}", file=sys.stderr)
+        raise
     close()
-    for problem in ((run.metrics or {}).get("estimation") or {}).get("diagnosis", []):
+    m = run.metrics or {}
+    for problem in (m.get("estimation") or {}).get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
-    if not args.quiet:
-        m = run.metrics or {}
-        ct = m.get("convergence_time")
-        ct_text = f"{ct:.3f} s" if isinstance(ct, float) else "not reached"
-        print(f"wrote {out}/ (trajectory.npz, metrics.json, figures)")
+    if m.get("status") == STATUS_DIVERGED:
         print(
-            f"convergence time (|e| < {m.get('threshold', 1e-3):g}): {ct_text}; "
-            f"steady-state max |e| = {m.get('ss_max_error', float('nan')):.3g}"
+            f"coopmanip: error: the run diverged: {m.get('stop_reason', '')}; the samples "
+            f"before it are in {out} (completed = false)",
+            file=sys.stderr,
         )
-        if run.control_start is not None and run.control_start < run.t[-1]:
-            from coopmanip.reproduce import trial_metrics
-
-            tm = trial_metrics(run)
-            rt = tm.get("convergence_time")
-            print(
-                f"control from t = {tm['t_control']:g} s: |e0| = {tm['e0']:.3g}, reaching "
-                f"time into the steady-state band {tm['convergence_band']:.2g}: "
-                + (f"{rt:.2f} s" if rt is not None else "not reached")
-            )
-            if "m_err" in tm:
-                print(
-                    f"estimates at t_control: |m_hat - m| <= {tm['m_err']:.3g} kg, "
-                    f"|J_hat - J| <= {tm['J_err']:.3g} kg m^2, |z_C_hat - z_C| <= "
-                    f"{tm['zC_err']:.3g} m, median |z_i_hat - z_i| = {tm['zi_err_median']:.3g} m"
-                )
+        return EXIT_DIVERGED
+    if not args.quiet:
+        for line in _run_summary(run, Path(args.out), not args.no_plots):
+            print(line)
     return 0
 
 
@@ -106,9 +151,12 @@ def _cmd_presets(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from coopmanip.scenario.checks import advisories
     from coopmanip.scenario.loader import dumps, load_scenario
 
-    sys.stdout.write(dumps(load_scenario(args.scenario, args.set)))
+    scenario = load_scenario(args.scenario, args.set)
+    sys.stdout.write(dumps(scenario))
+    _warn(advisories(scenario))
     return 0
 
 
@@ -118,6 +166,12 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from coopmanip.control.tuning import tune
     from coopmanip.scenario.loader import dumps, load_scenario
 
+    _check_number("--samples", args.samples, lo=1, integer=True)
+    _check_number("--epsilon", args.epsilon, lo=0.0)
+    _check_number("--quantile", args.quantile, lo=0.0, hi=1.0, lo_open=True)
+    if args.zeta_bar is not None:
+        _check_number("--zeta-bar", args.zeta_bar, lo=0.0)
+    write = _output_file(args.write, "--write") if args.write is not None else None
     scenario = load_scenario(args.scenario, args.set)
     report = tune(
         scenario,
@@ -128,32 +182,48 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         quantile=args.quantile,
     )
     sys.stdout.write(report.summary())
-    if args.write:
+    if write is not None:
         tuned = load_scenario(
             args.scenario, [*args.set, *report.to_overrides(time_varying=args.time_varying)]
         )
-        out = Path(args.write)
-        out.write_text(dumps(tuned), encoding="utf-8")
-        print(f"wrote {out} ({', '.join(report.to_overrides(time_varying=args.time_varying))})")
+        _write_text(write, dumps(tuned))
+        print(f"wrote {write} ({', '.join(report.to_overrides(time_varying=args.time_varying))})")
     return 0 if report.ok else 1
 
 
 def _cmd_export_mjcf(args: argparse.Namespace) -> int:
+    from coopmanip.errors import OutputError
     from coopmanip.scenario.loader import load_scenario
     from coopmanip.sim.mjcf import export_mjcf
 
-    path = export_mjcf(load_scenario(args.scenario, args.set), args.out)
+    out = _output_file(args.out, "--out")
+    scenario = load_scenario(args.scenario, args.set)
+    try:
+        path = export_mjcf(scenario, out)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
     print(f"wrote {path} (MuJoCo MJCF: body 'load', joints load_x/load_y/load_theta)")
     return 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from coopmanip.errors import OutputError
+    from coopmanip.io.rundir import probe_writable
     from coopmanip.plots import plot_run
     from coopmanip.results import load_run
 
+    out = Path(args.dir) if args.out is None else _output_dir(args.out, "--out")
     run = load_run(args.dir)
-    out = Path(args.out) if args.out else Path(args.dir)
-    for p in plot_run(run, out):
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create it ({exc.strerror or exc})") from None
+    probe_writable(out)
+    try:
+        paths = plot_run(run, out)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write the figures ({exc.strerror or exc})") from None
+    for p in paths:
         print(p)
     return 0
 
@@ -163,7 +233,9 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     from coopmanip.results import load_run
 
     run = load_run(args.dir)
-    out = Path(args.out) if args.out else Path(args.dir) / "animation.mp4"
+    default = Path(args.dir) / "animation.mp4"
+    out = _output_file(args.out, "--out") if args.out is not None else default
+    _check_frames(run, args)
     bar = None
 
     def on_format(info) -> None:
@@ -210,6 +282,13 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from coopmanip.reproduce import reproduce
 
+    if args.jobs is not None:
+        _check_number("--jobs", args.jobs, lo=1, integer=True)
+    _check_number("--seeds", args.seeds, lo=1, integer=True)
+    if not str(args.out).strip():
+        from coopmanip.errors import OutputError
+
+        raise OutputError("--out: empty path; give the directory to write")
     reproduce(
         Path(args.out),
         seeds=args.seeds,
@@ -219,6 +298,110 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         animate=not args.no_animations,
     )
     return 0
+
+
+#: most frames ``animate`` renders without being told otherwise (--speed, --from/--to)
+MAX_FRAMES = 100_000
+
+
+def _check_number(
+    option: str,
+    value: float,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    integer: bool = False,
+) -> None:
+    """Refuse a non-finite or out-of-range option value (:class:`OptionError`)."""
+    import math
+
+    from coopmanip.errors import OptionError
+
+    rng = []
+    if lo is not None:
+        rng.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        rng.append(f"<= {hi:g}")
+    allowed = ("an integer" if integer else "a finite number") + (
+        " " + " and ".join(rng) if rng else ""
+    )
+    ok = isinstance(value, int | float) and math.isfinite(value)
+    ok = ok and (lo is None or (value > lo if lo_open else value >= lo))
+    ok = ok and (hi is None or value <= hi)
+    if not ok:
+        raise OptionError(option, f"must be {allowed}, got {value!r}")
+
+
+def _output_file(path: str, option: str) -> Path:
+    """A file to write: not empty, not a directory, in a directory that exists (or can be
+    created) and is writable. Checked before any work is done."""
+    import os
+
+    from coopmanip.errors import OutputError
+
+    if not str(path).strip():
+        raise OutputError(f"{option}: empty path; give the file to write")
+    p = Path(path)
+    if p.is_dir() or str(path).endswith(("/", os.sep)):
+        raise OutputError(f"{p}: is a directory; {option} takes a file name")
+    parent = p.parent
+    for anc in (parent, *parent.parents):
+        if anc.exists():
+            if not anc.is_dir():
+                raise OutputError(f"{anc}: is a file, cannot create {p} under it")
+            if not os.access(anc, os.W_OK | os.X_OK):
+                raise OutputError(f"{anc}: not writable, cannot create {p}")
+            break
+    return p
+
+
+def _output_dir(path: str, option: str) -> Path:
+    """A directory to write into: not empty, not an existing file."""
+    from coopmanip.errors import OutputError
+
+    if not str(path).strip():
+        raise OutputError(f"{option}: empty path; give the directory to write")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{p}: is a file; {option} takes a directory")
+    return p
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` through a temporary sibling and rename it into place."""
+    import os
+
+    from coopmanip.errors import OutputError
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+
+
+def _check_frames(run, args: argparse.Namespace) -> None:
+    """Refuse an animation of more than :data:`MAX_FRAMES` frames, giving the count."""
+    from coopmanip.errors import OptionError
+
+    _check_number("--fps", args.fps, lo=0.0, lo_open=True)
+    _check_number("--speed", args.speed, lo=0.0, lo_open=True)
+    t0 = float(run.t[0]) if args.t_from is None else max(float(args.t_from), float(run.t[0]))
+    t1 = float(run.t[-1]) if args.t_to is None else min(float(args.t_to), float(run.t[-1]))
+    frames = (t1 - t0) / args.speed * args.fps
+    if frames > MAX_FRAMES:
+        need = (t1 - t0) * args.fps / MAX_FRAMES
+        raise OptionError(
+            "--speed",
+            f"{args.speed:g} gives {frames:.4g} frames for {t1 - t0:g} s at {args.fps:g} fps "
+            f"(at most {MAX_FRAMES}); use --speed >= {need:.3g} or a shorter --from/--to",
+        )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -241,6 +424,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a non-empty run directory (the old run stays until the new one is saved)",
+    )
     r.set_defaults(func=_cmd_run)
 
     pr = sub.add_parser("presets", help="list the shipped scenario presets")
@@ -345,19 +533,35 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``coopmanip`` command; returns the exit status."""
-    from coopmanip.errors import CoopmanipError
+    """Entry point of the ``coopmanip`` command; returns the exit status (see the module
+    docstring). SIGTERM and SIGHUP are handled like Ctrl-C: what was computed is saved."""
+    from coopmanip import errors, signals
 
     args = _parser().parse_args(argv)
     try:
-        return int(args.func(args))
-    except (CoopmanipError, ValueError, FileNotFoundError) as exc:
+        with signals.interrupts_from_signals():
+            return int(args.func(args))
+    except errors.CoopmanipError as exc:
         msg = " ".join(str(exc).split())
         print(f"coopmanip: error: {msg}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("coopmanip: interrupted", file=sys.stderr)
-        return 130
+        if isinstance(exc, errors.DivergedError):
+            return errors.EXIT_DIVERGED
+        return errors.EXIT_USAGE
+    except KeyboardInterrupt as exc:
+        term = isinstance(exc, signals.Terminated) or signals.last_signal_name() == "SIGTERM"
+        name = signals.last_signal_name() or "SIGINT"
+        print(f"coopmanip: interrupted ({name})", file=sys.stderr)
+        return errors.EXIT_SIGTERM if term else errors.EXIT_SIGINT
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
+        print(
+            "coopmanip: internal error: this is a bug in coopmanip, not in your input; please "
+            "report it with the command and the traceback above",
+            file=sys.stderr,
+        )
+        return errors.EXIT_BUG
 
 
 if __name__ == "__main__":  # pragma: no cover

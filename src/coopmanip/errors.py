@@ -1,12 +1,52 @@
-"""Exceptions a user may see. The CLI prints their message on one line and exits 2."""
+"""Exceptions a user may see, and the exit codes of the ``coopmanip`` command.
+
+Every error caused by the user's input (a scenario field, a file, a command-line option,
+an output location) is a :class:`CoopmanipError`; the CLI prints its message on one line
+and exits with :data:`EXIT_USAGE`. Any other exception is a bug: the CLI shows its
+traceback and asks for a report (:data:`EXIT_BUG`).
+"""
 
 from __future__ import annotations
 
-__all__ = ["CoopmanipError", "ScenarioError"]
+__all__ = [
+    "EXIT_OK",
+    "EXIT_RHO_BELOW_BOUND",
+    "EXIT_USAGE",
+    "EXIT_ESTIMATION_FAILED",
+    "EXIT_DIVERGED",
+    "EXIT_BUG",
+    "EXIT_SIGINT",
+    "EXIT_SIGTERM",
+    "CoopmanipError",
+    "ScenarioError",
+    "InputFileError",
+    "OptionError",
+    "OutputError",
+    "RunDirError",
+    "DivergedError",
+]
+
+#: success
+EXIT_OK = 0
+#: ``tune``: controller.rho is below the bound
+EXIT_RHO_BELOW_BOUND = 1
+#: a user error (:class:`CoopmanipError`), one line on stderr
+EXIT_USAGE = 2
+#: the estimator failed
+EXIT_ESTIMATION_FAILED = 3
+#: the run diverged (saved up to the first non-finite state, ``completed = false``)
+EXIT_DIVERGED = 4
+#: an internal error (a bug): traceback shown
+EXIT_BUG = 70
+#: interrupted by SIGINT (Ctrl-C); what was computed is saved
+EXIT_SIGINT = 130
+#: terminated by SIGTERM; what was computed is saved
+EXIT_SIGTERM = 143
 
 
 class CoopmanipError(ValueError):
-    """Base class of every user-facing error in coopmanip."""
+    """Base class of every user-facing error in coopmanip: the message is one line that
+    names the field, file or option, what is allowed and what was given."""
 
 
 class ScenarioError(CoopmanipError):
@@ -16,3 +56,30 @@ class ScenarioError(CoopmanipError):
         self.field = field
         self.problem = problem
         super().__init__(f"scenario field '{field}': {problem}")
+
+
+class InputFileError(CoopmanipError):
+    """An input file (scenario, CSV, run directory) cannot be read; the message names it."""
+
+
+class OptionError(CoopmanipError):
+    """A command-line option has a bad value; the message names the option."""
+
+    def __init__(self, option: str, problem: str) -> None:
+        self.option = option
+        self.problem = problem
+        super().__init__(f"option {option}: {problem}")
+
+
+class OutputError(CoopmanipError):
+    """An output location cannot be written (a file where a directory is wanted, no
+    permission, no space, a name too long); the message names the path."""
+
+
+class RunDirError(OutputError):
+    """A run directory cannot be used as asked (e.g. it is not empty and ``overwrite`` was
+    not given)."""
+
+
+class DivergedError(CoopmanipError):
+    """A run diverged before anything could be saved (exit :data:`EXIT_DIVERGED`)."""

@@ -12,6 +12,10 @@ the three components ``[v_Cx, v_Cy, omega]`` in SI units):
 - ``convergence_time``: time, relative to ``t_start``, of the first sample after which
   ``||e||`` stays below ``threshold`` up to the end of the run (None if the last sample is
   not below it).
+- ``reaching_band``: ``max(5 % of ||e(t_start)||, 99th percentile of ||e|| over the last
+  half of the run)``, the band the error settles in (under sensor noise the fixed
+  ``threshold`` may lie below it); ``reaching_time``: time, relative to ``t_start``, when
+  ``||e||`` first enters that band (None if never).
 - ``steady_state_window = [t_ss, t_end]``: ``t_ss = t_start + convergence_time`` if the run
   converged, else ``t_start + settle_fraction * (t_end - t_start)``; the transient is
   ``[t_start, t_ss)``.
@@ -136,6 +140,20 @@ def compute_metrics(
             _f(np.max(f_norm[transient])) if k_ss > k0 else None  # empty transient
         ),
     }
+    # reaching time: when ||e|| first enters the band it settles in (meaningful under noise,
+    # where the fixed threshold may sit below the noise floor)
+    e_ctrl = e_norm[k0:]
+    late_vals = e_ctrl[t[k0:] >= t_start + 0.5 * (t_end - t_start)]
+    band = None
+    reaching_time = None
+    if e_ctrl.size and np.isfinite(e_ctrl[0]) and late_vals.size:
+        q99 = float(np.quantile(late_vals, 0.99)) if np.all(np.isfinite(late_vals)) else None
+        if q99 is not None:
+            band = max(0.05 * float(e_ctrl[0]), q99)
+            inside = np.flatnonzero(e_ctrl <= band)
+            reaching_time = float(t[k0 + inside[0]]) - t_start if inside.size else None
+    out["reaching_band"] = band
+    out["reaching_time"] = reaching_time
     estimation = _estimation_metrics(run, ss)
     if estimation is not None:
         out["estimation"] = estimation
@@ -225,6 +243,8 @@ _UNITS = {
     "t_start": "s",
     "t_end": "s",
     "convergence_time": "s",
+    "reaching_time": "s",
+    "reaching_band": "SI",
     "steady_state_window": "s",
     "e0_norm": "SI",
     "final_error": "SI",

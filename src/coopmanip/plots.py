@@ -17,6 +17,7 @@ chattering forces) survive.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping
@@ -120,7 +121,15 @@ def _save(
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [Path(f"{stem}.{fmt}") for fmt in formats]
     for j, p in enumerate(paths):
-        fig.savefig(p, dpi=DPI) if p.suffix == ".png" else fig.savefig(p)
+        # through a temporary sibling: an interrupted save never leaves a partial figure
+        tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+        try:
+            kw = {"dpi": DPI} if p.suffix == ".png" else {}
+            fig.savefig(tmp, format=p.suffix[1:], **kw)
+            os.replace(tmp, p)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
         if j == 0 and len(paths) > 1:
             # the layout is solved; keep it for the other formats instead of solving again
             fig.set_layout_engine("none")
@@ -762,10 +771,54 @@ def plot_run(
         w = load.index(min(load))
         parts[w].append(job)
         load[w] += cost.get(Path(job[1][1]).name, 1.0)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork")) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=mp.get_context("fork"),
+        initializer=_die_with_parent,
+        initargs=(os.getpid(),),
+    )
+    try:
         results = list(pool.map(_render, parts))
+    except BaseException:  # interrupted or failed: stop the workers now, not after them
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            with contextlib.suppress(Exception):
+                proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     order = {str(p): i for i, p in enumerate(_expected_paths(work))}
     return sorted((p for r in results for p in r), key=lambda p: order.get(str(p), 0))
+
+
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: the worker gets SIGKILL when its parent dies (Linux
+    ``PR_SET_PDEATHSIG``; elsewhere a thread polls the parent), so no figure worker
+    outlives a killed ``coopmanip``. SIGINT is left to the parent, which stops the
+    workers itself."""
+    import signal
+    import threading
+    import time
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    armed = False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        armed = False
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
 
 
 def _expected_paths(work: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:

@@ -31,6 +31,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from coopmanip.errors import InputFileError
+
 __all__ = [
     "SCHEMA_VERSION",
     "SCHEMA_DOC",
@@ -52,7 +54,7 @@ SCENARIO_FILE = "scenario.toml"
 METRICS_FILE = "metrics.json"
 
 
-class RunFormatError(ValueError):
+class RunFormatError(InputFileError):
     """A run directory or a :class:`RunResult` does not follow the schema."""
 
 
@@ -701,7 +703,16 @@ def load_run(directory: str | os.PathLike) -> RunResult:
         with loaded:
             for key in loaded.files:
                 raw[key] = loaded[key]
-    except Exception as exc:  # truncated member, CRC error, object array, ...
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise RunFormatError(
+                f"{path}: array '{key}' is a pickled Python object, which is refused (a "
+                "pickle can run code when loaded); a coopmanip trajectory holds none"
+            ) from None
+        raise RunFormatError(
+            f"{path}: corrupt .npz archive, cannot read array '{key}' ({_one_line(exc)})"
+        ) from None
+    except Exception as exc:  # truncated member, CRC error, ...
         raise RunFormatError(
             f"{path}: corrupt .npz archive, cannot read array '{key}' ({_one_line(exc)})"
         ) from None
@@ -729,7 +740,13 @@ def load_run(directory: str | os.PathLike) -> RunResult:
     metrics_path = directory / METRICS_FILE
     if metrics_path.is_file():
         try:
-            run.metrics = json.loads(metrics_path.read_text(encoding="utf-8"))
+            metrics = json.loads(metrics_path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise RunFormatError(f"{metrics_path}: invalid JSON ({_one_line(exc)})") from None
+        if not isinstance(metrics, dict):
+            raise RunFormatError(
+                f"{metrics_path}: expected a JSON object of metrics, got a JSON "
+                f"{type(metrics).__name__}"
+            )
+        run.metrics = metrics
     return run

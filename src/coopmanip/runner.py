@@ -1,4 +1,4 @@
-"""Run a scenario end to end: build, simulate, compute metrics, save, plot.
+"""Run a scenario end to end: check, build, simulate, compute metrics, save, plot.
 
 This is the library entry point behind ``coopmanip run``::
 
@@ -6,21 +6,52 @@ This is the library entry point behind ``coopmanip run``::
     from coopmanip.scenario.loader import load_scenario
 
     result = run_scenario(load_scenario("paper-n10"), "out/paper-n10")
+
+Everything that can be refused is refused before the simulation starts: the scenario's
+resources and known instabilities (:mod:`coopmanip.scenario.checks`) and the output
+location (:mod:`coopmanip.io.rundir`, which also keeps an older run until the new one
+exists). ``metrics.json`` records how the run ended: ``completed`` (bool), ``status``
+(``"ok"``, ``"interrupted"`` or ``"diverged"``) and, for a run that stopped early,
+``stop_reason`` (one line).
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from coopmanip.errors import DivergedError
 from coopmanip.metrics import compute_metrics
 from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
 from coopmanip.sim.engine import simulate
 
-__all__ = ["run_scenario"]
+__all__ = ["run_scenario", "STATUS_OK", "STATUS_INTERRUPTED", "STATUS_DIVERGED"]
+
+STATUS_OK = "ok"
+STATUS_INTERRUPTED = "interrupted"
+STATUS_DIVERGED = "diverged"
+
+
+def _simulate(scenario: dict[str, Any], progress: Callable[[int, int], None] | None):
+    spec = build_spec(scenario)
+    if scenario.get("physics", {}).get("engine") == "mujoco":
+        from coopmanip.sim.mjcf import options_from_scenario
+        from coopmanip.sim.mujoco_backend import simulate_mujoco
+
+        return simulate_mujoco(spec, options_from_scenario(scenario), progress=progress)
+    return simulate(spec, progress=progress)
+
+
+def _interrupt_reason(t_end: float) -> str:
+    from coopmanip import signals
+
+    name = signals.last_signal_name() or "KeyboardInterrupt"
+    return f"interrupted ({name}) at t = {t_end:.6g} s"
 
 
 def run_scenario(
@@ -29,41 +60,73 @@ def run_scenario(
     *,
     progress: Callable[[int, int], None] | None = None,
     plots: bool = True,
+    overwrite: bool = False,
 ) -> RunResult:
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
-    ``metrics.json`` and the figures. An interrupted run (Ctrl-C) still writes what was
-    computed, with ``metrics["completed"] = False``, and then re-raises the interrupt.
+    ``metrics.json`` and the figures. It is written into a staging sibling and moved into
+    place when done (:func:`coopmanip.io.rundir.staged_run_dir`); a non-empty ``out_dir``
+    is refused unless ``overwrite``, in which case the old run stays until the new one
+    replaces it.
+
+    - A run whose state becomes non-finite stops there: the samples before it are saved
+      with ``completed = False``, ``status = "diverged"`` and a ``stop_reason``; the
+      :class:`RunResult` is returned (the CLI exits 4).
+    - An interrupted run (Ctrl-C, or SIGTERM under the CLI) writes what was computed, with
+      ``completed = False`` and ``status = "interrupted"``, and then re-raises the
+      interrupt.
+
+    Raises :class:`coopmanip.errors.CoopmanipError` before simulating for a run that
+    cannot fit in memory, is known to be unstable, or cannot be written at ``out_dir``.
     """
-    spec = build_spec(scenario)
-    if scenario.get("physics", {}).get("engine") == "mujoco":
-        from coopmanip.sim.mjcf import options_from_scenario
-        from coopmanip.sim.mujoco_backend import simulate_mujoco
+    size = preflight(scenario)
+    stage = (
+        contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
+    )
+    with stage as tmp:
+        arrays, completed = _simulate(scenario, progress)
+        divergence = getattr(arrays, "divergence", None)
+        if int(len(arrays.get("t", ()))) == 0:
+            what = divergence.describe() if divergence is not None else "no sample"
+            raise DivergedError(
+                f"the run diverged in its first step ({what}); {divergence_cause(scenario)}"
+            )
+        run = RunResult.from_arrays(arrays)
+        if run.G_hat is None and all(
+            getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
+        ):
+            from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
 
-        mj_options = options_from_scenario(scenario)
-        arrays, completed = simulate_mujoco(spec, mj_options, progress=progress)
-    else:
-        arrays, completed = simulate(spec, progress=progress)
-    run = RunResult.from_arrays(arrays)
-    if run.G_hat is None and all(
-        getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
-    ):
-        from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
+            run.G_hat = g_hat_from_run(run)
+        metrics = compute_metrics(run)
+        if divergence is not None:
+            status = STATUS_DIVERGED
+            reason = f"{divergence.describe()}; {divergence_cause(scenario)}"
+        elif not completed:
+            status = STATUS_INTERRUPTED
+            reason = _interrupt_reason(float(run.t[-1]))
+        else:
+            status, reason = STATUS_OK, None
+        metrics["completed"] = status == STATUS_OK
+        metrics["status"] = status
+        if reason is not None:
+            metrics["stop_reason"] = reason
+        metrics["scenario"] = scenario.get("name", "")
+        run.metrics = metrics
+        if tmp is not None:
+            save_run(tmp, run, scenario_text=dumps(scenario), metrics=metrics)
+            if plots and run.K > 1:
+                from coopmanip.plots import plot_run
 
-        run.G_hat = g_hat_from_run(run)
-    metrics = compute_metrics(run)
-    metrics["completed"] = completed
-    metrics["scenario"] = scenario.get("name", "")
-    run.metrics = metrics
-    if out_dir is not None:
-        out = Path(out_dir)
-        save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
-        run.directory = out
-        if plots and run.K > 1:
-            from coopmanip.plots import plot_run
-
-            plot_run(run, out)
-    if not completed:
-        raise KeyboardInterrupt
+                plot_run(run, tmp)
+            run.directory = Path(out_dir).absolute()
+        if status == STATUS_INTERRUPTED:
+            raise KeyboardInterrupt
     return run
+
+
+def _staged(out_dir: str | Path, overwrite: bool, need_bytes: int):
+    from coopmanip.io.rundir import staged_run_dir
+
+    return staged_run_dir(out_dir, overwrite, need_bytes=need_bytes)

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from coopmanip.errors import CoopmanipError
+
 __all__ = [
     "BOUNDARY_TOL",
     "SHAPE_KEYS",
@@ -69,7 +71,7 @@ BOUNDARY_TOL: float = 1e-9
 _DEFAULT_SEGMENTS = 64
 
 
-class ShapeError(ValueError):
+class ShapeError(CoopmanipError):
     """Invalid shape or mass-property input; the message names the offending field."""
 
 

@@ -55,6 +55,8 @@ import scipy.sparse.linalg as spla
 from scipy.linalg import eigvalsh_tridiagonal
 from scipy.spatial import cKDTree
 
+from coopmanip.errors import CoopmanipError
+
 __all__ = [
     "DENSE_EIG_MAX_N",
     "GRAPH_KINDS",
@@ -81,7 +83,7 @@ _MAX_LISTED_COMPONENTS = 5
 _MAX_LISTED_MEMBERS = 8
 
 
-class GraphError(ValueError):
+class GraphError(CoopmanipError):
     """Invalid communication graph or graph parameter (disconnected, bad ``n``, ...)."""
 
 

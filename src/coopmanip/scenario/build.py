@@ -65,6 +65,7 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
     g = s["grasp"]
     if g["placement"] == "explicit":
         pts = np.asarray(g["points"], dtype=np.float64)
+        _check_on_load(shape, pts)
     else:
         pts = boundary_points(shape, n, start=g["start"])
     com = np.asarray(mp.com, dtype=np.float64)
@@ -85,6 +86,36 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
         outline_body=np.asarray(shape.outline, dtype=np.float64) - com,
     )
     return BuiltLoad(model=model, shape=shape, com_shape=com, contacts_shape=pts)
+
+
+#: how far outside the outline a contact may be, as a fraction of the load's diameter
+CONTACT_TOLERANCE = 0.01
+
+
+def _check_on_load(shape: Shape, pts: np.ndarray) -> None:
+    """Explicit contacts must be on the load: inside its outline or within
+    ``CONTACT_TOLERANCE`` of its diameter outside it."""
+    from coopmanip.model.shapes import _segment_distance, contains
+
+    outline = np.asarray(shape.outline, dtype=np.float64)
+    diameter = float(np.max(np.linalg.norm(outline[:, None] - outline[None], axis=-1)))
+    tol = CONTACT_TOLERANCE * diameter
+    outside = ~contains(shape, pts)
+    if not outside.any():
+        return
+    idx = np.flatnonzero(outside)
+    dist = _segment_distance(pts[idx], outline)
+    if shape.kind == "disk":
+        dist = np.hypot(pts[idx, 0], pts[idx, 1]) - float(shape.params["radius"])
+    far = np.flatnonzero(dist > tol)
+    if far.size:
+        i = int(idx[far[0]])
+        raise ScenarioError(
+            f"grasp.points[{i}]",
+            f"{pts[i].tolist()} is {float(dist[far[0]]):.3g} m outside the load's outline "
+            f"(shape frame, m); a contact must be on the load (at most {tol:.3g} m outside, "
+            f"{CONTACT_TOLERANCE:.0%} of its diameter)",
+        )
 
 
 def build_graph_for(s: dict[str, Any], contacts_shape: np.ndarray) -> CommGraph:

@@ -4,6 +4,12 @@ A scenario may say ``base = "paper-n10"`` (a preset name or a path relative to t
 its tables are deep-merged over the base's. ``--set dotted.key=value`` overrides are
 applied last; the value is parsed as a TOML literal (``3``, ``0.2``, ``"line"``,
 ``[1, 2]``, ``true``) and, failing that, taken as a string.
+
+Fields that select a kind (``load.shape``, ``graph.kind``, ``grasp.placement``,
+``reference.type``) own the fields of that kind: when a scenario or an override changes
+the kind, the inherited fields of the old kind are dropped (a disk load can inherit from a
+rectangle preset; ``--set reference.type=constant`` on a sinusoid drops its amplitude).
+``base`` cannot be overridden with ``--set`` (it is resolved when the file is read).
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from typing import Any
 
 import tomli_w
 
-from coopmanip.errors import ScenarioError
+from coopmanip.errors import InputFileError, ScenarioError
 from coopmanip.scenario.schema import validate
 
 __all__ = [
@@ -31,6 +37,54 @@ __all__ = [
 ]
 
 _PRESET_PKG = "coopmanip.scenario.presets"
+#: longest chain of ``base`` scenarios followed
+MAX_BASE_DEPTH = 32
+
+#: tables whose ``key`` selects a kind -> the fields owned by each kind
+_KIND_FIELDS: dict[tuple[str, str], dict[str, tuple[str, ...]]] = {
+    ("load", "shape"): {
+        "rectangle": ("length", "width"),
+        "disk": ("radius",),
+        "polygon": ("vertices",),
+    },
+    ("graph", "kind"): {
+        "line": (), "ring": (), "star": ("center",), "complete": (),
+        "grid": ("rows", "cols"), "disk": ("radius",), "edges": ("edges",),
+        "random": ("p", "seed"),
+    },
+    ("grasp", "placement"): {"boundary": ("start",), "explicit": ("points",)},
+    ("reference", "type"): {
+        "constant": ("value",),
+        "sinusoid": ("amplitude", "frequency_hz", "phase", "offset"),
+        "table": ("times", "values", "csv", "smoothing"),
+        "sum": ("terms",),
+    },
+}  # fmt: skip
+
+
+def _drop_other_kinds(
+    table: dict[str, Any], section: str, key: str, keep: set[str] | None = None
+) -> dict[str, Any]:
+    """``table`` without the fields of kinds other than its current ``table[key]`` (fields
+    named in ``keep``, e.g. given explicitly next to the new kind, stay)."""
+    kinds = _KIND_FIELDS[(section, key)]
+    kind = table.get(key)
+    if not isinstance(kind, str) or kind not in kinds:
+        return table
+    own = set(kinds[kind])
+    others = {f for k, fs in kinds.items() if k != kind for f in fs} - own - (keep or set())
+    return {k: v for k, v in table.items() if k not in others}
+
+
+def _read_text(path: Path | Any, origin: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(
+            f"{origin}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
+        ) from None
+    except OSError as exc:
+        raise InputFileError(f"{origin}: cannot be read ({exc.strerror or exc})") from None
 
 
 def list_presets() -> dict[str, str]:
@@ -48,21 +102,25 @@ def _parse(text: str, origin: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(origin, f"is not valid TOML: {exc}") from None
+        raise InputFileError(f"{origin}: not valid TOML ({exc})") from None
 
 
 def _read_preset(name: str) -> dict[str, Any] | None:
     entry = resources.files(_PRESET_PKG).joinpath(f"{name}.toml")
     if not entry.is_file():
         return None
-    return _parse(entry.read_text(encoding="utf-8"), f"preset {name}")
+    return _parse(_read_text(entry, f"preset {name}"), f"preset {name}")
 
 
-def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def _deep_merge(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "reference":
-            out[k] = _deep_merge(out[k], v)
+            merged = _deep_merge(out[k], v, f"{path}.{k}" if path else k)
+            for section, key in _KIND_FIELDS:
+                if section == k and not path and key in v and v[key] != out[k].get(key):
+                    merged = _drop_other_kinds(merged, section, key, keep=set(v))
+            out[k] = merged
         else:
             out[k] = v
     return out
@@ -81,25 +139,36 @@ def _absolute_csv(ref: Any, here: Path | None) -> Any:
     return out
 
 
-def _resolve_base(raw: dict[str, Any], here: Path | None, depth: int) -> dict[str, Any]:
+def _resolve_base(
+    raw: dict[str, Any], here: Path | None, depth: int, chain: tuple[str, ...] = ()
+) -> dict[str, Any]:
     if "reference" in raw:
         raw = {**raw, "reference": _absolute_csv(raw["reference"], here)}
     base = raw.get("base")
     if base is None:
         return raw
-    if depth > 8:
-        raise ScenarioError("base", "too many nested 'base' scenarios (a cycle?)")
     if not isinstance(base, str):
         raise ScenarioError("base", f"must be a preset name or a path, got {base!r}")
     parent = _read_preset(base)
     parent_dir = None
+    ident = f"preset {base}"
     if parent is None:
         p = Path(base) if here is None else (here / base)
         if not p.is_file():
             raise ScenarioError("base", f"no preset or file named {base!r}")
-        parent = _parse(p.read_text(encoding="utf-8"), str(p))
+        ident = str(p.resolve())
+        if ident in chain:
+            loop = " -> ".join([*chain[chain.index(ident) :], ident])
+            raise ScenarioError("base", f"scenarios inherit from each other in a cycle: {loop}")
+        parent = _parse(_read_text(p, str(p)), str(p))
         parent_dir = p.parent
-    parent = _resolve_base(parent, parent_dir, depth + 1)
+    elif ident in chain:
+        raise ScenarioError("base", f"preset {base!r} inherits from itself")
+    if depth >= MAX_BASE_DEPTH:
+        raise ScenarioError(
+            "base", f"more than {MAX_BASE_DEPTH} nested 'base' scenarios (last: {base!r})"
+        )
+    parent = _resolve_base(parent, parent_dir, depth + 1, (*chain, ident))
     merged = _deep_merge(parent, {k: v for k, v in raw.items() if k != "base"})
     merged.pop("base", None)
     return merged
@@ -118,8 +187,9 @@ def load_raw(source: str | Path) -> dict[str, Any]:
             raise ScenarioError(
                 "scenario", f"{src!r} is neither a scenario file nor a preset ({names})"
             )
-        raw, here = _parse(p.read_text(encoding="utf-8"), str(p)), p.parent
-    return _resolve_base(raw, here, 0)
+        raw, here = _parse(_read_text(p, str(p)), str(p)), p.parent
+        return _resolve_base(raw, here, 0, (str(p.resolve()),))
+    return _resolve_base(raw, here, 0, (f"preset {src}",))
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -140,6 +210,12 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
     out = _deep_merge(raw, {})
     for item in overrides:
         path, value = parse_override(item)
+        if path[0] == "base":
+            raise ScenarioError(
+                "base",
+                "cannot be set with --set (it is resolved when the file is read); write "
+                f"base = {value!r} in a scenario file, or run that scenario directly",
+            )
         node = out
         for part in path[:-1]:
             nxt = node.get(part)
@@ -151,7 +227,12 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
                 nxt = dict(nxt)
             node[part] = nxt
             node = nxt
+        changed = (
+            len(path) == 2 and (path[0], path[1]) in _KIND_FIELDS and node.get(path[1]) != value
+        )
         node[path[-1]] = value
+        if changed:
+            out[path[0]] = _drop_other_kinds(node, path[0], path[1])
     return out
 
 

@@ -50,16 +50,22 @@ class Field:
     optional: bool = False  # may be absent (resolved as absent, not as a default)
 
 
+def _num_text(x: float, kind: str) -> str:
+    return str(int(x)) if kind == "int" else f"{x:g}"
+
+
 def _range_text(f: Field) -> str:
     parts = []
-    if f.lo is not None and f.hi is not None:
+    lo = None if f.lo is None else _num_text(f.lo, f.kind)
+    hi = None if f.hi is None else _num_text(f.hi, f.kind)
+    if lo is not None and hi is not None:
         lb = "(" if f.lo_open else "["
         rb = ")" if f.hi_open else "]"
-        parts.append(f"in {lb}{f.lo:g}, {f.hi:g}{rb}")
-    elif f.lo is not None:
-        parts.append(f"{'>' if f.lo_open else '>='} {f.lo:g}")
-    elif f.hi is not None:
-        parts.append(f"{'<' if f.hi_open else '<='} {f.hi:g}")
+        parts.append(f"in {lb}{lo}, {hi}{rb}")
+    elif lo is not None:
+        parts.append(f"{'>' if f.lo_open else '>='} {lo}")
+    elif hi is not None:
+        parts.append(f"{'<' if f.hi_open else '<='} {hi}")
     unit = f" {f.unit}" if f.unit else ""
     return (" ".join(parts) + unit).strip()
 
@@ -152,7 +158,7 @@ SCHEMA: dict[str, Any] = {
     "base": Field("str", optional=True, doc="preset or file this scenario extends"),
     "duration": Field("float", REQUIRED, "simulated time", "s", lo=0.0, lo_open=True),
     "dt": Field("float", 0.001, "control and physics step", "s", lo=0.0, hi=1.0, lo_open=True),
-    "seed": Field("int", 0, "seed of sensor noise and packet loss", lo=0),
+    "seed": Field("int", 0, "seed of sensor noise and packet loss", lo=0, hi=2**63 - 1),
     "load": {
         "shape": Field("str", "rectangle", "outline", choices=("rectangle", "polygon", "disk")),
         "length": Field(
@@ -211,7 +217,7 @@ SCHEMA: dict[str, Any] = {
         "p": Field(
             "float", optional=True, doc="random: edge probability", lo=0.0, hi=1.0, lo_open=True
         ),
-        "seed": Field("int", optional=True, doc="random: graph seed", lo=0),
+        "seed": Field("int", optional=True, doc="random: graph seed", lo=0, hi=2**63 - 1),
     },
     "sensors": {
         "sigma": Field("float", 0.0, "velocity noise std per component", "m/s", lo=0.0),

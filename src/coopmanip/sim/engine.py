@@ -19,6 +19,7 @@ passes only arrays).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,10 +36,61 @@ from coopmanip.robot.step import team_step
 from coopmanip.sim.reference import Reference, eval_reference
 from coopmanip.sim.sensors import sense
 
-__all__ = ["EngineRun", "SimSpec", "simulate", "run_in_chunks", "Progress"]
+__all__ = [
+    "DIVERGED",
+    "Divergence",
+    "EngineRun",
+    "RunArrays",
+    "SimSpec",
+    "simulate",
+    "run_in_chunks",
+    "Progress",
+]
 
 #: Called as ``progress(done_steps, total_steps)`` after every chunk.
 Progress = Callable[[int, int], None]
+
+
+#: a logged magnitude beyond this (SI units) counts as diverged, like inf and NaN: no
+#: physical state of a run comes near it, and its squares would overflow in the metrics
+DIVERGED = 1e100
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Where a run stopped because its state stopped being finite (or exceeded
+    :data:`DIVERGED`).
+
+    ``quantities``: the logged arrays (schema names) that hold a non-finite value at the
+    first bad sample (or the load state, when only the state between two samples went
+    bad); ``time``: that sample's time, s; ``last_good_time``: the time of the last
+    finite sample kept (NaN if none); ``growth``: ``|x|`` of the first quantity at the
+    last kept samples, to show how it grew (SI units).
+    """
+
+    quantities: tuple[str, ...]
+    time: float
+    last_good_time: float
+    growth: tuple[float, ...] = ()
+
+    def describe(self) -> str:
+        """One line: which quantity went non-finite at what time."""
+        q = ", ".join(self.quantities)
+        text = f"{q} became non-finite (or beyond {DIVERGED:g}) at t = {self.time:.6g} s"
+        if math.isfinite(self.last_good_time):
+            text += f" (saved up to t = {self.last_good_time:.6g} s"
+            g = [x for x in self.growth if math.isfinite(x)]
+            if len(g) >= 2 and g[0] > 0:
+                text += f"; |{self.quantities[0]}| grew from {g[0]:.3g} to {g[-1]:.3g}"
+            text += ")"
+        return text
+
+
+class RunArrays(dict):
+    """The engine's output arrays (a ``dict``), with ``divergence`` set (a
+    :class:`Divergence`) when the run stopped at its first non-finite state."""
+
+    divergence: Divergence | None = None
 
 
 @dataclass
@@ -245,6 +297,66 @@ class EngineRun:
         self.log_idx = np.array(idx, dtype=np.int64)
         self.log_state = np.zeros((K, n, len(idx)))
         self.k = 0  # next step to run
+        self.divergence: Divergence | None = None
+        self._checked = 0  # logged samples already checked for finiteness
+
+    #: logged quantities (schema names) -> (log array attribute, column slice)
+    _CHECKS = (
+        ("v_C", "log_q", slice(3, 5)),
+        ("omega", "log_q", slice(5, 6)),
+        ("p_C", "log_q", slice(0, 2)),
+        ("theta", "log_q", slice(2, 3)),
+        ("forces", "log_wrench", (slice(None), slice(0, 2))),
+        ("torques", "log_wrench", (slice(None), slice(2, 3))),
+        ("v_C_ref", "log_task", slice(0, 2)),
+        ("omega_ref", "log_task", slice(2, 3)),
+    )
+
+    def check_divergence(self) -> bool:
+        """Check the samples logged since the last call (and the current load state):
+        on the first non-finite value, drop that sample and everything after it, record a
+        :class:`Divergence` in ``self.divergence`` and return True."""
+        j1 = int(self.log_pos[0])
+        j0 = self._checked
+        rows = slice(j0, j1)
+        bad = np.zeros(j1 - j0, dtype=bool)
+        for _name, attr, cols in self._CHECKS:
+            a = getattr(self, attr)[rows]
+            a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
+            bad |= ~(np.abs(a.reshape(j1 - j0, -1)) <= DIVERGED).all(axis=1)
+        if self.log_state.shape[2]:
+            bad |= (np.abs(self.log_state[rows].reshape(j1 - j0, -1)) > DIVERGED).any(axis=1)
+        self._checked = j1
+        if bad.any():
+            j = j0 + int(np.flatnonzero(bad)[0])
+            names = []
+            for name, attr, cols in self._CHECKS:
+                a = getattr(self, attr)[j]
+                a = a[cols] if isinstance(cols, tuple) else a[cols]
+                if not (np.abs(a) <= DIVERGED).all():
+                    names.append(name)
+            for name, sl in self.field_slices.items():
+                if (np.abs(self.log_state[j, :, sl]) > DIVERGED).any():
+                    names.append(name)
+            self._stop(tuple(names) or ("state",), float(self.log_t[j]), j)
+            return True
+        if not (np.abs(self.q) <= DIVERGED).all():  # went bad after the last logged sample
+            k = max(self.k - 1, 0)
+            self._stop(("load state",), float(self.spec.t0 + k * self.spec.dt), j1)
+            return True
+        return False
+
+    def _stop(self, names: tuple[str, ...], t_bad: float, j: int) -> None:
+        self.log_pos[0] = j
+        self._checked = j
+        last = float(self.log_t[j - 1]) if j > 0 else float("nan")
+        growth: tuple[float, ...] = ()
+        for name, attr, cols in self._CHECKS:
+            if name == names[0] and j > 0:
+                a = getattr(self, attr)[max(0, j - 5) : j]
+                a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
+                growth = tuple(float(x) for x in np.abs(a.reshape(a.shape[0], -1)).max(axis=1))
+        self.divergence = Divergence(names, t_bad, last, growth)
 
     #: steps of random draws made at a time (sensor noise, packet-loss uniforms)
     BLOCK_STEPS = 4096
@@ -322,8 +434,9 @@ class EngineRun:
         self.k = k + 1
         return self.wrench
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The trajectory so far in the results schema (``coopmanip.results``)."""
+    def arrays(self) -> RunArrays:
+        """The trajectory so far in the results schema (``coopmanip.results``); its
+        ``divergence`` says where the run stopped if its state went non-finite."""
         K = int(self.log_pos[0])
         s = self.spec
         q = self.log_q[:K]
@@ -336,7 +449,9 @@ class EngineRun:
         contacts[..., 1] = (
             q[:, None, 1] + sn[:, None] * rb[None, :, 0] + c[:, None] * rb[None, :, 1]
         )
-        out: dict[str, np.ndarray] = {
+        out = RunArrays()
+        out.divergence = self.divergence
+        out |= {
             "t": self.log_t[:K].copy(),
             "p_C": q[:, 0:2].copy(),
             "theta": q[:, 2].copy(),
@@ -385,8 +500,10 @@ def simulate(
 
     ``arrays`` follows the results schema (``coopmanip.results``); ``completed`` is False
     when the run was interrupted (``KeyboardInterrupt``), in which case ``arrays`` holds
-    every sample computed before the interrupt. Chunks are sized adaptively to take about
-    ``chunk_seconds`` each so that ``progress`` advances smoothly.
+    every sample computed before the interrupt, or when its state became non-finite
+    (``arrays.divergence`` says where; ``arrays`` holds the samples before it). Chunks are
+    sized adaptively to take about ``chunk_seconds`` each so that ``progress`` advances
+    smoothly.
     """
     run = EngineRun(spec)
     completed = run_in_chunks(run, spec.n_steps + 1, run.advance, progress, chunk_seconds)
@@ -404,14 +521,18 @@ def run_in_chunks(
 ) -> bool:
     """Call ``advance(k1)`` until ``run.k == total`` in chunks sized to take about
     ``chunk_seconds`` each, reporting ``progress(done, total)`` after each; return False
-    if interrupted (``KeyboardInterrupt``), keeping what was computed. Shared by every
-    physics backend."""
+    if interrupted (``KeyboardInterrupt``), keeping what was computed, or if
+    ``run.check_divergence()`` (when ``run`` has it) reports a non-finite state after a
+    chunk. Shared by every physics backend."""
     chunk = min(total, first)
+    check = getattr(run, "check_divergence", None)
     try:
         while run.k < total:
             k1 = min(total, run.k + chunk)
             t_start = time.perf_counter()
             advance(k1)
+            if check is not None and check():
+                return False
             elapsed = time.perf_counter() - t_start
             if progress is not None:
                 progress(run.k, total)

@@ -266,6 +266,10 @@ class MujocoRun:
             timings["mj_step"] = timings.get("mj_step", 0.0) + t_mj
             timings["total"] = timings.get("total", 0.0) + pc() - t_start
 
+    def check_divergence(self) -> bool:
+        """See :meth:`coopmanip.sim.engine.EngineRun.check_divergence`."""
+        return self.run.check_divergence()
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The trajectory so far in the results schema (plus payload extras)."""
         out = self.run.arrays()

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.errors import CoopmanipError
 
 __all__ = [
     "KIND_CONSTANT",
@@ -74,7 +75,7 @@ _Rows = list[np.ndarray]  # term rows being collected by Reference.to_arrays
 _Tables = list[np.ndarray]  # table parts being collected by Reference.to_arrays
 
 
-class ReferenceError(ValueError):
+class ReferenceError(CoopmanipError):
     """An invalid reference description or parameter.
 
     The message starts with the dotted path of the offending field (e.g.
@@ -438,7 +439,14 @@ class PiecewiseLinear(Reference):
             If the file does not exist.
         """
         path = Path(path)
-        text = path.read_text(encoding="utf-8-sig")  # tolerate a BOM
+        try:
+            text = path.read_text(encoding="utf-8-sig")  # tolerate a BOM
+        except UnicodeDecodeError as exc:
+            raise ReferenceError(
+                f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
+            ) from None
+        except OSError as exc:
+            raise ReferenceError(f"{path}: cannot be read ({exc.strerror or exc})") from None
         times: list[float] = []
         values: list[list[float]] = []
         lines: list[int] = []

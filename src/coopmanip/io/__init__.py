@@ -1,0 +1,1 @@
+"""Reading and writing results: run directories (:mod:`coopmanip.io.rundir`), exports."""
