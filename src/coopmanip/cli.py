@@ -112,7 +112,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
     scenario = load_scenario(args.scenario, args.set)
-    _warn(advisories(scenario))
     update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
     try:
         run = run_scenario(
@@ -124,6 +123,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"interrupted: partial results written to {out}", file=sys.stderr)
         raise
     close()
+    _warn(advisories(scenario))
     m = run.metrics or {}
     for problem in (m.get("estimation") or {}).get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)

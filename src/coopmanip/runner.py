@@ -28,13 +28,22 @@ from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
-from coopmanip.sim.engine import simulate
+from coopmanip.sim.engine import SimSpec, simulate
 
-__all__ = ["run_scenario", "STATUS_OK", "STATUS_INTERRUPTED", "STATUS_DIVERGED"]
+__all__ = ["check_run", "run_scenario", "STATUS_OK", "STATUS_INTERRUPTED", "STATUS_DIVERGED"]
 
 STATUS_OK = "ok"
 STATUS_INTERRUPTED = "interrupted"
 STATUS_DIVERGED = "diverged"
+
+
+def check_run(scenario: dict[str, Any]) -> SimSpec:
+    """Everything :func:`run_scenario` checks before simulating, without simulating:
+    resources and known instabilities (:func:`coopmanip.scenario.checks.preflight`), then
+    the load, grasp and graph (:func:`coopmanip.scenario.build.build_spec`). Returns the
+    spec; raises :class:`coopmanip.errors.CoopmanipError`."""
+    preflight(scenario)
+    return build_spec(scenario)
 
 
 def _simulate(scenario: dict[str, Any], progress: Callable[[int, int], None] | None):

@@ -201,10 +201,37 @@ def _rename_exchange(a: Path, b: Path) -> bool:
     return rc == 0
 
 
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Defer SIGINT/SIGTERM/SIGHUP (delivered on exit) so a swap is never cut in half."""
+    import signal
+    import threading
+
+    sigs = {signal.SIGINT, signal.SIGTERM} | (
+        {signal.SIGHUP} if hasattr(signal, "SIGHUP") else set()
+    )
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+        signal, "pthread_sigmask"
+    ):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def swap_in(staging: Path, out: Path) -> None:
     """Move the finished ``staging`` directory to ``out``; a run already at ``out`` is
     replaced in one step where the system allows it (else it is moved aside first, and put
-    back by :func:`sweep_stale` if this process dies between the two renames)."""
+    back by :func:`sweep_stale` if this process dies between the two renames). Interrupt
+    signals are deferred until the swap is done."""
+    with _signals_deferred():
+        _swap_in(staging, out)
+
+
+def _swap_in(staging: Path, out: Path) -> None:
     try:
         os.rename(staging, out)  # out absent or an empty directory: one step
         return
