@@ -97,6 +97,8 @@ def run_scenario(
         arrays, completed = _simulate(scenario, progress)
         divergence = getattr(arrays, "divergence", None)
         if int(len(arrays.get("t", ()))) == 0:
+            if divergence is None:  # interrupted before the first sample: nothing to save
+                raise KeyboardInterrupt
             what = divergence.describe() if divergence is not None else "no sample"
             raise DivergedError(
                 f"the run diverged in its first step ({what}); {divergence_cause(scenario)}"

@@ -148,23 +148,27 @@ def check_output_dir(
     path = Path(text).expanduser().absolute()
     if path.name in ("", ".", ".."):
         path = path.resolve()
-    if path.exists() and not path.is_dir():
-        raise OutputError(f"{path}: exists and is not a directory (expected a run directory)")
     parent = path.parent
     try:
         name_max = os.pathconf(parent if parent.is_dir() else "/", "PC_NAME_MAX")
     except (OSError, ValueError):
         name_max = 255
-    if len(os.fsencode(path.name)) > name_max:
-        raise OutputError(
-            f"{what}: the name {path.name[:40]!r}... has {len(os.fsencode(path.name))} bytes; "
-            f"this file system allows {name_max}"
-        )
-    for anc in (parent, *parent.parents):
-        if anc.exists():
-            if not anc.is_dir():
-                raise OutputError(f"{anc}: is a file, cannot create {path} under it")
-            break
+    for part in path.parts:
+        if len(os.fsencode(part)) > name_max:
+            raise OutputError(
+                f"{what}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes; this "
+                f"file system allows {name_max}"
+            )
+    try:
+        if path.exists() and not path.is_dir():
+            raise OutputError(f"{path}: exists and is not a directory (expected a run directory)")
+        for anc in (parent, *parent.parents):
+            if anc.exists():
+                if not anc.is_dir():
+                    raise OutputError(f"{anc}: is a file, cannot create {path} under it")
+                break
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be used ({_errno_text(exc)})") from None
     if path.is_dir() and not overwrite:
         try:
             entries = [e for e in os.listdir(path)]

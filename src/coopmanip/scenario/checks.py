@@ -126,19 +126,19 @@ def check_resources(s: dict[str, Any], *, memory: int | None = None) -> RunSize:
     static = _static_bytes(s)
     have = f"{_gib(limit)} of memory is available"
     k_fit = (limit - static) // (8 * mem_f) if limit > static else 0
-    history = 8 * 64 * n * (s["network"]["latency"] + 2)
-    if history > limit // 2:
-        raise ScenarioError(
-            "network.latency",
-            f"{s['network']['latency']} rounds of message history for {n} robots need "
-            f"about {_gib(history)} but {have}",
-        )
     if k_fit < 3:
         n_fit = max(int(limit // (8 * 2 * 3 * (5 + _LOG_FIELDS[est]) + _BYTES_PER_ROBOT)), 0)
         raise ScenarioError(
             "team.n",
             f"{n} robots need about {_gib(static + 8 * 3 * mem_f)} even with the fewest "
             f"logged samples, but {have}; at most about {n_fit} robots fit",
+        )
+    history = 8 * 64 * n * (s["network"]["latency"] + 2)
+    if history > limit // 2:
+        raise ScenarioError(
+            "network.latency",
+            f"{s['network']['latency']} rounds of message history for {n} robots need "
+            f"about {_gib(history)} but {have}",
         )
     steps = _n_steps(s)
     every_fit = max(1, math.ceil(steps / max(k_fit - 2, 1)))

@@ -1,0 +1,431 @@
+"""No lost or mixed-up results: run directories, early checks, one-line errors, and what
+a run says about itself (one test per problem; CLI subprocesses where exit codes or signals
+are the behaviour under test)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coopmanip import load_run
+from coopmanip.cli import main
+from coopmanip.errors import CoopmanipError, OutputError, RunDirError
+from coopmanip.io.rundir import STAGING_PREFIX, check_output_dir, staged_run_dir, sweep_stale
+
+#: a short run of the partial law (about 0.1 s of simulation)
+SHORT = ["--set", "duration=1", "--set", 'controller.type="partial"', "-q"]
+#: the partial law on delayed sensor samples with k_v dt = 1.9: diverges within ~0.5 s
+DIVERGING = [
+    "--set", "duration=5", "--set", 'controller.type="partial"', "--set", "controller.kv=1900",
+    "--set", 'controller.twist_source="sensors"', "--set", "sensors.period_steps=2",
+]  # fmt: skip
+#: a two-phase run (estimation, then the robust law) of a few seconds of CPU
+TWO_PHASE = [
+    "--set", "duration=40", "--set", "estimator.t1=8", "--set", "estimator.window=1",
+    "--set", "estimator.t2=13", "--set", "estimator.t3=18", "--set", "estimator.t4=25",
+]  # fmt: skip
+
+
+def cli(*args: str, timeout: float = 120, env: dict | None = None, **kw):
+    """Run ``python -m coopmanip.cli ARGS`` in a real subprocess."""
+    return subprocess.run(
+        [sys.executable, "-m", "coopmanip.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, **(env or {})},
+        **kw,
+    )
+
+
+def one_line_error(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("warning:")]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("coopmanip: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def no_debris(root: Path) -> None:
+    left = [p for p in root.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
+    assert not left, left
+
+
+@pytest.fixture(scope="module")
+def est_run(tmp_path_factory) -> Path:
+    """A two-phase run directory without figures (the estimator's arrays, t_control)."""
+    out = tmp_path_factory.mktemp("est") / "run"
+    assert main(["run", "paper-n4", "--out", str(out), "--no-plots", "-q", *TWO_PHASE]) == 0
+    return out
+
+
+# -- 1: safe run directories ----------------------------------------------------------------
+
+
+def test_1_nonempty_run_dir_refused_and_overwrite_replaces_it_whole(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "paper-n4", "--out", str(out), "--no-plots", *SHORT]) == 0
+    (out / "old-figure.png").write_bytes(b"from an older run")
+    before = (out / "trajectory.npz").read_bytes()
+    capsys.readouterr()
+    assert main(["run", "paper-n4", "--out", str(out), "--no-plots", *SHORT]) == 2
+    assert "--overwrite" in one_line_error(capsys.readouterr().err)
+    assert (out / "trajectory.npz").read_bytes() == before  # untouched
+    over = [*SHORT, "--set", "seed=5", "--set", 'controller.twist_source="sensors"']
+    assert main(["run", "paper-n4", "--out", str(out), "--no-plots", "--overwrite", *over]) == 0
+    assert not (out / "old-figure.png").exists()  # nothing of the old run is mixed in
+    assert load_run(out).seed == 5
+    no_debris(tmp_path)
+
+
+def test_1_staged_dir_keeps_the_old_run_unless_the_new_one_was_saved(tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "keep").write_text("old")
+    with pytest.raises(RunDirError):
+        with staged_run_dir(out):
+            pass
+    with pytest.raises(KeyboardInterrupt):  # interrupted before anything was saved
+        with staged_run_dir(out, overwrite=True) as tmp:
+            (tmp / "trajectory.npz").write_bytes(b"half")
+            raise KeyboardInterrupt
+    assert (out / "keep").read_text() == "old" and not (out / "trajectory.npz").exists()
+    with pytest.raises(KeyboardInterrupt):  # interrupted after saving: the new run wins
+        with staged_run_dir(out, overwrite=True) as tmp:
+            (tmp / "trajectory.npz").write_bytes(b"x")
+            (tmp / "metrics.json").write_text("{}")
+            raise KeyboardInterrupt
+    assert sorted(os.listdir(out)) == ["metrics.json", "trajectory.npz"]
+    # a staging directory of a process that died (SIGKILL) is swept by the next use
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()  # fmt: skip
+    stale = tmp_path / f"{STAGING_PREFIX}r.{dead}.deadbeef"
+    stale.mkdir()
+    (stale / "trajectory.npz").write_bytes(b"\0" * 1000)
+    assert sweep_stale(out) == [stale] and not stale.exists()
+    no_debris(tmp_path)
+
+
+# -- 3: divergence --------------------------------------------------------------------------
+
+
+def test_3_known_instability_refused_before_running(tmp_path, capsys, monkeypatch):
+    import coopmanip.runner as runner
+
+    monkeypatch.setattr(runner, "_simulate", lambda *a: pytest.fail("simulated"))
+    args = ["run", "paper-n10", "--out", str(tmp_path / "d"), "-q"]
+    over = ["--set", "dt=1.0", "--set", "controller.kv=1000", "--set", "controller.type=partial"]
+    assert main([*args, *over]) == 2
+    msg = one_line_error(capsys.readouterr().err)
+    assert "controller.kv" in msg and "< 2" in msg and "1000" in msg
+    assert not (tmp_path / "d").exists()
+
+
+def test_3_diverging_run_saved_up_to_first_nonfinite_state_exit_4(tmp_path):
+    out = tmp_path / "d"
+    r = cli("run", "paper-n4", "--out", str(out), "-q", "--no-plots", *DIVERGING)
+    assert r.returncode == 4, r.stderr
+    msg = one_line_error(r.stderr)
+    assert "diverged" in msg and "controller.kv" in msg and " at t = " in msg
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is False and m["status"] == "diverged"
+    assert "t = " in m["stop_reason"] and "likely cause" in m["stop_reason"]
+    run = load_run(out)  # loads: every saved sample is finite
+    assert 0.1 < run.t[-1] < 5.0 and np.all(np.isfinite(run.forces))
+    assert np.abs(run.forces).max() > 1e10  # and it really was diverging
+    no_debris(tmp_path)
+
+
+# -- 4: inputs and the output location checked before simulating ---------------------------
+
+
+def test_4_output_location_and_fields_checked_before_simulating(tmp_path, capsys, monkeypatch):
+    import coopmanip.runner as runner
+
+    monkeypatch.setattr(runner, "_simulate", lambda *a: pytest.fail("simulated"))
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    cases = {
+        str(afile): "not a directory",
+        str(afile / "sub"): "is a file",
+        str(tmp_path / ("n" * 300)): "allows",
+        "/proc/coopmanip-out": "/proc",
+        "": "empty path",
+    }
+    for out, words in cases.items():
+        assert main(["run", "paper-n4", "--out", out, *SHORT]) == 2, out
+        assert words in one_line_error(capsys.readouterr().err), out
+    assert (
+        main(["run", "paper-n4", "--out", str(tmp_path / "s"), *SHORT, "--set", f"seed={2**64}"])
+        == 2
+    )
+    assert "'seed'" in one_line_error(capsys.readouterr().err)
+    with pytest.raises(OutputError, match="MiB free"):  # a full disk, by its free space
+        check_output_dir(tmp_path / "big", need_bytes=1 << 62)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+# -- 5: SIGTERM like Ctrl-C; plot workers die with their parent -----------------------------
+
+
+def _wait_for(pred, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_5_sigterm_saves_partial_results_and_exits_143(tmp_path):
+    out = tmp_path / "long"
+    import threading
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "coopmanip.cli", "run", "paper-n4", "--out", str(out),
+         "--no-plots", "--set", "duration=3000"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    chunks: list[bytes] = []
+    reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: p.stderr.read1(), b"")))
+    reader.start()
+    try:  # the progress bar shows once samples are computed: then SIGTERM
+        assert _wait_for(lambda: b"step" in b"".join(chunks), 60), b"".join(chunks)
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=60)
+    finally:
+        p.kill()
+        reader.join(10)
+    err = b"".join(chunks).decode(errors="replace")
+    assert p.returncode == 143, err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is False and m["status"] == "interrupted"
+    assert "SIGTERM" in m["stop_reason"]
+    run = load_run(out)
+    assert 1.0 < run.t[-1] < 3000.0
+    no_debris(tmp_path)
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as fh:
+            return [int(x) for x in fh.read().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
+    p = subprocess.Popen(
+        [sys.executable, "-m", "coopmanip.cli", "plot", str(est_run), "--out", str(tmp_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env={**os.environ, "COOPMANIP_PLOT_JOBS": "2"}, start_new_session=True,
+    )  # fmt: skip
+    workers: list[int] = []
+    try:
+        assert _wait_for(lambda: len(_children(p.pid)) >= 2, 60), "no plot workers started"
+        workers = _children(p.pid)
+        p.kill()  # SIGKILL: no handler runs in the parent
+        p.wait(timeout=10)
+        assert _wait_for(lambda: not any(_alive(w) for w in workers), 10), workers
+    finally:
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
+
+
+# -- 6-8: crashes that are now one-line errors ----------------------------------------------
+
+
+def test_6_runs_too_big_for_memory_refused_with_what_fits(tmp_path, capsys):
+    out = str(tmp_path / "m")
+    assert main(["run", "paper-n4", "--out", out, *SHORT, "--set", "team.n=100000",
+                 "--set", "duration=1e9"]) == 2  # fmt: skip
+    msg = one_line_error(capsys.readouterr().err)
+    assert "'log.every'" in msg and "GiB" in msg and "log.every >=" in msg and "duration <=" in msg
+    assert main(["run", "paper-n4", "--out", out, *SHORT, "--set", f"team.n={2**63 - 1}"]) == 2
+    assert "'team.n'" in one_line_error(capsys.readouterr().err)
+    assert not (tmp_path / "m").exists()
+
+
+def test_7_tiny_mass_is_a_clear_outcome_not_a_crash(tmp_path, capsys):
+    code = main(["run", "paper-n4", "--out", str(tmp_path / "m"), *SHORT, "--no-plots",
+                 "--set", "load.mass=1e-300"])  # fmt: skip
+    assert code in (0, 2, 4)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    if code:
+        assert "load.mass" in one_line_error(err)
+
+
+def test_8_bad_plot_tune_export_targets_are_one_line_errors(est_run, tmp_path, capsys):
+    bad = tmp_path / "list"
+    bad.mkdir()
+    for f in ("trajectory.npz", "scenario.toml"):
+        (bad / f).write_bytes((est_run / f).read_bytes())
+    (bad / "metrics.json").write_text("[1, 2]")
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cases = [
+        (["plot", str(bad)], "JSON object"),
+        (["plot", str(est_run), "--out", str(afile)], "is a file"),
+        (["tune", "paper-n4", "--samples", "10", "--write", str(tmp_path)], "is a directory"),
+        (["export-mjcf", "paper-n4", "-o", str(tmp_path)], "is a directory"),
+    ]
+    for args, words in cases:
+        assert main(args) == 2, args
+        assert words in one_line_error(capsys.readouterr().err), args
+
+
+# -- 9: only user errors are one line; a bug shows its traceback -----------------------------
+
+
+def test_9_bugs_show_a_traceback_and_exit_70():
+    code = (
+        "import sys, coopmanip.scenario.loader as l, coopmanip.cli as c\n"
+        "def bug(*a): raise ValueError('an internal slip')\n"
+        "l.load_scenario = bug\n"
+        "sys.exit(c.main(['show', 'paper-n4']))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 70
+    assert "Traceback" in r.stderr and "ValueError: an internal slip" in r.stderr
+    assert "bug in coopmanip" in r.stderr and "report" in r.stderr
+    r = cli("show", "paper-n4", "--set", "load.mass=-1")
+    assert r.returncode == 2 and "'load.mass'" in one_line_error(r.stderr)
+    assert issubclass(__import__("coopmanip.results").results.RunFormatError, CoopmanipError)
+
+
+# -- 10-17: misleading output ---------------------------------------------------------------
+
+
+def test_10_run_ending_before_control_is_said(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "paper-n10", "--out", str(out), "--no-plots", "--set", "duration=20"]) == 0
+    cap = capsys.readouterr()
+    assert "before the control starts at t = 145 s" in cap.err
+    assert "no control phase" in cap.out
+
+
+def test_11_set_base_is_refused(capsys):
+    assert main(["show", "paper-n4", "--set", "base=paper-n10"]) == 2
+    assert "'base'" in one_line_error(capsys.readouterr().err)
+
+
+def test_12_changing_a_kind_drops_the_old_kinds_fields(tmp_path, capsys):
+    from coopmanip.scenario.loader import load_scenario
+
+    f = tmp_path / "disk.toml"
+    f.write_text('base = "paper-n4"\n[load]\nshape = "disk"\nradius = 1.5\n')
+    s = load_scenario(f)
+    assert s["load"]["radius"] == 1.5 and "length" not in s["load"]
+    s = load_scenario("paper-n10", ["reference.type=constant", "reference.value=[0.1, 0, 0]"])
+    assert s["reference"] == {"type": "constant", "value": [0.1, 0.0, 0.0]}
+    s = load_scenario("paper-n4", ["load.shape=polygon", "load.vertices=[[0,0],[3,0],[0,2]]"])
+    assert "width" not in s["load"] and len(s["load"]["vertices"]) == 3
+    over = ["--set", "load.shape=disk", "--set", "load.radius=1", "--set", "load.length=2"]
+    assert main(["show", "paper-n4", *over]) == 2
+    assert "'load.length'" in one_line_error(capsys.readouterr().err)  # a new field still checked
+
+
+def test_13_library_run_applies_overrides_to_a_dict():
+    import coopmanip
+    from coopmanip.scenario.loader import load_raw
+
+    run = coopmanip.run(load_raw("paper-n4"), overrides=["duration=0.5", "controller.type=partial"])
+    assert run.t[-1] == pytest.approx(0.5)
+    run = coopmanip.run({"base": "paper-n4", "duration": 0.2, "controller": {"type": "partial"}})
+    assert run.n == 4 and run.t[-1] == pytest.approx(0.2)
+
+
+def test_14_contacts_far_outside_the_load_refused(tmp_path, capsys):
+    pts = "[[100.0, 0.0], [2.0, 1.1], [-2.0, 1.1], [-2.0, -1.1]]"
+    args = ["run", "paper-n4", "--out", str(tmp_path / "r"), *SHORT,
+            "--set", "grasp.placement=explicit", "--set", f"grasp.points={pts}"]  # fmt: skip
+    assert main(args) == 2
+    msg = one_line_error(capsys.readouterr().err)
+    assert "'grasp.points[0]'" in msg and "outside the load" in msg
+    ok = [*args[:-1], "grasp.points=[[2.0, -1.1], [2.0, 1.1], [-2.0, 1.1], [-2.0, -1.1]]"]
+    ok.append("--no-plots")
+    assert main(ok) == 0
+
+
+def test_15_file_and_option_errors_name_what_is_wrong(est_run, tmp_path, capsys):
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    csv = tmp_path / "ref.csv"
+    csv.write_bytes("t,vx,vy,omega\n0,0,0,0\n1,0.1,0,0 # \xe9\n".encode("latin-1"))
+    ref = tmp_path / "ref.toml"
+    ref.write_text('base = "paper-n4"\n[reference]\ntype = "table"\ncsv = "ref.csv"\n')
+    broken = tmp_path / "broken.toml"
+    broken.write_text("duration = = 3\n")
+    chain = tmp_path / "c0.toml"
+    chain.write_text('base = "paper-n4"\n')
+    for i in range(1, 10):
+        (tmp_path / f"c{i}.toml").write_text(f'base = "c{i - 1}.toml"\n')
+    (tmp_path / "loop_a.toml").write_text('base = "loop_b.toml"\n')
+    (tmp_path / "loop_b.toml").write_text('base = "loop_a.toml"\n')
+    pickled = tmp_path / "pickled"
+    pickled.mkdir()
+    with np.load(est_run / "trajectory.npz") as z:
+        arrays = dict(z)
+    np.savez(pickled / "trajectory.npz", **arrays, evil=np.array([{"a": 1}], dtype=object))
+    cases = [
+        (["show", str(latin)], "latin.toml: not UTF-8"),
+        (["show", str(ref)], "ref.csv: not UTF-8"),
+        (["show", str(broken)], "broken.toml: not valid TOML"),
+        (["show", str(tmp_path / "loop_a.toml")], "cycle"),
+        (["plot", str(pickled)], "pickled"),
+        (["reproduce", "--jobs", "0", "--out", str(tmp_path / "rep")], "--jobs"),
+        (["tune", "paper-n4", "--epsilon", "nan"], "--epsilon"),
+        (["animate", str(est_run), "--speed", "1e-6", "-o", str(tmp_path / "a.gif")], "frames"),
+        (["run", "paper-n4", "--out", "", *SHORT], "empty path"),
+    ]
+    for args, words in cases:
+        assert main(args) == 2, args
+        msg = one_line_error(capsys.readouterr().err)
+        assert words in msg, (args, msg)
+        assert "TOML" not in words or "scenario field" not in msg
+    assert main(["show", str(tmp_path / "c9.toml")]) == 0  # 10 levels, no cycle: fine
+    capsys.readouterr()
+    assert main(["run", "paper-n4", "--out", str(tmp_path / "np"), "--no-plots",
+                 *SHORT[:-1]]) == 0  # fmt: skip
+    assert "figures" not in capsys.readouterr().out
+    assert not (tmp_path / "rep").exists() and not (tmp_path / "a.gif").exists()
+
+
+def test_16_summary_leads_with_whether_it_worked(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "paper-n4", "--out", str(out), "--no-plots", *TWO_PHASE]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("wrote ")
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["reaching_time"] is not None and m["reaching_time"] < 3.0
+    if not m["converged"]:  # below the noise floor: never "not reached" for a run that worked
+        assert lines[1].startswith("tracking: |e| entered its steady-state band")
+    assert not any("not reached" in ln for ln in lines)
+
+
+def test_17_fields_without_effect_are_named(capsys):
+    assert main(["show", "paper-n10", "--set", "controller.type=partial",
+                 "--set", "network.loss=0.1"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "sensors.sigma = 0.2" in err and "network.loss = 0.1" in err and "no effect" in err
+    assert main(["show", "paper-n10", "--set", "controller.type=partial", "--set",
+                 'controller.twist_source="sensors"']) == 0  # fmt: skip
+    assert "no effect" not in capsys.readouterr().err
