@@ -409,7 +409,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="coopmanip",
         description="Decentralized cooperative manipulation: simulate, estimate, control.",
     )
-    p.add_argument("--version", action="version", version=_version())
+    p.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="simulate a scenario file or preset")
@@ -523,6 +523,28 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_PARSER: argparse.ArgumentParser | None = None
+
+
+def _cached_parser() -> argparse.ArgumentParser:
+    """The parser, built once per process (``main`` may be called many times)."""
+    global _PARSER
+    if _PARSER is None:
+        _PARSER = _parser()
+    return _PARSER
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, looked up only when asked (the lookup scans the installed packages)."""
+
+    def __init__(self, option_strings, dest, **kw) -> None:
+        super().__init__(option_strings, dest, nargs=0, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"coopmanip {_version()}")
+        parser.exit()
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -537,7 +559,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     docstring). SIGTERM and SIGHUP are handled like Ctrl-C: what was computed is saved."""
     from coopmanip import errors, signals
 
-    args = _parser().parse_args(argv)
+    args = _cached_parser().parse_args(argv)
     try:
         with signals.interrupts_from_signals():
             return int(args.func(args))

@@ -55,12 +55,23 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
     """The load model of a resolved scenario; errors name the scenario field."""
     ld = s["load"]
     try:
-        shape = shape_from_dict(ld, prefix="load")
-        mp = mass_properties(
-            shape, ld["mass"], com=ld.get("com"), inertia=ld.get("inertia"), prefix="load"
-        )
+        with np.errstate(all="ignore"):  # absurd sizes are refused below, not warned about
+            shape = shape_from_dict(ld, prefix="load")
+            mp = mass_properties(
+                shape, ld["mass"], com=ld.get("com"), inertia=ld.get("inertia"), prefix="load"
+            )
     except ShapeError as exc:
         raise _shape_error(exc) from None
+    extent = float(np.max(np.abs(shape.outline))) if np.isfinite(shape.outline).all() else np.inf
+    com_ok = np.isfinite(np.asarray(mp.com, dtype=float)).all()
+    if not (extent <= MAX_EXTENT and com_ok and np.isfinite(mp.inertia) and mp.inertia > 0):
+        key = {"rectangle": "length", "disk": "radius", "polygon": "vertices"}[shape.kind]
+        raise ScenarioError(
+            f"load.{key}",
+            f"the load's outline reaches {extent:.3g} m from its origin and its inertia is "
+            f"{float(mp.inertia):.3g} kg m^2; sizes up to {MAX_EXTENT:g} m with a finite, "
+            "positive inertia are supported",
+        )
     n = s["team"]["n"]
     g = s["grasp"]
     if g["placement"] == "explicit":
@@ -88,6 +99,8 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
     return BuiltLoad(model=model, shape=shape, com_shape=com, contacts_shape=pts)
 
 
+#: largest distance of the load's outline from its shape-frame origin, m
+MAX_EXTENT = 1e6
 #: how far outside the outline a contact may be, as a fraction of the load's diameter
 CONTACT_TOLERANCE = 0.01
 

@@ -218,10 +218,13 @@ def advisories(s: dict[str, Any]) -> list[str]:
     """Warnings for a run of ``s`` that would mislead without them (one line each): a
     control phase that never starts; sensor and network fields that have no effect because
     the chosen controller (the partial law on the exact twist) never reads them."""
-    from coopmanip.scenario.build import control_start
-
     out: list[str] = []
-    tc = control_start(s)
+    c = s["controller"]
+    tc = (
+        float(c["start"])
+        if "start" in c
+        else (float(s["estimator"]["t4"]) if s["estimator"]["enabled"] else 0.0)
+    )  # as coopmanip.scenario.build.control_start
     if tc >= s["duration"]:
         what = "the estimation (estimator.t4)" if s["estimator"]["enabled"] else "controller.start"
         out.append(
