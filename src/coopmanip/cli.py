@@ -258,7 +258,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
     try:
-        info = animate_run(
+        info = _animate(
+            animate_run,
             run,
             out,
             fps=args.fps,
@@ -279,16 +280,25 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _animate(animate_run, *args, **kw):
+    """``animate_run``, with a failure to write the video as a one-line error."""
+    from coopmanip.errors import OutputError
+
+    try:
+        return animate_run(*args, **kw)
+    except OSError as exc:
+        raise OutputError(
+            f"{exc.filename or 'video'}: cannot be written ({exc.strerror or exc})"
+        ) from None
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from coopmanip.reproduce import reproduce
 
     if args.jobs is not None:
         _check_number("--jobs", args.jobs, lo=1, integer=True)
     _check_number("--seeds", args.seeds, lo=1, integer=True)
-    if not str(args.out).strip():
-        from coopmanip.errors import OutputError
-
-        raise OutputError("--out: empty path; give the directory to write")
+    _output_dir(args.out, "--out")
     reproduce(
         Path(args.out),
         seeds=args.seeds,

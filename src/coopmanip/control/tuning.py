@@ -50,6 +50,7 @@ from coopmanip.control.ghat import (
     g_hat_from_run,
     g_stats,
 )
+from coopmanip.errors import CoopmanipError
 
 __all__ = [
     "GStats",
@@ -350,7 +351,10 @@ def g_bar_monte_carlo(
     G = g_hat_batch(geometry.mass, geometry.inertia, geometry.z_i, geometry.z_C, **est)
     norm, lam, imn = g_stats(G)
     if np.any(np.isnan(norm)):
-        raise ValueError("G-hat is undefined for some samples (S_hat = 0 or a NaN estimate)")
+        raise CoopmanipError(
+            "tune: G-hat is undefined for some samples (S_hat = 0 or a NaN estimate); check "
+            "the scenario's grasp (grasp.points) and sensors.sigma"
+        )
     return GStats(
         g_bar=float(np.quantile(norm, quantile)),
         g_min=float(np.quantile(lam, 1.0 - quantile)),
@@ -560,13 +564,14 @@ class TuneReport:
     def to_overrides(self, *, time_varying: bool = False) -> list[str]:
         """``--set`` overrides applying the tuned gain: ``["controller.rho=..."]`` (constant
         rule), or ``controller.rho`` and ``controller.rho_xd`` for the time-varying one.
-        Raises ValueError when no finite gain satisfies the bound."""
+        Raises :class:`coopmanip.errors.CoopmanipError` (a ValueError) when no finite gain
+        satisfies the bound."""
         if time_varying:
             if not (math.isfinite(self.rho_c0) and math.isfinite(self.rho_c1)):
-                raise ValueError(self._no_gain())
+                raise CoopmanipError(self._no_gain())
             return [f"controller.rho={self.rho_c0!r}", f"controller.rho_xd={self.rho_c1!r}"]
         if not math.isfinite(self.rho):
-            raise ValueError(self._no_gain())
+            raise CoopmanipError(self._no_gain())
         return [f"controller.rho={self.rho!r}"]
 
     def _no_gain(self) -> str:
