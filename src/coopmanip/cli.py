@@ -398,10 +398,12 @@ def _write_text(path: Path, text: str) -> None:
 
 def _check_frames(run, args: argparse.Namespace) -> None:
     """Refuse an animation of more than :data:`MAX_FRAMES` frames, giving the count."""
+    import math
+
     from coopmanip.errors import OptionError
 
-    _check_number("--fps", args.fps, lo=0.0, lo_open=True)
-    _check_number("--speed", args.speed, lo=0.0, lo_open=True)
+    if not all(math.isfinite(v) and v > 0 for v in (args.fps, args.speed)):
+        return  # animate_run refuses these itself
     t0 = float(run.t[0]) if args.t_from is None else max(float(args.t_from), float(run.t[0]))
     t1 = float(run.t[-1]) if args.t_to is None else min(float(args.t_to), float(run.t[-1]))
     frames = (t1 - t0) / args.speed * args.fps

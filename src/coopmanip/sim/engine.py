@@ -320,11 +320,11 @@ class EngineRun:
         j0 = self._checked
         rows = slice(j0, j1)
         bad = np.zeros(j1 - j0, dtype=bool)
-        for _name, attr, cols in self._CHECKS:
+        for _name, attr, cols in self._CHECKS if j1 > j0 else ():
             a = getattr(self, attr)[rows]
             a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
             bad |= ~(np.abs(a.reshape(j1 - j0, -1)) <= DIVERGED).all(axis=1)
-        if self.log_state.shape[2]:
+        if self.log_state.shape[2] and j1 > j0:
             bad |= (np.abs(self.log_state[rows].reshape(j1 - j0, -1)) > DIVERGED).any(axis=1)
         self._checked = j1
         if bad.any():
