@@ -55,16 +55,28 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
     """The load model of a resolved scenario; errors name the scenario field."""
     ld = s["load"]
     try:
-        shape = shape_from_dict(ld, prefix="load")
-        mp = mass_properties(
-            shape, ld["mass"], com=ld.get("com"), inertia=ld.get("inertia"), prefix="load"
-        )
+        with np.errstate(all="ignore"):  # absurd sizes are refused below, not warned about
+            shape = shape_from_dict(ld, prefix="load")
+            mp = mass_properties(
+                shape, ld["mass"], com=ld.get("com"), inertia=ld.get("inertia"), prefix="load"
+            )
     except ShapeError as exc:
         raise _shape_error(exc) from None
+    extent = float(np.max(np.abs(shape.outline))) if np.isfinite(shape.outline).all() else np.inf
+    com_ok = np.isfinite(np.asarray(mp.com, dtype=float)).all()
+    if not (extent <= MAX_EXTENT and com_ok and np.isfinite(mp.inertia) and mp.inertia > 0):
+        key = {"rectangle": "length", "disk": "radius", "polygon": "vertices"}[shape.kind]
+        raise ScenarioError(
+            f"load.{key}",
+            f"the load's outline reaches {extent:.3g} m from its origin and its inertia is "
+            f"{float(mp.inertia):.3g} kg m^2; sizes up to {MAX_EXTENT:g} m with a finite, "
+            "positive inertia are supported",
+        )
     n = s["team"]["n"]
     g = s["grasp"]
     if g["placement"] == "explicit":
         pts = np.asarray(g["points"], dtype=np.float64)
+        _check_on_load(shape, pts)
     else:
         pts = boundary_points(shape, n, start=g["start"])
     com = np.asarray(mp.com, dtype=np.float64)
@@ -85,6 +97,38 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
         outline_body=np.asarray(shape.outline, dtype=np.float64) - com,
     )
     return BuiltLoad(model=model, shape=shape, com_shape=com, contacts_shape=pts)
+
+
+#: largest distance of the load's outline from its shape-frame origin, m
+MAX_EXTENT = 1e6
+#: how far outside the outline a contact may be, as a fraction of the load's diameter
+CONTACT_TOLERANCE = 0.01
+
+
+def _check_on_load(shape: Shape, pts: np.ndarray) -> None:
+    """Explicit contacts must be on the load: inside its outline or within
+    ``CONTACT_TOLERANCE`` of its diameter outside it."""
+    from coopmanip.model.shapes import _segment_distance, contains
+
+    outline = np.asarray(shape.outline, dtype=np.float64)
+    diameter = float(np.max(np.linalg.norm(outline[:, None] - outline[None], axis=-1)))
+    tol = CONTACT_TOLERANCE * diameter
+    outside = ~contains(shape, pts)
+    if not outside.any():
+        return
+    idx = np.flatnonzero(outside)
+    dist = _segment_distance(pts[idx], outline)
+    if shape.kind == "disk":
+        dist = np.hypot(pts[idx, 0], pts[idx, 1]) - float(shape.params["radius"])
+    far = np.flatnonzero(dist > tol)
+    if far.size:
+        i = int(idx[far[0]])
+        raise ScenarioError(
+            f"grasp.points[{i}]",
+            f"{pts[i].tolist()} is {float(dist[far[0]]):.3g} m outside the load's outline "
+            f"(shape frame, m); a contact must be on the load (at most {tol:.3g} m outside, "
+            f"{CONTACT_TOLERANCE:.0%} of its diameter)",
+        )
 
 
 def build_graph_for(s: dict[str, Any], contacts_shape: np.ndarray) -> CommGraph:
