@@ -23,9 +23,14 @@ Frame times
     are applied from ``t[k]`` to the next step). Long runs are thus subsampled to the
     requested fps and speed; nothing is rendered that is not shown.
 
+Views
+    ``follow`` (default): :class:`coopmanip.viz.follow.FollowRenderer`, a camera centred
+    on the load with an overview inset, drawn by a raster renderer. ``whole``:
+    :class:`FrameRenderer` below, the whole trajectory in view (matplotlib, blitted).
+
 Output
-    MP4 (H.264) through ``ffmpeg`` when it is on ``PATH``, otherwise a GIF; the writers
-    are in :mod:`coopmanip.video` (streaming: no more than two frames in memory; the
+    MP4 (H.264) through the ffmpeg binary of the ``imageio-ffmpeg`` wheel, or a GIF when
+    ``-o`` ends with ``.gif``; the writers are in :mod:`coopmanip.video` (streaming: no more than two frames in memory; the
     output is written to a temporary sibling file and renamed when complete).
 
 Rendering uses :class:`matplotlib.figure.Figure` with the Agg canvas directly (no pyplot):
@@ -37,7 +42,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +78,8 @@ __all__ = [
     "render_frame",
     "DEFAULT_FPS",
     "DEFAULT_SIZE",
+    "MAX_DEFAULT_VIDEO_S",
+    "default_speed",
     "GIF_MAX_FPS",
 ]
 
@@ -685,7 +691,11 @@ def render_frame(
 
 
 def _choose_format(out: Path, writer: str) -> tuple[Path, str, str, str | None]:
-    """(path, format, reason, ffmpeg executable or None)."""
+    """(path, format, reason, ffmpeg executable or None). The format is the one ``out``
+    names; when it cannot be written this raises :class:`AnimationError` (nothing is
+    written under another name)."""
+    from coopmanip.video import find_ffmpeg
+
     if writer not in ("auto", "ffmpeg", "pillow"):
         raise AnimationError(f"writer must be 'auto', 'ffmpeg' or 'pillow', got {writer!r}")
     suffix = out.suffix.lower()
@@ -696,18 +706,20 @@ def _choose_format(out: Path, writer: str) -> tuple[Path, str, str, str | None]:
             raise AnimationError("writer 'ffmpeg' writes MP4: give -o with a .mp4 suffix")
         return out, "gif", "-o ends with .gif; written with pillow", None
     if writer == "pillow":
-        return out.with_suffix(".gif"), "gif", "writer 'pillow' writes GIF only", None
-    ffmpeg = shutil.which("ffmpeg")
-    if ffmpeg is not None:
-        return out, "mp4", f"H.264 through ffmpeg found at {ffmpeg}", ffmpeg
-    if writer == "ffmpeg":
-        raise AnimationError("writer 'ffmpeg': ffmpeg not found on PATH (apt install ffmpeg)")
-    gif = out.with_suffix(".gif")
-    reason = (
-        f"ffmpeg not found on PATH, so a GIF written with pillow instead: {gif.name} next "
-        f"to the requested {out.name} (apt install ffmpeg for MP4)"
-    )
-    return gif, "gif", reason, None
+        raise AnimationError("writer 'pillow' writes GIF only: give -o with a .gif suffix")
+    ffmpeg, where = find_ffmpeg()
+    return out, "mp4", f"H.264 through {where}", ffmpeg
+
+
+#: the default speed keeps the video at most this long (s)
+MAX_DEFAULT_VIDEO_S = 30.0
+
+
+def default_speed(duration: float) -> float:
+    """Default ``--speed`` for a window of ``duration`` seconds: 1 (real time) for windows
+    up to :data:`MAX_DEFAULT_VIDEO_S`, else ``duration / MAX_DEFAULT_VIDEO_S`` (the video
+    lasts exactly that long: a 200 s run plays at 6.67x in 30 s)."""
+    return max(1.0, float(duration) / MAX_DEFAULT_VIDEO_S)
 
 
 def animate_run(
@@ -715,20 +727,27 @@ def animate_run(
     out: str | os.PathLike | None = None,
     *,
     fps: float = DEFAULT_FPS,
-    speed: float = 1.0,
+    speed: float | None = None,
     t_from: float | None = None,
     t_to: float | None = None,
     progress: Callable[[int, int], None] | None = None,
     writer: str = "auto",
     size: tuple[int, int] | None = None,
     on_format: Callable[[AnimationInfo], None] | None = None,
+    view: str = "follow",
 ) -> AnimationInfo:
     """Write the animation of a run (a :class:`RunResult` or a run directory) to ``out``.
 
-    ``out`` ends with ``.mp4`` (H.264 via ffmpeg; falls back to a ``.gif`` next to it when
-    ffmpeg is missing and ``writer="auto"``) or ``.gif`` (pillow); default
-    ``DIR/animation.mp4`` (the run's directory). ``writer``: ``"auto"``, ``"ffmpeg"``
-    (error if missing) or ``"pillow"`` (always GIF). Frame times: see
+    ``out`` ends with ``.mp4`` (H.264 through the ffmpeg of ``imageio-ffmpeg``, see
+    :func:`coopmanip.video.find_ffmpeg`) or ``.gif`` (pillow); default
+    ``DIR/animation.mp4`` (the run's directory). A format that cannot be written raises
+    :class:`AnimationError`; nothing is written under another name. ``writer``:
+    ``"auto"``, ``"ffmpeg"`` (MP4 only) or ``"pillow"`` (GIF only).
+    ``view``: ``"follow"`` (default; :class:`coopmanip.viz.follow.FollowRenderer`, a camera
+    centred on the load with an overview inset, 1280 x 720) or ``"whole"`` (the whole
+    trajectory in view, :class:`FrameRenderer`, 960 x 540). ``speed`` (run seconds per
+    video second) defaults to :func:`default_speed`: real time, but never more than
+    :data:`MAX_DEFAULT_VIDEO_S` seconds of video. Frame times: see
     :func:`frame_times`. ``progress(done, total)`` is called after each frame;
     ``on_format(info)`` once the format is chosen, before rendering (``info.n_frames`` is
     the number of frames to come). Returns an :class:`AnimationInfo`.
@@ -738,6 +757,11 @@ def animate_run(
     """
     run = _as_run(run_or_dir)
     fps = _check_positive("--fps", fps)
+    if view not in ("follow", "whole"):
+        raise AnimationError(f"--view must be 'follow' or 'whole', got {view!r}")
+    if speed is None:
+        a, b = _window(run, t_from, t_to)
+        speed = default_speed(b - a)
     speed = _check_positive("--speed", speed)
     if out is None:
         if run.directory is None:
@@ -749,8 +773,15 @@ def animate_run(
             f"--fps must be <= {GIF_MAX_FPS:g} for a GIF (delays are in 1/100 s and viewers "
             f"slow down faster frames), got {fps:g}"
         )
-    size = DEFAULT_SIZE if size is None else size
-    renderer = FrameRenderer(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to, size=size)
+    renderer: FrameRenderer
+    if view == "follow":
+        from coopmanip.viz.follow import FOLLOW_SIZE, FollowRenderer
+
+        size = FOLLOW_SIZE if size is None else size
+        renderer = FollowRenderer(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to, size=size)
+    else:
+        size = DEFAULT_SIZE if size is None else size
+        renderer = FrameRenderer(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to, size=size)
     renderer._ensure_background()
     info = AnimationInfo(
         path=path,

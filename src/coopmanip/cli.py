@@ -108,6 +108,11 @@ def _cmd_presets(args: argparse.Namespace) -> int:
 def _cmd_show(args: argparse.Namespace) -> int:
     from coopmanip.scenario.loader import dumps, load_scenario
 
+    if Path(args.scenario).is_dir():  # a run directory: its provenance and scenario
+        from coopmanip.provenance import describe_run_dir
+
+        sys.stdout.write(describe_run_dir(args.scenario))
+        return 0
     sys.stdout.write(dumps(load_scenario(args.scenario, args.set)))
     return 0
 
@@ -195,6 +200,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             t_to=args.t_to,
             progress=progress,
             on_format=on_format,
+            view=args.view,
         )
     finally:
         if bar is not None:
@@ -246,8 +252,10 @@ def _parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("presets", help="list the shipped scenario presets")
     pr.set_defaults(func=_cmd_presets)
 
-    s = sub.add_parser("show", help="print the fully resolved scenario as TOML")
-    s.add_argument("scenario")
+    s = sub.add_parser(
+        "show", help="print the fully resolved scenario as TOML (a run directory: + provenance)"
+    )
+    s.add_argument("scenario", help="scenario .toml file, preset name or run directory")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     s.set_defaults(func=_cmd_show)
 
@@ -295,11 +303,22 @@ def _parser() -> argparse.ArgumentParser:
         "--out",
         "-o",
         default=None,
-        help="run.mp4 or run.gif (default: DIR/animation.mp4; GIF if ffmpeg is missing)",
+        help="run.mp4 or run.gif (default: DIR/animation.mp4)",
     )
     an.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
     an.add_argument(
-        "--speed", type=float, default=1.0, help="run seconds per video second (default 1)"
+        "--speed",
+        type=float,
+        default=None,
+        help="run seconds per video second (default: 1, or faster so the video lasts "
+        "at most 30 s)",
+    )
+    an.add_argument(
+        "--view",
+        choices=("follow", "whole"),
+        default="follow",
+        help="follow: camera on the load with an overview inset (default); whole: the "
+        "whole trajectory in view",
     )
     an.add_argument(
         "--from",

@@ -10,11 +10,14 @@ This is the library entry point behind ``coopmanip run``::
 
 from __future__ import annotations
 
+import datetime
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from coopmanip.metrics import compute_metrics
+from coopmanip.provenance import provenance
 from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import dumps
@@ -35,7 +38,11 @@ def run_scenario(
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
     ``metrics.json`` and the figures. An interrupted run (Ctrl-C) still writes what was
     computed, with ``metrics["completed"] = False``, and then re-raises the interrupt.
+    ``metrics["provenance"]`` records versions, source hash, command line, scenario hash,
+    seed, start and wall time (:func:`coopmanip.provenance.provenance`).
     """
+    start = datetime.datetime.now(datetime.UTC)
+    t_start = time.perf_counter()
     spec = build_spec(scenario)
     if scenario.get("physics", {}).get("engine") == "mujoco":
         from coopmanip.sim.mjcf import options_from_scenario
@@ -55,6 +62,9 @@ def run_scenario(
     metrics = compute_metrics(run)
     metrics["completed"] = completed
     metrics["scenario"] = scenario.get("name", "")
+    metrics["provenance"] = provenance(
+        scenario, start=start, wall_time=time.perf_counter() - t_start
+    )
     run.metrics = metrics
     if out_dir is not None:
         out = Path(out_dir)

@@ -2,9 +2,10 @@
 (H.264) writer piping raw RGB frames to ``ffmpeg``. Both take a
 :class:`coopmanip.animate.FrameRenderer` and render its frames one after the other.
 
-MP4 (H.264) by piping raw RGB frames to ``ffmpeg`` when it is on ``PATH`` (Debian:
-``apt install ffmpeg``); otherwise a GIF written by a small streaming GIF89a writer that
-uses pillow to quantize (one global 256-colour palette) and LZW-encode each frame. Only
+MP4 (H.264) by piping raw RGB frames to the ``ffmpeg`` binary that the ``imageio-ffmpeg``
+wheel ships (:func:`find_ffmpeg`; ``IMAGEIO_FFMPEG_EXE`` names another one), so no system
+package is needed. GIF (only when asked for, ``-o x.gif``) by a small streaming GIF89a
+writer that uses pillow to quantize (one global 256-colour palette) and LZW-encode each frame. Only
 the changed rectangle of a frame is stored. No more than two frames are ever held in
 memory: pillow's own ``save(append_images=...)`` accepts an iterator but keeps every
 frame in a list until it writes the file (and merges identical consecutive frames,
@@ -26,6 +27,33 @@ import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from coopmanip.animate import FrameRenderer
+
+
+def find_ffmpeg() -> tuple[str, str]:
+    """(path of an ffmpeg executable, one-line description of where it comes from).
+
+    ``IMAGEIO_FFMPEG_EXE`` if set, else the binary bundled in the ``imageio-ffmpeg`` wheel
+    (which also falls back to an ``ffmpeg`` on ``PATH``). Raises
+    :class:`coopmanip.animate.AnimationError` when there is none."""
+    from coopmanip.animate import AnimationError
+
+    try:
+        import imageio_ffmpeg
+    except ImportError:  # pragma: no cover - a declared dependency
+        raise AnimationError(
+            "cannot write MP4: the 'imageio-ffmpeg' package is not installed "
+            "(pip install imageio-ffmpeg), or give -o with a .gif suffix"
+        ) from None
+    try:
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError as exc:
+        raise AnimationError(
+            f"cannot write MP4: no ffmpeg executable ({' '.join(str(exc).split())}); "
+            "give -o with a .gif suffix for a GIF"
+        ) from None
+    if os.environ.get("IMAGEIO_FFMPEG_EXE"):
+        return exe, f"ffmpeg at {exe} (IMAGEIO_FFMPEG_EXE)"
+    return exe, f"ffmpeg {imageio_ffmpeg.get_ffmpeg_version()} from imageio-ffmpeg"
 
 
 def _o16(v: int) -> bytes:
@@ -205,6 +233,8 @@ def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> No
     N = renderer.n_frames
     renderer._ensure_background()
     w, h = renderer.size
+    # a renderer with its own RGBA buffer hands it over without a copy
+    rgba = getattr(renderer, "render_rgba", None)
     tmp = _temp_sibling(path)
     cmd = [
         ffmpeg,
@@ -215,7 +245,7 @@ def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> No
         "-f",
         "rawvideo",
         "-pix_fmt",
-        "rgb24",
+        "rgb24" if rgba is None else "rgba",
         "-s",
         f"{w}x{h}",
         "-r",
@@ -229,6 +259,8 @@ def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> No
         "libx264",
         "-pix_fmt",
         "yuv420p",
+        "-preset",
+        "veryfast",
         "-crf",
         "20",
         "-movflags",
@@ -243,7 +275,8 @@ def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> No
         try:
             try:
                 for k in range(N):
-                    proc.stdin.write(renderer.render(k).tobytes())
+                    frame = renderer.render(k) if rgba is None else rgba(k)
+                    proc.stdin.write(np.ascontiguousarray(frame).data)
                     if progress is not None:
                         progress(k + 1, N)
                 proc.stdin.close()

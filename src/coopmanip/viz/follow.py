@@ -1,0 +1,586 @@
+"""The default animation view: a camera that follows the load, drawn by a raster renderer.
+
+:class:`FollowRenderer` draws each frame directly into a pixel buffer with
+:mod:`PIL.ImageDraw` (no matplotlib per frame), which renders a 1280 x 720 frame in a few
+milliseconds. Layout of a frame (pixels; ``W x H``):
+
+- a title bar: ``t = 12.34 s - phase: ...``;
+- the **main view** (left, about 60 % of the width): centred on the load's bounding-box
+  centre at time ``t``, at a fixed scale at which the load's longest body-frame extent
+  spans half the main view's width (:attr:`FollowRenderer.scale`, px/m). A world grid with
+  a 1-2-5 spacing and its coordinates (metres) on the left and bottom edges shows the
+  motion; the trace of C up to ``t``; the load outline; communication edges (dashed);
+  the body x-axis; each robot's force as an arrow from its contact point (fixed scale:
+  the window's largest force is 0.3 x the load's extent; the **force key** in the lower
+  left gives the length of a round number of newtons) and a **metre bar** in the lower
+  right; robots at their contact points, labelled 1..n *outside* the outline (each label
+  sits along the outward normal of the outline edge holding its contact, at a distance
+  larger than the label's half diagonal, so it never overlaps the outline); C ``+`` and
+  G ``x``;
+- the **overview inset** (top right corner of the main view): the whole trace of C over
+  the window, the load at time ``t`` and the rectangle the main view shows;
+- right: ``||e||`` (log axis) and the estimation phase over the window with a moving
+  time cursor, and the legend. These panels are drawn once by matplotlib (static
+  background); per frame only the cursor is drawn.
+
+Frame times, interpolation and :meth:`state` are those of
+:class:`coopmanip.animate.FrameRenderer` (the ``--view whole`` renderer, which this class
+extends).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from coopmanip.animate import (
+    DESIGN_WIDTH_IN,
+    AnimationError,
+    FrameRenderer,
+    _as_run,
+    _check_positive,
+    _nice_value,
+    _phase_name,
+    _window,
+    frame_times,
+)
+from coopmanip.plots import (
+    LOG_FLOOR,
+    _decimate,
+    _log_axis,
+    _mark_control,
+    _robot_colors,
+    _rot,
+    _shade_phases,
+    _style,
+)
+from coopmanip.results import RunResult
+
+__all__ = ["FollowRenderer", "FOLLOW_SIZE", "LOAD_FILL", "LOAD_EDGE", "TRACE_COLOR"]
+
+#: default frame size of the follow view (width, height) in pixels
+FOLLOW_SIZE = (1280, 720)
+#: colours (RGB) of the load's fill and outline, of the trace of C (main view and inset)
+LOAD_FILL = (226, 230, 238)
+LOAD_EDGE = (30, 30, 40)
+TRACE_COLOR = (110, 110, 110)
+_GRID = (232, 232, 232)
+_GRID_TEXT = (90, 90, 90)
+_EDGE_COLOR = (31, 119, 180)
+_INSET_BG = (250, 250, 250)
+_VIEW_BOX = (214, 39, 40)
+_CURSOR = (214, 39, 40)
+_TEXT = (20, 20, 20)
+#: fraction of the main view's width the load's longest body-frame extent spans
+FILL_FRACTION = 0.5
+_FORCE_ARROW_FRACTION = 0.3  # largest force in the window, x load extent
+_TRACE_MAX_POINTS = 4000
+
+
+@lru_cache(maxsize=16)
+def _font(size_px: int, bold: bool = False):
+    """DejaVu Sans (shipped with matplotlib) at ``size_px`` pixels."""
+    import matplotlib
+    from PIL import ImageFont
+
+    name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
+    path = os.path.join(matplotlib.get_data_path(), "fonts", "ttf", name)
+    return ImageFont.truetype(path, max(int(size_px), 6))
+
+
+def _rgb(color: Any) -> tuple[int, int, int]:
+    return tuple(int(round(255 * float(c))) for c in color[:3])  # type: ignore[return-value]
+
+
+def _outward_normals(outline: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each point (on or near the polygon ``outline``, body frame): the outward unit
+    normal of the nearest edge (bisector at a vertex) and ``1 / cos`` of the angle between
+    that direction and the edges' normals (>= 1; how much farther to go along it to be
+    as far from both edges)."""
+    V = outline.shape[0]
+    a = outline
+    b = np.roll(outline, -1, axis=0)
+    d = b - a
+    length = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+    # outward normal: the polygon's orientation decides the side
+    area2 = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+    nrm = np.column_stack([d[:, 1], -d[:, 0]]) / length[:, None]
+    if area2 < 0:
+        nrm = -nrm
+    out = np.zeros_like(points, dtype=float)
+    stretch = np.ones(points.shape[0])
+    for j, p in enumerate(points):
+        u = np.clip(np.einsum("ij,ij->i", p - a, d) / length**2, 0.0, 1.0)
+        dist = np.linalg.norm(a + u[:, None] * d - p, axis=1)
+        e = int(np.argmin(dist))
+        near = [e]
+        if u[e] < 1e-6:
+            near.append((e - 1) % V)
+        elif u[e] > 1 - 1e-6:
+            near.append((e + 1) % V)
+        # also any other edge within a hair (a contact exactly at a vertex)
+        near += [k for k in np.flatnonzero(dist < dist[e] + 1e-9) if k not in near]
+        v = nrm[near].sum(axis=0)
+        v /= max(float(np.linalg.norm(v)), 1e-12)
+        out[j] = v
+        cos = min(float(np.min(nrm[near] @ v)), 1.0)
+        stretch[j] = 1.0 / max(cos, 0.2)
+    return out, stretch
+
+
+def _canvas(width: int, height: int) -> tuple[np.ndarray, Any]:
+    """An ``(height, width, 4)`` uint8 array and a PIL RGBA image drawing into it."""
+    from PIL import Image
+
+    arr = np.zeros((height, width, 4), dtype=np.uint8)
+    img = Image.frombuffer("RGBA", (width, height), arr, "raw", "RGBA", 0, 1)
+    img.readonly = 0  # draw into ``arr`` itself (frombuffer maps it read-only)
+    return arr, img
+
+
+class FollowRenderer(FrameRenderer):
+    """Frames of the load-following view (see the module docstring); same interface as
+    :class:`coopmanip.animate.FrameRenderer` (:attr:`times`, :meth:`render`,
+    :meth:`render_sample`, :meth:`render_time`, :meth:`state`, :attr:`size`).
+
+    Pixel geometry: :attr:`main_box` and :attr:`inset_box` are ``(x0, y0, x1, y1)``
+    (image coordinates, x right, y down; pixel ``(col, row)`` covers ``[col, col+1) x
+    [row, row+1)``). :meth:`world_to_pixel` maps world points (m) to the image for the
+    camera of a state; :meth:`inset_world_to_pixel` does the same for the inset;
+    :meth:`label_boxes` gives the robots' label rectangles.
+    """
+
+    def __init__(
+        self,
+        run: RunResult | str | os.PathLike,
+        *,
+        fps: float = 25.0,
+        speed: float = 1.0,
+        t_from: float | None = None,
+        t_to: float | None = None,
+        size: tuple[int, int] = FOLLOW_SIZE,
+    ) -> None:
+        self.run = _as_run(run)
+        self.fps = _check_positive("--fps", fps)
+        self.speed = _check_positive("--speed", speed)
+        self.t_from, self.t_to = _window(self.run, t_from, t_to)
+        self.times = frame_times(self.t_from, self.t_to, self.fps, self.speed)
+        width, height = (int(s) for s in size)
+        if width < 320 or height < 180:
+            raise AnimationError(
+                f"frame size of the follow view must be at least 320 x 180 pixels, got {size!r}"
+            )
+        self.size = (width, height)
+        self.dpi = width / DESIGN_WIDTH_IN
+        self._init_data()
+        self._geometry()
+        with _style():
+            self._build_static()
+        self._last_state: dict[str, Any] | None = None
+
+    # -- geometry ----------------------------------------------------------------------------
+
+    def _geometry(self) -> None:
+        W, H = self.size
+        self._px = px = self.dpi / 72.0  # pixels per point
+        self._title_h = int(round(20 * px))
+        mx0, my0 = int(round(34 * px)), self._title_h
+        mx1 = int(round(0.615 * W))
+        my1 = H - int(round(16 * px))
+        self.main_box = (mx0, my0, mx1, my1)
+        mw, mh = mx1 - mx0, my1 - my0
+        ob = self._outline_body
+        ext = ob.max(axis=0) - ob.min(axis=0)
+        self._extent = max(float(ext.max()), 1e-3)  # longest body-frame extent, m
+        self._centre_body = 0.5 * (ob.max(axis=0) + ob.min(axis=0))
+        diam = float(np.max(np.linalg.norm(ob[:, None] - ob[None], axis=-1)))
+        #: px per metre of the main view
+        self.scale = min(FILL_FRACTION * mw / self._extent, 0.7 * mh / max(diam, 1e-3))
+        # inset: top right corner of the main view, framing the whole window's motion
+        iw = int(round(0.24 * mw))
+        ih = int(round(0.24 * mh))
+        self.inset_box = (mx1 - iw - 6, my0 + 6, mx1 - 6, my0 + 6 + ih)
+        i0, i1 = self._i0, self._i1
+        stride = max(1, -(-(i1 - i0 + 1) // 5000))
+        idx = np.unique(np.r_[np.arange(i0, i1 + 1, stride), i1])
+        c, s = np.cos(self._theta[idx]), np.sin(self._theta[idx])
+        rots = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        outlines = self._p_C[idx, None, :] + np.einsum("kab,vb->kva", rots, ob)
+        pts = outlines.reshape(-1, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        span = np.maximum(hi - lo, 1e-3)
+        pad = 8
+        k = min((iw - 2 * pad) / span[0], (ih - 2 * pad) / span[1])
+        self._inset_scale = k
+        self._inset_centre = 0.5 * (lo + hi)
+        # robots' label directions (body frame)
+        self._label_dir_body, self._label_stretch = _outward_normals(ob, self._contacts_body())
+        # forces
+        fnorm = np.linalg.norm(self._forces[i0 : i1 + 1], axis=-1)
+        fmax = float(np.nanmax(fnorm)) if fnorm.size and np.isfinite(fnorm).any() else 0.0
+        fmax = fmax if math.isfinite(fmax) and fmax > 0 else 1.0
+        #: pixels per newton of the force arrows
+        self.force_px_per_n = _FORCE_ARROW_FRACTION * self._extent * self.scale / fmax
+        self.force_key = _nice_value(fmax)  #: N, length of the key arrow
+        self.force_scale = fmax / (_FORCE_ARROW_FRACTION * self._extent)  #: N per metre
+        self._grid_step = _nice_value(mw / self.scale / 5.0)
+        self._font = _font(int(round(7.5 * px)))
+        self._font_small = _font(int(round(6.5 * px)))
+        self._font_title = _font(int(round(9 * px)))
+        colors = _robot_colors(self.n)
+        self._colors = [_rgb(c) for c in colors]
+        self._labels = [str(i + 1) for i in range(self.n)]
+        self._label_half = []
+        for text in self._labels:
+            x0, y0, x1, y1 = self._font.getbbox(text)
+            self._label_half.append((0.5 * (x1 - x0), 0.5 * (y1 - y0)))
+        stride = max(1, -(-(i1 - i0 + 1) // _TRACE_MAX_POINTS))
+        self._trace_stride = stride
+
+    def _contacts_body(self) -> np.ndarray:
+        return np.asarray(self.run.contacts_body, dtype=float)
+
+    def camera(self, s: dict[str, Any]) -> np.ndarray:
+        """World point (m) at the centre of the main view for state ``s``: the centre of
+        the load's body-frame bounding box."""
+        return s["p_C"] + _rot(s["theta"]) @ self._centre_body
+
+    def world_to_pixel(self, xy: Any, state: dict[str, Any] | None = None) -> np.ndarray:
+        """Image coordinates of world points ``xy`` (``(..., 2)``, m) in the main view with
+        the camera of ``state`` (default: the last rendered frame, else the first)."""
+        s = state or self._last_state or self.state(float(self.times[0]))
+        cam = self.camera(s)
+        mx0, my0, mx1, my1 = self.main_box
+        pts = np.asarray(xy, dtype=float)
+        out = np.empty(pts.shape)
+        out[..., 0] = 0.5 * (mx0 + mx1) + self.scale * (pts[..., 0] - cam[0])
+        out[..., 1] = 0.5 * (my0 + my1) - self.scale * (pts[..., 1] - cam[1])
+        return out
+
+    def inset_world_to_pixel(self, xy: Any) -> np.ndarray:
+        """Image coordinates of world points ``xy`` (m) in the overview inset."""
+        x0, y0, x1, y1 = self.inset_box
+        pts = np.asarray(xy, dtype=float)
+        out = np.empty(pts.shape)
+        out[..., 0] = 0.5 * (x0 + x1) + self._inset_scale * (pts[..., 0] - self._inset_centre[0])
+        out[..., 1] = 0.5 * (y0 + y1) - self._inset_scale * (pts[..., 1] - self._inset_centre[1])
+        return out
+
+    def label_boxes(self, state: dict[str, Any] | None = None) -> np.ndarray:
+        """The robots' label rectangles ``(n, 4)`` = ``(x0, y0, x1, y1)`` in image pixels."""
+        s = state or self._last_state or self.state(float(self.times[0]))
+        return self._label_geometry(s)[1]
+
+    def _label_geometry(self, s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        c_px = self.world_to_pixel(s["contacts"], s)
+        d = self._label_dir_body @ _rot(s["theta"]).T  # world frame
+        d_px = np.column_stack([d[:, 0], -d[:, 1]])
+        half = np.asarray(self._label_half)
+        r = 4.0 * self._px  # contact marker radius
+        # distance so that the box (half-extents hx, hy) clears the edge line: the box's
+        # support along d_px is hx |dx| + hy |dy|
+        support = half[:, 0] * np.abs(d_px[:, 0]) + half[:, 1] * np.abs(d_px[:, 1])
+        gap = (support + r + 2.0) * self._label_stretch
+        centre = c_px + gap[:, None] * d_px
+        boxes = np.column_stack([centre - half, centre + half])
+        return centre, boxes
+
+    # -- static background -------------------------------------------------------------------
+
+    def _build_static(self) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Polygon
+        from PIL import Image, ImageDraw
+
+        W, H = self.size
+        run = self.run
+        fig = Figure(figsize=((W + 0.01) / self.dpi, (H + 0.01) / self.dpi), dpi=self.dpi)
+        canvas = FigureCanvasAgg(fig)
+        left = 0.685
+        ax_e = fig.add_axes((left, 0.60, 0.295, 0.33))
+        ax_p = fig.add_axes((left, 0.24, 0.295, 0.33), sharex=ax_e)
+        self.ax_e, self.ax_phase = ax_e, ax_p
+        i0, i1 = self._i0, self._i1
+        sl = slice(i0, i1 + 1)
+        tw = self._t[sl]
+        phase = None if run.phase is None else np.asarray(run.phase)[sl]
+        _shade_phases(ax_e, tw, phase)
+        e = _log_axis(ax_e, self._e_norm[sl])
+        td, ed = _decimate(tw, e, 600)
+        ax_e.plot(td, ed, color="0.1", label=r"$\|\mathbf{e}\|$")
+        threshold = (run.metrics or {}).get("threshold")
+        if isinstance(threshold, int | float) and threshold > 0:
+            ax_e.axhline(threshold, color="C3", linestyle=":", linewidth=0.8, label="threshold")
+        _mark_control(ax_e, run, label=True)
+        ax_e.set_ylabel(r"$\|\mathbf{e}\|$ [SI]")
+        ax_e.legend(loc="upper right")
+        ax_e.tick_params(labelbottom=False)
+        if phase is not None and phase.size:
+            lo_p, hi_p = phase.min(axis=1), phase.max(axis=1)
+            change = np.flatnonzero((np.diff(lo_p) != 0) | (np.diff(hi_p) != 0)) + 1
+            keep = np.unique(np.r_[0, change, tw.shape[0] - 1])
+            ax_p.plot(
+                tw[keep], lo_p[keep], drawstyle="steps-post", color="C0", label="min over robots"
+            )
+            if np.any(lo_p != hi_p):
+                ax_p.plot(
+                    tw[keep],
+                    hi_p[keep],
+                    drawstyle="steps-post",
+                    color="C1",
+                    linestyle="--",
+                    label="max over robots",
+                )
+            values = np.unique(phase)
+            ax_p.set_ylim(float(values.min()) - 0.5, float(values.max()) + 0.5)
+            if values.size <= 12:
+                ax_p.set_yticks(values, [_phase_name(int(v)) for v in values])
+            ax_p.legend(loc="lower right")
+        else:
+            tc = run.control_start
+            text = "control only" if tc is None else f"control from t = {tc:g} s"
+            ax_p.text(0.5, 0.55, text, transform=ax_p.transAxes, ha="center", va="center")
+            ax_p.set_yticks([])
+        _mark_control(ax_p, run)
+        ax_p.set_ylabel("estimation phase")
+        ax_p.set_xlabel(r"$t$ [s]")
+        ax_p.set_xlim(self.t_from, self.t_to)
+        handles = [
+            Polygon([[0, 0]], facecolor=np.array(LOAD_FILL) / 255, edgecolor="0.1", label="load"),
+            Line2D([], [], color=np.array(TRACE_COLOR) / 255, label="trace of C"),
+            Line2D([], [], color="C0", linestyle="--", label="comm. link"),
+            Line2D([], [], marker="o", ls="none", color="0.5", mec="k", label="robot i"),
+            Line2D([], [], marker=r"$\rightarrow$", ls="none", color="0.3", ms=9, label="force"),
+            Line2D([], [], marker="+", ms=9, mew=1.2, color="k", ls="none", label="C (CoM)"),
+            Line2D([], [], marker="x", ms=6, color="C3", ls="none", label="G (centroid)"),
+        ]
+        fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(left - 0.04, 0.0), ncol=3)
+        canvas.draw()
+        bg = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        # time -> pixel x of the panels, and (t, e) -> pixel of the e panel
+        self._tx = [self._affine_x(ax) for ax in (ax_e, ax_p)]
+        self._ax_rows = []
+        for ax in (ax_e, ax_p):
+            b = ax.get_window_extent()
+            self._ax_rows.append((H - b.y1, H - b.y0))
+        self._e_trans = ax_e.transData
+        # frame and main-view buffers (RGBA numpy arrays drawn into through PIL views)
+        self._bg = np.concatenate([bg, np.full((H, W, 1), 255, np.uint8)], axis=2)
+        self._frame, self._frame_img = _canvas(W, H)
+        self._frame[:] = self._bg
+        mx0, my0, mx1, my1 = self.main_box
+        self._main, self._main_img = _canvas(mx1 - mx0, my1 - my0)
+        self._dirty: list[tuple[int, int, int, int]] = []
+        # the inset: frame, whole trace of C over the window
+        x0, y0, x1, y1 = self.inset_box
+        inset = Image.new("RGBA", (x1 - x0, y1 - y0), _INSET_BG)
+        d = ImageDraw.Draw(inset)
+        tr = self._p_C[i0 : i1 + 1 : self._trace_stride]
+        tr = np.vstack([tr, self._p_C[i1][None]])
+        ptr = self.inset_world_to_pixel(tr) - [x0, y0]
+        d.line([tuple(p) for p in ptr], fill=TRACE_COLOR, width=max(1, int(self._px)))
+        d.rectangle((0, 0, x1 - x0 - 1, y1 - y0 - 1), outline=(120, 120, 120))
+        d.text((4, 2), "overview", fill=_GRID_TEXT, font=self._font_small)
+        self._inset_image = inset
+        self._text_cache: dict[tuple, tuple[Any, int, int]] = {}
+
+    def _text(self, d: Any, xy: Any, text: str, font: Any, anchor: str, fill: tuple) -> None:
+        """Draw ``text`` (cached as a mask bitmap: rendering glyphs is the slow part)."""
+        key = (text, id(font), anchor)
+        hit = self._text_cache.get(key)
+        if hit is None:
+            from PIL import Image, ImageDraw
+
+            x0, y0, x1, y1 = font.getbbox(text, anchor=anchor)
+            mask = Image.new("L", (max(x1 - x0, 1), max(y1 - y0, 1)), 0)
+            ImageDraw.Draw(mask).text((-x0, -y0), text, fill=255, font=font, anchor=anchor)
+            hit = (mask, int(x0), int(y0))
+            if len(self._text_cache) < 4096:
+                self._text_cache[key] = hit
+        mask, ox, oy = hit
+        d.bitmap((int(round(xy[0])) + ox, int(round(xy[1])) + oy), mask, fill=fill)
+
+    @staticmethod
+    def _affine_x(ax: Any) -> tuple[float, float]:
+        p0 = ax.transData.transform((0.0, 1.0))[0]
+        p1 = ax.transData.transform((1.0, 1.0))[0]
+        return float(p0), float(p1 - p0)
+
+    def _ensure_background(self) -> None:  # the background is built in __init__
+        return None
+
+    # -- per frame ---------------------------------------------------------------------------
+
+    def _draw(self, s: dict[str, Any]) -> np.ndarray:
+        return self._draw_rgba(s)[..., :3].copy()
+
+    def render_rgba(self, k: int) -> np.ndarray:
+        """Frame ``k`` as ``(H, W, 4)`` uint8 RGBA (alpha 255), without a copy: the array
+        is the renderer's own buffer, overwritten by the next frame (for the writers)."""
+        N = self.n_frames
+        if not -N <= k < N:
+            raise IndexError(f"frame k = {k} out of range for an animation of {N} frames")
+        return self._draw_rgba(self.state(float(self.times[k])))
+
+    def _draw_rgba(self, s: dict[str, Any]) -> np.ndarray:
+        from PIL import ImageDraw
+
+        self._last_state = s
+        W, H = self.size
+        frame, bg = self._frame, self._bg
+        for x0, y0, x1, y1 in self._dirty:  # restore what the last frame drew outside main
+            frame[y0:y1, x0:x1] = bg[y0:y1, x0:x1]
+        self._dirty = []
+        main = self._main
+        main[:] = 255
+        dm = ImageDraw.Draw(self._main_img)
+        mx0, my0, mx1, my1 = self.main_box
+        mw, mh = mx1 - mx0, my1 - my0
+        off = np.array([mx0, my0], dtype=float)
+        px = self._px
+        lw = max(1, int(round(1.2 * px)))
+        cam = self.camera(s)
+        sc = self.scale
+
+        def to_main(xy: np.ndarray) -> np.ndarray:
+            return self.world_to_pixel(xy, s) - off
+
+        # grid
+        g = self._grid_step
+        half_w, half_h = 0.5 * mw / sc, 0.5 * mh / sc
+        xs = np.arange(math.ceil((cam[0] - half_w) / g), math.floor((cam[0] + half_w) / g) + 1)
+        ys = np.arange(math.ceil((cam[1] - half_h) / g), math.floor((cam[1] + half_h) / g) + 1)
+        gx = [(float(v * g), 0.5 * mw + sc * (v * g - cam[0])) for v in xs]
+        gy = [(float(v * g), 0.5 * mh - sc * (v * g - cam[1])) for v in ys]
+        for _, x in gx:
+            dm.line((x, 0, x, mh), fill=_GRID, width=1)
+        for _, y in gy:
+            dm.line((0, y, mw, y), fill=_GRID, width=1)
+
+        # trace of C up to t
+        i = s["i"]
+        lo = self._i0
+        stop = max(min(i, self._i1), lo)
+        tr = np.vstack([self._p_C[lo : stop + 1 : self._trace_stride], s["p_C"][None]])
+        ptr = to_main(tr)
+        if ptr.shape[0] >= 2:
+            dm.line(ptr.ravel().tolist(), fill=TRACE_COLOR, width=lw)
+
+        # load
+        outline = to_main(s["outline"])
+        dm.polygon(outline.ravel().tolist(), fill=LOAD_FILL, outline=LOAD_EDGE, width=lw + 1)
+        c = to_main(s["contacts"])
+        # communication edges, dashed
+        dash = 6.0 * px
+        for a, b in self._edges:
+            p, q = c[a], c[b]
+            L = float(np.hypot(*(q - p)))
+            m = max(int(L // (2 * dash)), 1)
+            u = np.arange(2 * m) / (2 * m)
+            pts = p + u[:, None] * (q - p)
+            for j in range(0, 2 * m, 2):
+                dm.line((*pts[j], *pts[j + 1]), fill=_EDGE_COLOR, width=lw)
+        # body x-axis
+        pc = to_main(s["p_C"])
+        th = s["theta"]
+        tip = pc + 0.12 * self._extent * sc * np.array([math.cos(th), -math.sin(th)])
+        dm.line((*pc, *tip), fill=(80, 80, 80), width=lw)
+        # forces
+        f = np.nan_to_num(s["forces"]) * self.force_px_per_n
+        for k in range(self.n):
+            self._arrow(dm, c[k], c[k] + [f[k, 0], -f[k, 1]], self._colors[k], lw + 1)
+        # robots and labels
+        r = 4.0 * px
+        centres, _ = self._label_geometry(s)
+        centres = centres - off
+        for k in range(self.n):
+            x, y = c[k]
+            dm.ellipse((x - r, y - r, x + r, y + r), fill=self._colors[k], outline=(0, 0, 0))
+            self._text(dm, centres[k], self._labels[k], self._font, "mm", _TEXT)
+        # C and G
+        m = 5.0 * px
+        dm.line((pc[0] - m, pc[1], pc[0] + m, pc[1]), fill=(0, 0, 0), width=lw + 1)
+        dm.line((pc[0], pc[1] - m, pc[0], pc[1] + m), fill=(0, 0, 0), width=lw + 1)
+        gp = c.mean(axis=0)
+        m = 3.5 * px
+        dm.line((gp[0] - m, gp[1] - m, gp[0] + m, gp[1] + m), fill=(214, 39, 40), width=lw)
+        dm.line((gp[0] - m, gp[1] + m, gp[0] + m, gp[1] - m), fill=(214, 39, 40), width=lw)
+        # force key (lower left) and metre bar (lower right)
+        kx, ky = 10 * px, mh - 10 * px
+        key_len = self.force_key * self.force_px_per_n
+        self._arrow(dm, np.array([kx, ky]), np.array([kx + key_len, ky]), (50, 50, 50), lw + 1)
+        self._text(dm, (kx + key_len + 4 * px, ky), f"{self.force_key:g} N", self._font, "lm",
+                   _TEXT)
+        bar_m = _nice_value(0.2 * mw / sc)
+        bar = bar_m * sc
+        bx1 = mw - 10 * px
+        dm.line((bx1 - bar, ky, bx1, ky), fill=(50, 50, 50), width=lw + 1)
+        for x in (bx1 - bar, bx1):
+            dm.line((x, ky - 3 * px, x, ky + 3 * px), fill=(50, 50, 50), width=lw)
+        self._text(dm, (bx1 - 0.5 * bar, ky - 4 * px), f"{bar_m:g} m", self._font, "md", _TEXT)
+        # inset: whole trace (static), the load now and the main view's rectangle
+        ix0, iy0, ix1, iy1 = self.inset_box
+        self._main_img.paste(self._inset_image, (ix0 - mx0, iy0 - my0))
+        io = self.inset_world_to_pixel(s["outline"]) - off
+        dm.polygon(io.ravel().tolist(), fill=(90, 90, 110), outline=(20, 20, 20))
+        corners = np.array([cam + [-half_w, -half_h], cam + [half_w, half_h]])
+        vb = self.inset_world_to_pixel(corners) - off
+        vb = np.clip(vb, [ix0 - mx0, iy0 - my0], [ix1 - mx0 - 1, iy1 - my0 - 1])
+        dm.rectangle(
+            (vb[0, 0], vb[1, 1], vb[1, 0], vb[0, 1]), outline=_VIEW_BOX, width=max(1, int(px))
+        )
+        dm.rectangle((0, 0, mw - 1, mh - 1), outline=(60, 60, 60), width=1)
+        frame[my0:my1, mx0:mx1] = main
+
+        # grid coordinates, title, cursors (outside the main view: restored next frame)
+        d = ImageDraw.Draw(self._frame_img)
+        fs = self._font_small
+        for v, x in gx:
+            if 12 * px < x < mw - 12 * px:
+                self._text(d, (mx0 + x, my1 + 2 * px), f"{v:g}", fs, "mt", _GRID_TEXT)
+        for v, y in gy:
+            if 8 * px < y < mh - 8 * px:
+                self._text(d, (mx0 - 3 * px, my0 + y), f"{v:g}", fs, "rm", _GRID_TEXT)
+        self._text(d, (mx0 - 3 * px, my1 + 2 * px), "m", fs, "rt", _GRID_TEXT)
+        self._dirty += [(0, my1, mx1 + 1, H), (0, my0, mx0, my1)]
+        d.text(
+            (0.5 * W, 0.5 * self._title_h),
+            self._title(s["t"], i),
+            fill=_TEXT,
+            font=self._font_title,
+            anchor="mm",
+        )
+        self._dirty.append((0, 0, W, my0))
+        t = s["t"]
+        for (a0, a1), (r0, r1) in zip(self._tx, self._ax_rows, strict=True):
+            x = a0 + a1 * t
+            d.line((x, r0, x, r1), fill=_CURSOR, width=lw)
+            xi = int(x)
+            self._dirty.append((max(xi - lw - 2, 0), int(r0) - 1, min(xi + lw + 3, W), int(r1) + 2))
+        ex, ey = self._e_trans.transform((t, max(s["e_norm"], LOG_FLOOR)))
+        ey = H - ey
+        rr = 2.5 * px
+        d.ellipse((ex - rr, ey - rr, ex + rr, ey + rr), fill=_CURSOR)
+        self._dirty.append(
+            (max(int(ex - rr) - 2, 0), max(int(ey - rr) - 2, 0), int(ex + rr) + 3, int(ey + rr) + 3)
+        )
+        return frame
+
+    @staticmethod
+    def _arrow(d: Any, p: np.ndarray, q: np.ndarray, color: tuple, width: int) -> None:
+        v = q - p
+        L = float(np.hypot(*v))
+        if L < 1.0:
+            return
+        u = v / L
+        head = min(max(3.0 * width, 6.0), 0.6 * L)
+        base = q - head * u
+        nrm = np.array([-u[1], u[0]]) * 0.45 * head
+        d.line((*p, *base), fill=color, width=width)
+        d.polygon([tuple(q), tuple(base + nrm), tuple(base - nrm)], fill=color)
