@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from coopmanip import animate
+from coopmanip import animate, video
 from coopmanip.animate import (
     AnimationError,
     FrameRenderer,
@@ -24,6 +24,7 @@ from coopmanip.animate import (
 )
 from coopmanip.cli import main
 from coopmanip.results import TRAJECTORY_FILE, RunFormatError, RunResult, save_run
+from coopmanip.viz import follow
 
 SMALL = (320, 200)  # frame size used by the fast tests
 
@@ -131,6 +132,7 @@ def test_gif_frame_count_and_motion(run_dir, tmp_path):
         fps=10,
         size=SMALL,
         progress=lambda done, total: calls.append((done, total)),
+        view="whole",
     )
     assert info.format == "gif" and info.path == tmp_path / "run.gif"
     assert info.n_frames == 20  # 2 s x 10 fps / 1
@@ -278,15 +280,16 @@ def test_render_frame_shape_and_change():
 # ----------------------------------------------------------------------------------------
 
 
-def test_mp4_without_ffmpeg_falls_back_to_gif(run_dir, tmp_path, monkeypatch):
-    monkeypatch.setattr(animate.shutil, "which", lambda name: None)
-    info = animate_run(run_dir, tmp_path / "run.mp4", fps=5, size=SMALL)
-    assert info.format == "gif"
-    assert info.path == tmp_path / "run.gif" and info.path.is_file()
-    assert not (tmp_path / "run.mp4").exists()
-    assert "ffmpeg not found" in info.reason
-    with pytest.raises(AnimationError, match="ffmpeg not found"):
-        animate_run(run_dir, tmp_path / "x.mp4", fps=5, size=SMALL, writer="ffmpeg")
+def test_mp4_without_ffmpeg_is_an_error_and_writes_nothing(run_dir, tmp_path, monkeypatch):
+    def missing():
+        raise AnimationError("cannot write MP4: no ffmpeg executable")
+
+    monkeypatch.setattr(video, "find_ffmpeg", missing)
+    with pytest.raises(AnimationError, match="cannot write MP4"):
+        animate_run(run_dir, tmp_path / "run.mp4", fps=5, size=SMALL)
+    with pytest.raises(AnimationError, match="GIF only"):
+        animate_run(run_dir, tmp_path / "run.mp4", fps=5, size=SMALL, writer="pillow")
+    assert not list(tmp_path.iterdir())  # no GIF under another name, no temp file
 
 
 FAKE_FFMPEG = """\
@@ -295,9 +298,10 @@ import sys
 args = sys.argv[1:]
 size = args[args.index("-s") + 1]
 w, h = (int(v) for v in size.split("x"))
+bpp = 4 if args[args.index("-pix_fmt") + 1] == "rgba" else 3
 data = sys.stdin.buffer.read()
 with open(args[-1], "wb") as fh:
-    fh.write(("FAKE %d %d %d\\n" % (w, h, len(data) // (3 * w * h))).encode())
+    fh.write(("FAKE %d %d %d\\n" % (w, h, len(data) // (bpp * w * h))).encode())
 """
 
 
@@ -306,7 +310,7 @@ def test_mp4_streams_raw_frames_to_ffmpeg(run_dir, tmp_path, monkeypatch):
     exe.parent.mkdir()
     exe.write_text(textwrap.dedent(FAKE_FFMPEG.format(python=sys.executable)))
     exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
-    monkeypatch.setattr(animate.shutil, "which", lambda name: str(exe))
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", str(exe))
     info = animate_run(run_dir, tmp_path / "run.mp4", fps=5, size=SMALL)
     assert info.format == "mp4" and info.path == tmp_path / "run.mp4"
     assert str(exe) in info.reason
@@ -317,7 +321,7 @@ def test_failing_ffmpeg_is_reported(run_dir, tmp_path, monkeypatch):
     exe = tmp_path / "ffmpeg"
     exe.write_text("#!/bin/sh\necho 'Unknown encoder libx264' >&2\nexit 1\n")
     exe.chmod(exe.stat().st_mode | stat.S_IXUSR)
-    monkeypatch.setattr(animate.shutil, "which", lambda name: str(exe))
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", str(exe))
     with pytest.raises(AnimationError, match="Unknown encoder libx264"):
         animate_run(run_dir, tmp_path / "run.mp4", fps=5, size=SMALL)
     assert not (tmp_path / "run.mp4").exists()
@@ -369,13 +373,12 @@ def test_bad_output_suffix(run_dir, tmp_path):
 
 
 def test_cli_animate_writes_gif(run_dir, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(animate, "DEFAULT_SIZE", SMALL)
-    monkeypatch.setattr(animate.shutil, "which", lambda name: None)
-    out = tmp_path / "v.mp4"
+    monkeypatch.setattr(follow, "FOLLOW_SIZE", SMALL)
+    out = tmp_path / "v.gif"
     code = main(["animate", str(run_dir), "-o", str(out), "--fps", "5", "--from", "1"])
     assert code == 0
     stdout = capsys.readouterr().out
-    assert "format: GIF: ffmpeg not found" in stdout
+    assert "format: GIF: -o ends with .gif" in stdout
     assert f"wrote {tmp_path / 'v.gif'} (5 frames" in stdout
     with Image.open(tmp_path / "v.gif") as gif:
         assert gif.n_frames == 5

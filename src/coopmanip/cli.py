@@ -23,6 +23,7 @@ __all__ = ["main"]
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
 _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
+    "coopmanip.io.cli",
 )
 
 
@@ -65,6 +66,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"interrupted: partial results written to {out}", file=sys.stderr)
         return 130
     close()
+    if args.format:
+        from coopmanip.io.cli import export_run_dir
+
+        export_run_dir(out, args.format, quiet=args.quiet)
     for problem in ((run.metrics or {}).get("estimation") or {}).get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
     if not args.quiet:
@@ -247,6 +252,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument(
+        "--format",
+        action="append",
+        choices=("mcap", "parquet"),
+        default=[],
+        help="also write DIR/run.mcap (ROS 2) or DIR/run.parquet (repeatable)",
+    )
     r.set_defaults(func=_cmd_run)
 
     pr = sub.add_parser("presets", help="list the shipped scenario presets")

@@ -191,8 +191,10 @@ class _Quantizer:
         if missing.any():
             new = np.unique(keys[missing])
             cols = np.column_stack([(new >> 16) & 255, (new >> 8) & 255, new & 255])
-            d = ((cols[:, None, :].astype(np.int64) - self._pal[None]) ** 2).sum(axis=-1)
-            self._lut[new] = np.argmin(d, axis=1).astype(np.uint8)
+            for j in range(0, new.shape[0], 64):  # chunks: bounded temporary memory
+                c = cols[j : j + 64, None, :].astype(np.int64)
+                d = ((c - self._pal[None]) ** 2).sum(axis=-1)
+                self._lut[new[j : j + 64]] = np.argmin(d, axis=1).astype(np.uint8)
             idx = self._lut[keys]
         return idx
 
