@@ -7,7 +7,9 @@ milliseconds. Layout of a frame (pixels; ``W x H``):
 - a title bar: ``t = 12.34 s - phase: ...``;
 - the **main view** (left, about 60 % of the width): centred on the load's bounding-box
   centre at time ``t``, at a fixed scale at which the load's longest body-frame extent
-  spans half the main view's width (:attr:`FollowRenderer.scale`, px/m). A world grid with
+  spans half the main view's width, or more so that its bounding box spans at least a
+  third of it at any rotation (:attr:`FollowRenderer.scale`, px/m; capped so that the
+  load fits the view's height at any rotation). A world grid with
   a 1-2-5 spacing and its coordinates (metres) on the left and bottom edges shows the
   motion; the trace of C up to ``t``; the load outline; communication edges (dashed);
   the body x-axis; each robot's force as an arrow from its contact point (fixed scale:
@@ -77,6 +79,9 @@ _CURSOR = (214, 39, 40)
 _TEXT = (20, 20, 20)
 #: fraction of the main view's width the load's longest body-frame extent spans
 FILL_FRACTION = 0.5
+#: at any rotation, the load's bounding box spans at least this fraction of the width
+#: (unless the load would then not fit the view's height)
+MIN_WIDTH_FRACTION = 0.33
 _FORCE_ARROW_FRACTION = 0.3  # largest force in the window, x load extent
 _TRACE_MAX_POINTS = 4000
 
@@ -198,8 +203,16 @@ class FollowRenderer(FrameRenderer):
         self._extent = max(float(ext.max()), 1e-3)  # longest body-frame extent, m
         self._centre_body = 0.5 * (ob.max(axis=0) + ob.min(axis=0))
         diam = float(np.max(np.linalg.norm(ob[:, None] - ob[None], axis=-1)))
+        # narrowest width of the outline over all rotations (its bounding box at the worst
+        # angle), so that the load spans >= MIN_WIDTH_FRACTION of the view at any angle
+        ang = np.linspace(0.0, np.pi, 181)
+        proj = ob @ np.stack([np.cos(ang), np.sin(ang)])  # (V, angles)
+        narrow = max(float((proj.max(axis=0) - proj.min(axis=0)).min()), 1e-3)
         #: px per metre of the main view
-        self.scale = min(FILL_FRACTION * mw / self._extent, 0.7 * mh / max(diam, 1e-3))
+        self.scale = min(
+            max(FILL_FRACTION * mw / self._extent, MIN_WIDTH_FRACTION * mw / narrow),
+            0.72 * mh / max(diam, 1e-3),
+        )
         # inset: top right corner of the main view, framing the whole window's motion
         iw = int(round(0.24 * mw))
         ih = int(round(0.24 * mh))
@@ -463,7 +476,10 @@ class FollowRenderer(FrameRenderer):
         for _, y in gy:
             dm.line((0, y, mw, y), fill=_GRID, width=1)
 
-        # trace of C up to t
+        # load
+        outline = to_main(s["outline"])
+        dm.polygon(outline.ravel().tolist(), fill=LOAD_FILL, outline=LOAD_EDGE, width=lw + 1)
+        # trace of C up to t (over the load, like the whole view)
         i = s["i"]
         lo = self._i0
         stop = max(min(i, self._i1), lo)
@@ -472,9 +488,6 @@ class FollowRenderer(FrameRenderer):
         if ptr.shape[0] >= 2:
             dm.line(ptr.ravel().tolist(), fill=TRACE_COLOR, width=lw)
 
-        # load
-        outline = to_main(s["outline"])
-        dm.polygon(outline.ravel().tolist(), fill=LOAD_FILL, outline=LOAD_EDGE, width=lw + 1)
         c = to_main(s["contacts"])
         # communication edges, dashed
         dash = 6.0 * px
