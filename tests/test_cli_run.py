@@ -23,8 +23,9 @@ def test_paper_n10_partial_converges_and_reads_back(preset, tmp_path, capsys):
     assert np.all(run.e_norm[late] < 1e-3)
     m = json.loads((out / "metrics.json").read_text())
     assert m["converged"] and m["convergence_time"] < 2.0
-    for f in ("trajectory.npz", "scenario.toml", "twist.png", "twist.pdf", "topview.png"):
+    for f in ("trajectory.npz", "scenario.toml", "twist.png", "topview.png"):
         assert (out / f).is_file(), f
+    assert not (out / "twist.pdf").exists()  # run draws the first-look PNGs; plot DIR the rest
     # schema arrays are there with the documented shapes
     assert run.contacts.shape == (run.K, 10, 2) and run.forces.shape == (run.K, 10, 2)
     assert run.torques.shape == (run.K, 10) and np.all(run.torques == 0.0)

@@ -100,10 +100,37 @@ def _style() -> Iterator[None]:
         yield
 
 
-def _new_figure(width: float, height: float) -> Figure:
+def _new_figure(
+    width: float,
+    height: float,
+    *,
+    left: float = 0.62,
+    right: float = 0.12,
+    bottom: float = 0.42,
+    top: float = 0.1,
+    hgap: float = 0.1,
+    wgap: float = 0.6,
+    rows: int = 1,
+    cols: int = 1,
+) -> Figure:
+    """A figure with a fixed layout: margins and gaps between subplots in inches (room for
+    the tick labels, axis labels and any legend outside the axes). No layout engine runs at
+    draw time: solving a constrained layout measures every tick label and cost more than
+    drawing the figure. ``rows``/``cols``: the subplot grid the gaps are meant for."""
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), layout="constrained")
+    fig = Figure(figsize=(width, height), layout="none")
+    aw = max(width - left - right - (cols - 1) * wgap, 0.1) / cols
+    ah = max(height - top - bottom - (rows - 1) * hgap, 0.1) / rows
+    fig.subplots_adjust(
+        left=left / width,
+        right=1.0 - right / width,
+        bottom=bottom / height,
+        top=1.0 - top / height,
+        hspace=hgap / ah,
+        wspace=wgap / aw,
+    )
+    return fig
 
 
 def _stem(path_stem: str | os.PathLike) -> Path:
@@ -119,11 +146,8 @@ def _save(
     stem = _stem(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [Path(f"{stem}.{fmt}") for fmt in formats]
-    for j, p in enumerate(paths):
+    for p in paths:
         fig.savefig(p, dpi=DPI) if p.suffix == ".png" else fig.savefig(p)
-        if j == 0 and len(paths) > 1:
-            # the layout is solved; keep it for the other formats instead of solving again
-            fig.set_layout_engine("none")
     return paths
 
 
@@ -312,7 +336,7 @@ def twist_figure(
     ``t_control`` if finite) to the end."""
     t_from, t_to = _twist_window(run, t_from, t_to)
     with _style():
-        fig = _new_figure(4.2, 6.2)
+        fig = _new_figure(4.2, 6.2, rows=4)
         axes = fig.subplots(4, 1, sharex=True)
         _draw_twist(axes, run, t_from, t_to, legends=True)
     return fig
@@ -322,7 +346,7 @@ def paper_figure(columns: list[tuple[RunResult, str]]) -> Figure:
     """Figs. 4-5 of the paper: one column per run (e.g. sinusoidal | constant reference),
     rows v_C, omega, every robot's force, |e|, over each run's control phase."""
     with _style():
-        fig = _new_figure(4.0 * len(columns), 6.4)
+        fig = _new_figure(4.0 * len(columns), 6.4, top=0.25, rows=4, cols=len(columns))
         axes = fig.subplots(4, len(columns), sharex="col", squeeze=False)
         for c, (run, title) in enumerate(columns):
             t_from, t_to = _twist_window(run, None, None)
@@ -341,6 +365,7 @@ def plot_paper_figure(
 def plot_twist(
     run: RunResult,
     path_stem: str | os.PathLike,
+    formats: tuple[str, ...] = ("png", "pdf"),
     *,
     t_from: float | None = None,
     t_to: float | None = None,
@@ -351,7 +376,7 @@ def plot_twist(
     Writes ``path_stem.png`` and ``path_stem.pdf``; returns both paths."""
     with _style():
         fig = twist_figure(run, t_from=t_from, t_to=t_to)
-        return _save(fig, path_stem)
+        return _save(fig, path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -365,7 +390,7 @@ def whole_run_figure(run: RunResult) -> Figure:
     tc = run.control_start
     ref = slice(None) if tc is None else slice(int(np.searchsorted(t, tc, side="left")), None)
     with _style():
-        fig = _new_figure(6.0, 3.4)
+        fig = _new_figure(6.0, 3.4, right=1.1, rows=2)
         ax_v, ax_w = fig.subplots(2, 1, sharex=True)
         handles = []
         for ax in (ax_v, ax_w):
@@ -403,12 +428,14 @@ def whole_run_figure(run: RunResult) -> Figure:
     return fig
 
 
-def plot_whole_run(run: RunResult, path_stem: str | os.PathLike) -> list[Path]:
+def plot_whole_run(
+    run: RunResult, path_stem: str | os.PathLike, formats: tuple[str, ...] = ("png", "pdf")
+) -> list[Path]:
     """Fig. 3 layout: ``v_C`` and ``omega`` over the whole run, the team's phases shaded
     (if ``phase`` is present: spans of the minimum phase over robots) and the control start
     marked. Writes ``.png`` and ``.pdf``; returns both paths."""
     with _style():
-        return _save(whole_run_figure(run), path_stem)
+        return _save(whole_run_figure(run), path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -555,16 +582,22 @@ def topview_figure(run_or_geometry: Any, *, k: int = 0) -> Figure:
     extent = np.maximum(pts.max(axis=0) - pts.min(axis=0), 1e-3)
     aspect = float(np.clip(extent[1] / extent[0], 0.3, 2.0))
     with _style():
-        fig = _new_figure(5.0, 0.9 + 3.4 * aspect)
+        fig = _new_figure(5.0, 0.9 + 3.4 * aspect, right=1.3, top=0.3)
         draw_topview(fig.subplots(), run_or_geometry, k=k)
     return fig
 
 
-def plot_topview(run_or_geometry: Any, path_stem: str | os.PathLike, *, k: int = 0) -> list[Path]:
+def plot_topview(
+    run_or_geometry: Any,
+    path_stem: str | os.PathLike,
+    formats: tuple[str, ...] = ("png", "pdf"),
+    *,
+    k: int = 0,
+) -> list[Path]:
     """Top view at sample ``k`` (see :func:`draw_topview`); writes ``.png`` and ``.pdf``,
     returns both paths."""
     with _style():
-        return _save(topview_figure(run_or_geometry, k=k), path_stem)
+        return _save(topview_figure(run_or_geometry, k=k), path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -610,7 +643,7 @@ def estimates_figure(run: RunResult) -> Figure:
         panels.append((r"$|\hat\omega_i - \omega|$ [rad/s]", err, None, True))
 
     with _style():
-        fig = _new_figure(4.6, 0.3 + 1.15 * len(panels))
+        fig = _new_figure(4.6, 0.3 + 1.15 * len(panels), left=0.72, rows=len(panels))
         axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0])
         for ax, (ylabel, series, truth, log) in zip(axes, panels, strict=True):
             _shade_phases(ax, t, run.phase)
@@ -658,7 +691,7 @@ def g_hat_figure(run: RunResult) -> Figure:
     with _style():
         from matplotlib.ticker import MaxNLocator
 
-        fig = _new_figure(5.2, 5.6)
+        fig = _new_figure(5.2, 5.6, left=0.85, top=0.1, hgap=0.3, wgap=0.55, rows=4, cols=3)
         gs = fig.add_gridspec(4, 3, height_ratios=(1.3, 1.0, 1.0, 1.0))
         ax0 = fig.add_subplot(gs[0, :])
         _shade_phases(ax0, t, run.phase)
@@ -708,17 +741,26 @@ def plot_g_hat(
 # ----------------------------------------------------------------------------------------
 
 
-def _figure_jobs(run: RunResult, out: Path) -> list[tuple[Callable[..., list[Path]], tuple]]:
+#: the figures ``coopmanip run`` draws (PNG only): the ones people look at first
+FIRST_LOOK = ("twist", "whole_run", "topview")
+
+
+def _figure_jobs(
+    run: RunResult, out: Path, quick: bool = False
+) -> list[tuple[Callable[..., list[Path]], tuple]]:
+    paper = ("png",) if quick else ("png", "pdf")
     jobs: list[tuple[Callable[..., list[Path]], tuple]] = [
-        (plot_twist, (run, out / "twist")),
-        (plot_topview, (run, out / "topview")),
+        (plot_twist, (run, out / "twist", paper)),
+        (plot_topview, (run, out / "topview", paper)),
     ]
     if run.control_start is not None or run.phase is not None:
-        jobs.append((plot_whole_run, (run, out / "whole_run")))
+        jobs.append((plot_whole_run, (run, out / "whole_run", paper)))
     if run.has_estimates:
         jobs.append((plot_estimates, (run, out / "estimates", ("png",))))  # diagnostics: PNG
     if run.G_hat is not None:
         jobs.append((plot_g_hat, (run, out / "g_hat", ("png",))))
+    if quick:
+        jobs = [j for j in jobs if Path(j[1][1]).name in FIRST_LOOK]
     return jobs
 
 
@@ -730,13 +772,18 @@ def _render(jobs: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:
 
 
 def plot_run(
-    run: RunResult | str | os.PathLike, out_dir: str | os.PathLike, *, jobs: int | None = None
+    run: RunResult | str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    jobs: int | None = None,
+    quick: bool = False,
 ) -> list[Path]:
     """All relevant figures of ``run`` (a :class:`RunResult` or a run directory) into
     ``out_dir``: ``twist``, ``topview``, ``whole_run`` (if ``t_control`` is finite or
     ``phase`` is present), each as ``.png`` and ``.pdf``, and the diagnostics ``estimates``
     (if estimator outputs are present) and ``g_hat`` (if ``G_hat`` is present) as ``.png``.
-    Returns the written paths.
+    Returns the written paths. ``quick=True`` (what ``coopmanip run`` does): only the
+    figures of :data:`FIRST_LOOK`, as PNG; ``coopmanip plot DIR`` draws the rest.
 
     With ``jobs > 1`` (default: 2 where ``fork`` is available and there are 2+ CPUs;
     ``COOPMANIP_PLOT_JOBS=1`` turns it off) the figures are drawn by forked worker
@@ -745,13 +792,17 @@ def plot_run(
     run = _as_run(run)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    work = _figure_jobs(run, out)
+    work = _figure_jobs(run, out, quick)
     if jobs is None:
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
     import multiprocessing as mp
 
     if jobs < 2 or len(work) < 3 or "fork" not in mp.get_all_start_methods():
         return _render(work)
+    # import (and set up) matplotlib once, before forking: the workers inherit it
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
     from concurrent.futures import ProcessPoolExecutor
 
     # longest-first assignment by measured relative cost, so the workers finish together

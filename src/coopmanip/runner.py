@@ -36,7 +36,8 @@ def run_scenario(
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
-    ``metrics.json`` and the figures. An interrupted run (Ctrl-C) still writes what was
+    ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.plots.FIRST_LOOK`;
+    ``coopmanip plot DIR`` draws every figure, PNG and PDF). An interrupted run (Ctrl-C) still writes what was
     computed, with ``metrics["completed"] = False``, and then re-raises the interrupt.
     ``metrics["provenance"]`` records versions, source hash, command line, scenario hash,
     seed, start and wall time (:func:`coopmanip.provenance.provenance`).
@@ -73,7 +74,7 @@ def run_scenario(
         if plots and run.K > 1:
             from coopmanip.plots import plot_run
 
-            plot_run(run, out)
+            plot_run(run, out, quick=True)  # the first-look figures; the rest: plot DIR
     if not completed:
         raise KeyboardInterrupt
     return run
