@@ -1,9 +1,9 @@
 """Run every benchmark and print their tables (``make bench``; ``--quick`` for a short pass).
 
-Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``) and
-MuJoCo backend (``bench_mujoco``, skipped with a note when ``mujoco`` is not importable).
-Results are also written as JSON under ``benchmarks/results/``. The machine is shared and
-noisy: each figure is a median of repeated runs, and speed-ups are ratios measured in the
+Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``),
+figures and animation (``bench_viz``) and MuJoCo backend (``bench_mujoco``, skipped
+with a note when ``mujoco`` is not importable). Results are also written as JSON under
+``benchmarks/results/``. The machine is shared and noisy: each figure is a median of repeated runs, and speed-ups are ratios measured in the
 same run.
 """
 
@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import bench_core  # noqa: E402
 import bench_estimation  # noqa: E402
+import bench_viz  # noqa: E402
 from _util import machine  # noqa: E402
 
 
@@ -42,6 +43,7 @@ def main() -> None:
     )
     _section("core", bench_core, quick)
     _section("estimation", bench_estimation, quick)
+    _section("viz", bench_viz, quick)
     try:
         import mujoco  # noqa: F401
 

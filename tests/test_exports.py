@@ -141,13 +141,13 @@ def test_mcap_reads_back_with_standard_schemas_and_equal_values(run_dir, tmp_pat
     assert sum(not math.isnan(m.inertia) for _, m in msgs["/robot_1/estimate"]) > K // 2
 
     # static geometry: contacts as tf frames of the load, outline as a marker in the load
-    (_, static), = msgs["/tf_static"]
+    ((_, static),) = msgs["/tf_static"]
     for i, tr in enumerate(static.transforms):
         assert (tr.header.frame_id, tr.child_frame_id) == ("load", f"robot_{i + 1}/contact")
         assert (tr.transform.translation.x, tr.transform.translation.y) == tuple(
             run.contacts_body[i]
         )
-    (_, markers), = msgs["/markers"]
+    ((_, markers),) = msgs["/markers"]
     outline = next(m for m in markers.markers if m.ns == "load_outline")
     assert outline.header.frame_id == "load" and outline.frame_locked
     pts = np.array([[p.x, p.y] for p in outline.points])
@@ -172,9 +172,7 @@ def test_parquet_long_format_with_units(run_dir, tmp_path):
     np.testing.assert_array_equal(np.asarray(cols["t"]), np.repeat(run.t, n))
     np.testing.assert_array_equal(np.asarray(cols["force_y"]).reshape(K, n), run.forces[..., 1])
     np.testing.assert_array_equal(np.asarray(cols["contact_x"]).reshape(K, n), run.contacts[..., 0])
-    np.testing.assert_array_equal(
-        np.asarray(cols["m_hat"], dtype=float).reshape(K, n), run.m_hat
-    )
+    np.testing.assert_array_equal(np.asarray(cols["m_hat"], dtype=float).reshape(K, n), run.m_hat)
     np.testing.assert_array_equal(np.asarray(cols["phase"]).reshape(K, n), run.phase)
     np.testing.assert_array_equal(np.asarray(cols["v_C_x"]), np.repeat(run.v_C[:, 0], n))
     # units: on every field and as one JSON map in the table metadata
@@ -189,8 +187,10 @@ def test_parquet_long_format_with_units(run_dir, tmp_path):
 
 
 def test_export_rejects_unknown_or_mismatched_formats(run_dir, tmp_path, capsys):
-    for args in (["-o", str(tmp_path / "x.bag")], ["-o", str(tmp_path / "x.mcap"), "--format",
-                                                    "parquet"]):
+    for args in (
+        ["-o", str(tmp_path / "x.bag")],
+        ["-o", str(tmp_path / "x.mcap"), "--format", "parquet"],
+    ):
         assert main(["export", str(run_dir), *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("coopmanip: error: ")
@@ -200,8 +200,18 @@ def test_export_rejects_unknown_or_mismatched_formats(run_dir, tmp_path, capsys)
 def test_run_format_mcap_writes_the_bag(tmp_path):
     out = tmp_path / "r"
     code = main(
-        ["run", "paper-n4", "--out", str(out), "--set", "duration=0.5", "--no-plots", "-q",
-         "--format", "mcap"]
+        [
+            "run",
+            "paper-n4",
+            "--out",
+            str(out),
+            "--set",
+            "duration=0.5",
+            "--no-plots",
+            "-q",
+            "--format",
+            "mcap",
+        ]
     )
     assert code == 0
     _, schemas, msgs = _read_mcap(out / "run.mcap")

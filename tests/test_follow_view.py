@@ -136,10 +136,21 @@ def test_default_speed_keeps_the_video_short(duration, tmp_path):
     p_C = np.column_stack([0.1 * t, 0 * t])
     contacts = p_C[:, None] + cb[None]
     run = RunResult(
-        t=t, p_C=p_C, theta=0 * t, v_C=np.tile([0.1, 0.0], (K, 1)), omega=0 * t,
-        contacts=contacts, forces=np.ones((K, 3, 2)), torques=np.zeros((K, 3)),
-        v_C_ref=np.tile([0.1, 0.0], (K, 1)), omega_ref=0 * t, mass=50.0, inertia=86.9,
-        outline_body=outline, contacts_body=cb, edges=np.array([[0, 1], [1, 2]]),
+        t=t,
+        p_C=p_C,
+        theta=0 * t,
+        v_C=np.tile([0.1, 0.0], (K, 1)),
+        omega=0 * t,
+        contacts=contacts,
+        forces=np.ones((K, 3, 2)),
+        torques=np.zeros((K, 3)),
+        v_C_ref=np.tile([0.1, 0.0], (K, 1)),
+        omega_ref=0 * t,
+        mass=50.0,
+        inertia=86.9,
+        outline_body=outline,
+        contacts_body=cb,
+        edges=np.array([[0, 1], [1, 2]]),
     )
 
     class Stop(Exception):

@@ -30,8 +30,9 @@ Views
 
 Output
     MP4 (H.264) through the ffmpeg binary of the ``imageio-ffmpeg`` wheel, or a GIF when
-    ``-o`` ends with ``.gif``; the writers are in :mod:`coopmanip.video` (streaming: no more than two frames in memory; the
-    output is written to a temporary sibling file and renamed when complete).
+    ``-o`` ends with ``.gif``; the writers are in :mod:`coopmanip.video` (streaming: no
+    more than two frames in memory; the output is written to a temporary sibling file and
+    renamed when complete).
 
 Rendering uses :class:`matplotlib.figure.Figure` with the Agg canvas directly (no pyplot):
 the static parts (axes, curves of ``||e||`` and of the phase, legends) are drawn once; per

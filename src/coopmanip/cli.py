@@ -322,8 +322,7 @@ def _parser() -> argparse.ArgumentParser:
         "--speed",
         type=float,
         default=None,
-        help="run seconds per video second (default: 1, or faster so the video lasts "
-        "at most 30 s)",
+        help="run seconds per video second (default: 1, or faster so the video lasts at most 30 s)",
     )
     an.add_argument(
         "--view",

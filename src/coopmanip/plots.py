@@ -147,7 +147,10 @@ def _save(
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [Path(f"{stem}.{fmt}") for fmt in formats]
     for p in paths:
-        fig.savefig(p, dpi=DPI) if p.suffix == ".png" else fig.savefig(p)
+        if p.suffix == ".png":  # zlib level 3: a quarter of the default's time, files ~10 % larger
+            fig.savefig(p, dpi=DPI, pil_kwargs={"compress_level": 3})
+        else:
+            fig.savefig(p)
     return paths
 
 
@@ -771,6 +774,14 @@ def _render(jobs: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:
     return paths
 
 
+def preload() -> None:
+    """Import matplotlib and its Agg canvas (about a second of CPU); ``run_scenario`` calls
+    this in a thread while the (GIL-free) simulation runs, so the figures start at once."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.mathtext  # noqa: F401
+
+
 def plot_run(
     run: RunResult | str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -799,9 +810,7 @@ def plot_run(
 
     if jobs < 2 or len(work) < 3 or "fork" not in mp.get_all_start_methods():
         return _render(work)
-    # import (and set up) matplotlib once, before forking: the workers inherit it
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
+    preload()  # import matplotlib once, before forking: the workers inherit it
 
     from concurrent.futures import ProcessPoolExecutor
 

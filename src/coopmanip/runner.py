@@ -37,13 +37,22 @@ def run_scenario(
 
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
     ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.plots.FIRST_LOOK`;
-    ``coopmanip plot DIR`` draws every figure, PNG and PDF). An interrupted run (Ctrl-C) still writes what was
-    computed, with ``metrics["completed"] = False``, and then re-raises the interrupt.
+    ``coopmanip plot DIR`` draws every figure, PNG and PDF). An interrupted run (Ctrl-C)
+    still writes what was computed, with ``metrics["completed"] = False``, and then
+    re-raises the interrupt.
     ``metrics["provenance"]`` records versions, source hash, command line, scenario hash,
     seed, start and wall time (:func:`coopmanip.provenance.provenance`).
     """
     start = datetime.datetime.now(datetime.UTC)
     t_start = time.perf_counter()
+    preload = None
+    if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
+        import threading
+
+        from coopmanip.plots import preload as _preload
+
+        preload = threading.Thread(target=_preload, daemon=True)
+        preload.start()
     spec = build_spec(scenario)
     if scenario.get("physics", {}).get("engine") == "mujoco":
         from coopmanip.sim.mjcf import options_from_scenario
@@ -71,6 +80,8 @@ def run_scenario(
         out = Path(out_dir)
         save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
         run.directory = out
+        if preload is not None:
+            preload.join()
         if plots and run.K > 1:
             from coopmanip.plots import plot_run
 

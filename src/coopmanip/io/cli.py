@@ -20,8 +20,9 @@ __all__ = ["FORMATS", "add_parser", "export", "export_run_dir"]
 FORMATS: dict[str, str] = {"mcap": ".mcap", "parquet": ".parquet"}
 
 
-def export(directory: str | Path, out: str | Path, fmt: str | None = None, *,
-           quiet: bool = True) -> Path:
+def export(
+    directory: str | Path, out: str | Path, fmt: str | None = None, *, quiet: bool = True
+) -> Path:
     """Export the run directory ``directory`` to ``out`` in ``fmt`` (default: from the
     suffix of ``out``); return the written path."""
     out = Path(out)
@@ -36,9 +37,7 @@ def export(directory: str | Path, out: str | Path, fmt: str | None = None, *,
     if fmt not in FORMATS:
         raise CoopmanipError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if suffix != FORMATS[fmt]:
-        raise CoopmanipError(
-            f"-o {str(out)!r} does not end with {FORMATS[fmt]} (--format {fmt})"
-        )
+        raise CoopmanipError(f"-o {str(out)!r} does not end with {FORMATS[fmt]} (--format {fmt})")
     from coopmanip.results import load_run
 
     run = load_run(directory)
@@ -55,8 +54,9 @@ def export(directory: str | Path, out: str | Path, fmt: str | None = None, *,
     return export_parquet(run, out)
 
 
-def export_run_dir(directory: str | Path, formats: list[str] | None, *,
-                   quiet: bool = True) -> list[Path]:
+def export_run_dir(
+    directory: str | Path, formats: list[str] | None, *, quiet: bool = True
+) -> list[Path]:
     """Write ``DIR/run.<suffix>`` for each format in ``formats`` (``run --format``);
     return the paths."""
     paths = []

@@ -121,8 +121,10 @@ def _markers(run: RunResult, ns0: int) -> dict[str, Any]:
         markers.append(marker(2, "comm_links", 5, 0.015, (0.12, 0.47, 0.71, 0.6), pts))
     for i in range(cb.shape[0]):
         m = marker(10 + i, "robot_labels", 9, 0.25, (0.0, 0.0, 0.0, 1.0), [])
-        m["pose"] = {"position": _vec(float(cb[i, 0]), float(cb[i, 1]), 0.2),
-                     "orientation": _quat_z(0.0)}
+        m["pose"] = {
+            "position": _vec(float(cb[i, 0]), float(cb[i, 1]), 0.2),
+            "orientation": _quat_z(0.0),
+        }
         m["text"] = str(i + 1)
         markers.append(m)
     return {"markers": markers}
@@ -193,8 +195,13 @@ def export_mcap(
             for key, value in _metadata(run).items():
                 w.add_metadata(f"coopmanip/{key}", {"value": value})
             if run.scenario_text:
-                w.add_attachment(0, int(ns[0]), "scenario.toml", "application/toml",
-                                 run.scenario_text.encode("utf-8"))
+                w.add_attachment(
+                    0,
+                    int(ns[0]),
+                    "scenario.toml",
+                    "application/toml",
+                    run.scenario_text.encode("utf-8"),
+                )
             t0 = int(ns[0])
             static = {
                 "transforms": [
@@ -221,8 +228,11 @@ def export_mcap(
             s_vec = sch["geometry_msgs/msg/Vector3Stamped"]
             s_est = sch["coopmanip_msgs/msg/RobotEstimate"]
             robot_topics = [
-                (f"/robot_{i + 1}/wrench", f"/robot_{i + 1}/contact_velocity",
-                 f"/robot_{i + 1}/estimate")
+                (
+                    f"/robot_{i + 1}/wrench",
+                    f"/robot_{i + 1}/contact_velocity",
+                    f"/robot_{i + 1}/estimate",
+                )
                 for i in range(n)
             ]
             for k in range(K):

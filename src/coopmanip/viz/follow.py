@@ -528,8 +528,9 @@ class FollowRenderer(FrameRenderer):
         kx, ky = 10 * px, mh - 10 * px
         key_len = self.force_key * self.force_px_per_n
         self._arrow(dm, np.array([kx, ky]), np.array([kx + key_len, ky]), (50, 50, 50), lw + 1)
-        self._text(dm, (kx + key_len + 4 * px, ky), f"{self.force_key:g} N", self._font, "lm",
-                   _TEXT)
+        self._text(
+            dm, (kx + key_len + 4 * px, ky), f"{self.force_key:g} N", self._font, "lm", _TEXT
+        )
         bar_m = _nice_value(0.2 * mw / sc)
         bar = bar_m * sc
         bx1 = mw - 10 * px
