@@ -1,10 +1,10 @@
 """Run every benchmark and print their tables (``make bench``; ``--quick`` for a short pass).
 
 Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``),
-figures and animation (``bench_viz``) and MuJoCo backend (``bench_mujoco``, skipped
-with a note when ``mujoco`` is not importable). Results are also written as JSON under
-``benchmarks/results/``. The machine is shared and noisy: each figure is a median of repeated runs, and speed-ups are ratios measured in the
-same run.
+figures and animation (``bench_viz``) and MuJoCo backend (``bench_mujoco``, skipped with a
+note when ``mujoco`` is not importable). Results are also written as JSON under
+``benchmarks/results/``. The machine is shared and noisy: each figure is a median of
+repeated runs, and speed-ups are ratios measured in the same run.
 """
 
 from __future__ import annotations
