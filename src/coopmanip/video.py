@@ -262,7 +262,7 @@ def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> No
         "-pix_fmt",
         "yuv420p",
         "-preset",
-        "veryfast",
+        "ultrafast",  # the encoder is the bottleneck: 2.4x veryfast's rate, ~2.8x the bytes
         "-crf",
         "20",
         "-movflags",
