@@ -26,6 +26,7 @@ __all__ = ["main"]
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
 _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
+    "coopmanip.io.cli",
 )
 
 
@@ -125,6 +126,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     close()
     _warn(advisories(scenario))
     m = run.metrics or {}
+    if args.format:
+        from coopmanip.io.cli import export_run_dir
+
+        export_run_dir(out, args.format, quiet=args.quiet)
     for problem in (m.get("estimation") or {}).get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
     if m.get("status") == STATUS_DIVERGED:
@@ -154,6 +159,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from coopmanip.scenario.checks import advisories
     from coopmanip.scenario.loader import dumps, load_scenario
 
+    if Path(args.scenario).is_dir():  # a run directory: its provenance and scenario
+        from coopmanip.provenance import describe_run_dir
+
+        sys.stdout.write(describe_run_dir(args.scenario))
+        return 0
     scenario = load_scenario(args.scenario, args.set)
     sys.stdout.write(dumps(scenario))
     _warn(advisories(scenario))
@@ -268,6 +278,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             t_to=args.t_to,
             progress=progress,
             on_format=on_format,
+            view=args.view,
         )
     finally:
         if bar is not None:
@@ -441,13 +452,22 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace a non-empty run directory (the old run stays until the new one is saved)",
     )
+    r.add_argument(
+        "--format",
+        action="append",
+        choices=("mcap", "parquet"),
+        default=[],
+        help="also write DIR/run.mcap (ROS 2) or DIR/run.parquet (repeatable)",
+    )
     r.set_defaults(func=_cmd_run)
 
     pr = sub.add_parser("presets", help="list the shipped scenario presets")
     pr.set_defaults(func=_cmd_presets)
 
-    s = sub.add_parser("show", help="print the fully resolved scenario as TOML")
-    s.add_argument("scenario")
+    s = sub.add_parser(
+        "show", help="print the fully resolved scenario as TOML (a run directory: + provenance)"
+    )
+    s.add_argument("scenario", help="scenario .toml file, preset name or run directory")
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     s.set_defaults(func=_cmd_show)
 
@@ -495,11 +515,21 @@ def _parser() -> argparse.ArgumentParser:
         "--out",
         "-o",
         default=None,
-        help="run.mp4 or run.gif (default: DIR/animation.mp4; GIF if ffmpeg is missing)",
+        help="run.mp4 or run.gif (default: DIR/animation.mp4)",
     )
     an.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
     an.add_argument(
-        "--speed", type=float, default=1.0, help="run seconds per video second (default 1)"
+        "--speed",
+        type=float,
+        default=None,
+        help="run seconds per video second (default: 1, or faster so the video lasts at most 30 s)",
+    )
+    an.add_argument(
+        "--view",
+        choices=("follow", "whole"),
+        default="follow",
+        help="follow: camera on the load with an overview inset (default); whole: the "
+        "whole trajectory in view",
     )
     an.add_argument(
         "--from",

@@ -18,12 +18,15 @@ exists). ``metrics.json`` records how the run ended: ``completed`` (bool), ``sta
 from __future__ import annotations
 
 import contextlib
+import datetime
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from coopmanip.errors import DivergedError
 from coopmanip.metrics import compute_metrics
+from coopmanip.provenance import provenance
 from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.checks import divergence_cause, preflight
@@ -74,7 +77,8 @@ def run_scenario(
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
-    ``metrics.json`` and the figures. It is written into a staging sibling and moved into
+    ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.plots.FIRST_LOOK`;
+    ``coopmanip plot DIR`` draws every figure, PNG and PDF). It is written into a staging sibling and moved into
     place when done (:func:`coopmanip.io.rundir.staged_run_dir`); a non-empty ``out_dir``
     is refused unless ``overwrite``, in which case the old run stays until the new one
     replaces it.
@@ -86,10 +90,23 @@ def run_scenario(
       ``completed = False`` and ``status = "interrupted"``, and then re-raises the
       interrupt.
 
+    ``metrics["provenance"]`` records versions, source hash, command line, scenario hash,
+    seed, start and wall time (:func:`coopmanip.provenance.provenance`).
+
     Raises :class:`coopmanip.errors.CoopmanipError` before simulating for a run that
     cannot fit in memory, is known to be unstable, or cannot be written at ``out_dir``.
     """
+    start = datetime.datetime.now(datetime.UTC)
+    t_start = time.perf_counter()
     size = preflight(scenario)
+    preload = None
+    if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
+        import threading
+
+        from coopmanip.plots import preload as _preload
+
+        preload = threading.Thread(target=_preload, daemon=True)
+        preload.start()
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )
@@ -124,13 +141,18 @@ def run_scenario(
         if reason is not None:
             metrics["stop_reason"] = reason
         metrics["scenario"] = scenario.get("name", "")
+        metrics["provenance"] = provenance(
+            scenario, start=start, wall_time=time.perf_counter() - t_start
+        )
         run.metrics = metrics
         if tmp is not None:
             save_run(tmp, run, scenario_text=dumps(scenario), metrics=metrics)
+            if preload is not None:
+                preload.join()
             if plots and run.K > 1:
                 from coopmanip.plots import plot_run
 
-                plot_run(run, tmp)
+                plot_run(run, tmp, quick=True)  # the first-look figures; the rest: plot DIR
             run.directory = Path(out_dir).absolute()
         if status == STATUS_INTERRUPTED:
             raise KeyboardInterrupt
