@@ -23,6 +23,7 @@ __all__ = ["main"]
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
 _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
+    "coopmanip.campaign.cli",
 )
 
 
@@ -208,16 +209,22 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from coopmanip.reproduce import reproduce
+    from coopmanip.reproduce import ReproductionInterrupted, reproduce
 
-    reproduce(
-        Path(args.out),
-        seeds=args.seeds,
-        quiet=args.quiet,
-        quick=args.quick,
-        jobs=args.jobs,
-        animate=not args.no_animations,
-    )
+    try:
+        reproduce(
+            Path(args.out),
+            seeds=args.seeds,
+            quiet=args.quiet,
+            quick=args.quick,
+            jobs=args.jobs,
+            animate=not args.no_animations,
+            scheduler=args.scheduler,
+        )
+    except ReproductionInterrupted as exc:
+        print(f"interrupted: finished trials are kept in {args.out}; run again to resume",
+              file=sys.stderr)  # fmt: skip
+        return 128 + int(exc.signal or 2)
     return 0
 
 
@@ -328,6 +335,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("--jobs", type=int, default=None, help="parallel trials (default: 2)")
     rp.add_argument("--no-animations", action="store_true", help="skip the animations")
+    rp.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="run the trials on a Dask cluster (scheduler address, or 'local')",
+    )  # fmt: skip
     rp.add_argument("--quiet", "-q", action="store_true")
     rp.set_defaults(func=_cmd_reproduce)
     for module in _COMMAND_MODULES:

@@ -7,37 +7,45 @@ reference with the robust law on their own estimates (Prop. IV.1), as in Fig. 3.
 ``seeds`` independent trials per case: trial ``j`` draws its own reference (amplitudes and
 phases, or the constant's direction and size, scaled from the preset's by seeded random
 factors - "several independent trials using different velocity references", Sec. V) and
-its own noise seed. Each trial is a run directory ``DIR/<case>/trial-<j>/`` with the
-results schema (and the scalar ``t_control``); ``DIR/REPORT.md`` lists every claim of
-Sec. V with the paper's value and the measured one (median and worst over trials), pass
-or miss; ``DIR/summary.json`` holds the numbers; ``DIR/fig3_n10.png``, ``fig4_n10.png``,
-``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has an
-animation.
+its own noise seed.
 
-Interrupting (Ctrl-C) keeps every finished trial; a rerun skips trials whose run
-directory is complete.
+The campaign is the shipped campaign file ``sec5`` (``sec5-quick`` for ``--quick``) run by
+:func:`coopmanip.campaign.sweep.sweep`: ``DIR/results.parquet`` has one row per trial,
+identified by the hash of its resolved scenario and seed; each trial's run directory
+``DIR/<case>/trial-<j>/`` holds that id in ``trial.json``. A re-run reuses exactly the
+trials whose id matches (a trial whose scenario differs, e.g. ``--quick`` against a full
+run, or whose run directory does not load, is run again). ``DIR/REPORT.md`` is built from
+the table's rows of the campaign's trials only: every claim of Sec. V with the paper's
+value and the measured one (median and worst over trials), pass or miss;
+``DIR/summary.json`` holds the numbers; ``DIR/fig3_n10.png``, ``fig4_n10.png``,
+``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has an
+animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished trial.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
-import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from coopmanip.errors import CoopmanipError
 from coopmanip.results import RunResult, load_run
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.scenario.schema import validate
 
-__all__ = ["CASES", "QUICK", "Claim", "reproduce", "trial_scenario", "trial_metrics"]
+__all__ = [
+    "CASES", "CASE_COLUMNS", "CLAIM_EXTRA_COLUMNS", "QUICK", "REPORT_SECTIONS", "Claim",
+    "ReproductionInterrupted", "build_report", "perturb_reference", "reproduce",
+    "trial_metrics", "trial_scenario",
+]  # fmt: skip
 
-#: (case name, preset)
+#: (case name, preset); the same cases as the campaign files ``sec5`` and ``sec5-quick``
 CASES: tuple[tuple[str, str], ...] = (
     ("n10-sinusoid", "paper-n10"),
     ("n10-constant", "paper-n10-const"),
@@ -45,7 +53,8 @@ CASES: tuple[tuple[str, str], ...] = (
     ("n4-constant", "paper-n4-const"),
 )
 
-#: ``--quick``: shorter estimation schedules (for CI and a first look), same claims
+#: ``--quick``: shorter estimation schedules (for CI and a first look), same claims; the
+#: campaign file ``sec5-quick`` holds the same values
 QUICK: dict[str, list[str]] = {
     "n10": ["estimator.t1=20", "estimator.window=1", "estimator.t2=33", "estimator.t3=46",
             "estimator.t4=58", "duration=66"],
@@ -59,12 +68,20 @@ PAPER_J_ERR = 0.0004  # kg m^2
 PAPER_ZC_STD = (0.075, 0.033)  # m
 
 
-def trial_scenario(preset: str, trial: int, quick: bool = False) -> dict[str, Any]:
-    """The resolved scenario of one trial: the preset with a trial-specific reference."""
-    over = list(QUICK["n10" if "n10" in preset else "n4"]) if quick else []
-    base = load_scenario(preset, over)
+class ReproductionInterrupted(KeyboardInterrupt):
+    """The campaign was stopped (Ctrl-C or SIGTERM); finished trials are kept."""
+
+    def __init__(self, signum: int | None) -> None:
+        super().__init__()
+        self.signal = signum
+
+
+def perturb_reference(scenario: dict[str, Any], trial: int) -> dict[str, Any]:
+    """Trial ``trial``'s reference: the scenario's, with seeded random factors (trial 0
+    keeps it). Sinusoid: amplitudes x U(0.7, 1.3), phases + U(-pi, pi); constant: the
+    velocity rotated by U(-pi, pi) and scaled, omega scaled, by U(0.7, 1.3)."""
     rng = np.random.default_rng([2024, trial])
-    ref = dict(base["reference"])
+    ref = dict(scenario["reference"])
     if trial > 0:
         if ref["type"] == "sinusoid":
             ref["amplitude"] = [a * rng.uniform(0.7, 1.3) for a in ref["amplitude"]]
@@ -75,12 +92,23 @@ def trial_scenario(preset: str, trial: int, quick: bool = False) -> dict[str, An
             c, s = np.cos(ang), np.sin(ang)
             v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]]) * rng.uniform(0.7, 1.3)
             ref["value"] = [float(v[0]), float(v[1]), ref["value"][2] * rng.uniform(0.7, 1.3)]
-    s = dict(base)
+    return {**scenario, "reference": ref}
+
+
+def trial_scenario(preset: str, trial: int, quick: bool = False) -> dict[str, Any]:
+    """The resolved scenario of one trial: the preset with a trial-specific reference
+    (:func:`perturb_reference`) and seed (the preset's + 1000 ``trial``)."""
+    over = list(QUICK["n10" if "n10" in preset else "n4"]) if quick else []
+    base = load_scenario(preset, over)
+    s = perturb_reference(base, trial)
     s["seed"] = int(base["seed"]) + 1000 * trial
-    s["reference"] = ref
-    s.pop("estimator", None)
-    s["estimator"] = {k: v for k, v in base["estimator"].items()}
     return validate(s)
+
+
+#: Extra columns of the claims table, shown between "verdict" and "note": a claim puts
+#: its cell for column ``c`` in ``Claim.extra[c]`` (empty when absent). Append here to
+#: add a column (e.g. an estimation bound) without touching the rest of the report.
+CLAIM_EXTRA_COLUMNS: list[str] = []
 
 
 @dataclass
@@ -94,6 +122,7 @@ class Claim:
     unit: str
     passed: bool | None
     note: str = ""
+    extra: dict[str, str] = field(default_factory=dict)
 
     def row(self) -> str:
         def fmt(v: float | None) -> str:
@@ -103,9 +132,10 @@ class Claim:
             return text.replace("|", "\\|")
 
         verdict = {True: "pass", False: "**miss**", None: "n/a"}[self.passed]
+        extra = "".join(f"{esc(self.extra.get(c, ''))} | " for c in CLAIM_EXTRA_COLUMNS)
         return (
             f"| {esc(self.text)} | {esc(self.paper)} | {fmt(self.median)} | "
-            f"{fmt(self.worst)} | {esc(self.unit)} | {verdict} | {esc(self.note)} |"
+            f"{fmt(self.worst)} | {esc(self.unit)} | {verdict} | {extra}{esc(self.note)} |"
         )
 
 
@@ -153,30 +183,6 @@ def trial_metrics(run: RunResult) -> dict[str, Any]:
         done = np.flatnonzero(ph >= 4)
         out["estimation_time"] = float(t[done[0]]) if done.size else None
     return out
-
-
-def _complete(d: Path) -> bool:
-    m = d / "metrics.json"
-    if not (m.is_file() and (d / "trajectory.npz").is_file()):
-        return False
-    try:
-        return bool(json.loads(m.read_text()).get("completed", False))
-    except json.JSONDecodeError:
-        return False
-
-
-def _run_trial(args: tuple[str, int, str, bool, bool, bool]) -> str:
-    preset, j, d, quick, plots, animate = args
-    from coopmanip.runner import run_scenario
-
-    path = Path(d)
-    if not _complete(path):
-        run_scenario(trial_scenario(preset, j, quick), path, plots=plots)
-    if animate and not any(path.glob("animation.*")):
-        from coopmanip.animate import animate_run
-
-        animate_run(path, path / "animation.mp4", fps=20, speed=10.0)
-    return d
 
 
 def _stats(values: list[float]) -> tuple[float | None, float | None]:
@@ -262,6 +268,63 @@ def _claims(per_case: dict[str, list[dict]]) -> list[Claim]:
     return claims
 
 
+#: Columns of the per-case table: (header, key of :func:`trial_metrics`), median over the
+#: case's trials. Append to add a column.
+CASE_COLUMNS: list[tuple[str, str]] = [
+    ("e0", "e0"), ("convergence [s]", "convergence_time"),
+    ("max force comp. [N]", "ss_max_force_component"), ("RMS force [N]", "ss_rms_force"),
+    ("RMS error", "ss_rms_error"), ("RMS zeta", "ss_rms_zeta"), ("m err [kg]", "m_err"),
+    ("J err [kg m^2]", "J_err"), ("z_C err [m]", "zC_err"),
+    ("median z_i err [m]", "zi_err_median"),
+]  # fmt: skip
+
+#: Further report sections: each gets the :class:`ReportData` and returns markdown lines,
+#: appended to REPORT.md in order.
+REPORT_SECTIONS: list[Callable[[ReportData], list[str]]] = []
+
+
+@dataclass
+class ReportData:
+    """What REPORT.md is built from (all from the campaign table).
+
+    ``per_case``: case -> the :func:`trial_metrics` dicts of its trials (seed order);
+    ``rows``: case -> that case's table rows (every column, see
+    :mod:`coopmanip.campaign.table`); ``failed``: rows of trials that failed.
+    """
+
+    out: Path
+    campaign: str
+    seeds: int
+    quick: bool
+    per_case: dict[str, list[dict[str, Any]]]
+    rows: dict[str, list[dict[str, Any]]]
+    failed: list[dict[str, Any]]
+    claims: list[Claim] = field(default_factory=list)
+    elapsed: float = 0.0
+
+
+def _unflatten(row: dict[str, Any], prefix: str = "metric.sec5.") -> dict[str, Any]:
+    """A row's ``metric.sec5.*`` columns back into a :func:`trial_metrics` dict (lists,
+    stored as ``key.0``, ``key.1``, ..., rebuilt)."""
+    out: dict[str, Any] = {}
+    lists: dict[str, dict[int, Any]] = {}
+    for col, v in row.items():
+        if not col.startswith(prefix):
+            continue
+        key = col[len(prefix):]
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        head, _, idx = key.rpartition(".")
+        if head and idx.isdigit():
+            lists.setdefault(head, {})[int(idx)] = v
+        elif v is not None:
+            out[key] = v
+    for head, items in lists.items():
+        if all(v is not None for v in items.values()):
+            out[head] = [items[i] for i in sorted(items)]
+    return out
+
+
 def reproduce(
     out: Path,
     *,
@@ -270,95 +333,133 @@ def reproduce(
     quick: bool = False,
     jobs: int | None = None,
     animate: bool = True,
+    scheduler: str | None = None,
 ) -> list[Claim]:
-    """Run the campaign into ``out``, write figures, ``REPORT.md``; return the claims."""
-    if seeds < 1:
-        from coopmanip.errors import CoopmanipError
+    """Run the campaign into ``out``, write figures, ``REPORT.md``; return the claims.
 
+    ``jobs``: trials at once on local processes (default ``min(2, cpus)``); ``scheduler``:
+    a Dask scheduler address or ``"local"`` instead. Raises
+    :class:`ReproductionInterrupted` when stopped (finished trials kept) and
+    :class:`~coopmanip.errors.CoopmanipError` after writing the report if a trial failed.
+    """
+    from coopmanip.campaign.spec import load_campaign
+    from coopmanip.campaign.sweep import sweep
+
+    if seeds < 1:
         raise CoopmanipError(f"--seeds must be >= 1, got {seeds}")
-    out.mkdir(parents=True, exist_ok=True)
-    t_start = time.perf_counter()
-    tasks = [
-        (preset, j, str(out / case / f"trial-{j}"), quick, j == 0, animate and j == 0)
-        for case, preset in CASES
-        for j in range(seeds)
-    ]
-    jobs = jobs or min(2, os.cpu_count() or 1)
-    done = 0
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for d in pool.map(_run_trial, tasks):
-                done += 1
-                if not quiet:
-                    print(f"[{done}/{len(tasks)}] {d}", file=sys.stderr)
-    else:
-        for task in tasks:
-            d = _run_trial(task)
-            done += 1
-            if not quiet:
-                print(f"[{done}/{len(tasks)}] {d}", file=sys.stderr)
-    per_case: dict[str, list[dict]] = {}
-    runs0: dict[str, RunResult] = {}
-    for case, _preset in CASES:
-        per_case[case] = []
-        for j in range(seeds):
-            run = load_run(out / case / f"trial-{j}")
-            per_case[case].append(trial_metrics(run))
-            if j == 0:
-                runs0[case] = run
-    _figures(out, runs0)
-    claims = _claims(per_case)
-    elapsed = time.perf_counter() - t_start
-    _write_report(out, claims, per_case, seeds, elapsed, quick)
+    if jobs is not None and jobs < 1:
+        raise CoopmanipError(f"--jobs must be >= 1, got {jobs}")
+    campaign = load_campaign("sec5-quick" if quick else "sec5", seeds=seeds)
+    if not animate:
+        campaign.animations = "none"
+    workers = jobs or (None if scheduler else min(2, os.cpu_count() or 1))
+    result = sweep(campaign, out, workers=workers, scheduler=scheduler, quiet=quiet)
+    if result.interrupted:
+        raise ReproductionInterrupted(result.signal)
+    claims = build_report(out, elapsed=result.elapsed_s)
+    failed = result.counts.get("failed", 0)
+    if failed:
+        raise CoopmanipError(
+            f"{failed} of {result.total} trials failed (messages in {out / 'REPORT.md'} and "
+            f"the 'error' column of {out / 'results.parquet'}); the report uses the others"
+        )
     if not quiet:
-        print(f"wrote {out / 'REPORT.md'} and figures in {out} ({elapsed:.1f} s)")
+        print(f"wrote {out / 'REPORT.md'} and figures in {out} ({result.elapsed_s:.1f} s)")
     return claims
+
+
+def build_report(out: Path, *, elapsed: float = 0.0) -> list[Claim]:
+    """REPORT.md, summary.json and the figures of ``out`` from its campaign table: only
+    rows whose trial id is one of the campaign's (``campaign.json``) are used."""
+    from coopmanip.campaign.sweep import plan_file
+    from coopmanip.campaign.table import ResultsTable
+
+    out = Path(out)
+    plan = plan_file(out)
+    wanted = plan["trial_ids"]
+    have = ResultsTable(out).rows()
+    rows = [have[t] for t in wanted if t in have]
+    rows.sort(key=lambda r: (r["point"], r["seed_index"]))
+    labels = [case for case, _ in CASES]
+    data = ReportData(
+        out=out, campaign=plan["name"], seeds=int(plan["seeds"]),
+        quick=plan["name"].endswith("quick"), per_case={c: [] for c in labels},
+        rows={c: [] for c in labels}, failed=[r for r in rows if r["status"] == "failed"],
+        elapsed=elapsed,
+    )  # fmt: skip
+    for r in rows:
+        if r["status"] != "failed" and r["label"] in data.per_case:
+            data.per_case[r["label"]].append(_unflatten(r))
+            data.rows[r["label"]].append(r)
+    runs0: dict[str, RunResult] = {}
+    for case, rs in data.rows.items():
+        first = [r for r in rs if r["seed_index"] == 0 and r.get("run_dir")]
+        if first:
+            runs0[case] = load_run(out / first[0]["run_dir"])
+    _figures(out, runs0)
+    data.claims = _claims(data.per_case)
+    _write_report(data)
+    return data.claims
 
 
 def _figures(out: Path, runs0: dict[str, RunResult]) -> None:
     from coopmanip.plots import plot_paper_figure, plot_whole_run
 
-    plot_whole_run(runs0["n10-sinusoid"], out / "fig3_n10")
-    plot_paper_figure(
-        [(runs0["n10-sinusoid"], "n = 10, sinusoidal reference"),
-         (runs0["n10-constant"], "n = 10, constant reference")], out / "fig4_n10",
-    )  # fmt: skip
-    plot_paper_figure(
-        [(runs0["n4-sinusoid"], "n = 4, sinusoidal reference"),
-         (runs0["n4-constant"], "n = 4, constant reference")], out / "fig5_n4",
-    )  # fmt: skip
+    if "n10-sinusoid" in runs0:
+        plot_whole_run(runs0["n10-sinusoid"], out / "fig3_n10")
+    for name, n, cases in (("fig4_n10", 10, ("n10-sinusoid", "n10-constant")),
+                           ("fig5_n4", 4, ("n4-sinusoid", "n4-constant"))):  # fmt: skip
+        if all(c in runs0 for c in cases):
+            plot_paper_figure(
+                [(runs0[cases[0]], f"n = {n}, sinusoidal reference"),
+                 (runs0[cases[1]], f"n = {n}, constant reference")], out / name,
+            )  # fmt: skip
 
 
-def _write_report(out, claims, per_case, seeds, elapsed, quick) -> None:
+def _write_report(data: ReportData) -> None:
+    out, per_case, claims = data.out, data.per_case, data.claims
+    n_trials = sum(len(v) for v in per_case.values())
+    extra_h = "".join(f"{c} | " for c in CLAIM_EXTRA_COLUMNS)
+    extra_s = "---|" * len(CLAIM_EXTRA_COLUMNS)
     lines = [
         "# coopmanip: reproduction of Sec. V",
         "",
-        f"{len(per_case)} cases x {seeds} trials{' (quick schedule)' if quick else ''}; "
-        f"wall time {elapsed:.1f} s. Line graph, sigma = 0.2 m/s, m = 50 kg, "
-        "J = 86.91 kg m^2 (load and grasp: see the presets). Each run estimates the load "
-        "(Sec. IV-A), then the robust law of Prop. IV.1 tracks the reference on the robots' "
-        "own estimates. Figures: `fig3_n10.png` (Fig. 3), `fig4_n10.png` (Fig. 4), "
-        "`fig5_n4.png` (Fig. 5); each case's `trial-0/` has all figures and an animation.",
+        f"{len(per_case)} cases x {data.seeds} trials{' (quick schedule)' if data.quick else ''}"
+        f" (campaign `{data.campaign}`, {n_trials} trials in the table"
+        + (f", wall time {data.elapsed:.1f} s" if data.elapsed else "") + "). Line graph, "
+        "sigma = 0.2 m/s, m = 50 kg, J = 86.91 kg m^2 (load and grasp: see the presets). "
+        "Each run estimates the load (Sec. IV-A), then the robust law of Prop. IV.1 tracks "
+        "the reference on the robots' own estimates. Figures: `fig3_n10.png` (Fig. 3), "
+        "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has all "
+        "figures and an animation. Every trial is a row of `results.parquet`.",
         "",
-        "| claim | paper | median | worst | unit | verdict | note |",
-        "|---|---|---|---|---|---|---|",
+        f"| claim | paper | median | worst | unit | verdict | {extra_h}note |",
+        f"|---|---|---|---|---|---|{extra_s}---|",
         *[c.row() for c in claims],
+    ]
+    if data.failed:
+        lines += ["", f"**{len(data.failed)} trials failed** and are not in the statistics:", ""]
+        lines += [f"- {r['label']} trial {r['seed_index']} (seed {r['seed']}): {r['error']}"
+                  for r in data.failed]  # fmt: skip
+    lines += [
         "",
         "## Per case (median over trials)",
         "",
-        "| case | e0 | convergence [s] | max force comp. [N] | RMS force [N] | RMS error | "
-        "RMS zeta | m err [kg] | J err [kg m^2] | z_C err [m] | median z_i err [m] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | " + " | ".join(h for h, _ in CASE_COLUMNS) + " |",
+        "|---|" + "---|" * len(CASE_COLUMNS),
     ]
-    keys = ("e0", "convergence_time", "ss_max_force_component", "ss_rms_force",
-            "ss_rms_error", "ss_rms_zeta", "m_err", "J_err", "zC_err", "zi_err_median")  # fmt: skip
     for case, ms in per_case.items():
         cells = []
-        for key in keys:
+        for _, key in CASE_COLUMNS:
             med = _stats([m.get(key) for m in ms])[0]
             cells.append("n/a" if med is None else f"{med:.3g}")
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    for section in REPORT_SECTIONS:
+        lines += ["", *section(data)]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
     summary = {"claims": [c.__dict__ for c in claims], "cases": per_case,
-               "seeds": seeds, "quick": quick, "wall_time_s": elapsed}  # fmt: skip
+               "seeds": data.seeds, "quick": data.quick, "campaign": data.campaign,
+               "failed": [{k: r[k] for k in ("label", "seed_index", "seed", "error")}
+                          for r in data.failed],
+               "wall_time_s": data.elapsed}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))

@@ -1,0 +1,1 @@
+"""Shipped campaign files (``coopmanip sweep --list``)."""
