@@ -75,7 +75,11 @@ def _worker_init(parent: int) -> None:
         import time
 
         while True:
-            if os.getppid() != parent:
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # pragma: no cover - pid reused by another user
                 os._exit(1)
             time.sleep(0.5)
 
@@ -84,7 +88,8 @@ def _worker_init(parent: int) -> None:
 
 
 class LocalExecutor(Executor):
-    """A pool of ``workers`` local processes (``spawn``: a clean interpreter each).
+    """A pool of ``workers`` local processes: forked from a clean server process that has
+    imported coopmanip once (``forkserver``; ``spawn`` where that is not available).
 
     At most ``2 * workers`` trials are queued at a time, so an interrupt cancels quickly.
     A worker that dies (killed, out of memory) breaks the pool: it is restarted and the
@@ -103,9 +108,14 @@ class LocalExecutor(Executor):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        if "forkserver" in mp.get_all_start_methods():
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload(["coopmanip.campaign._preload"])
+        else:  # pragma: no cover - Windows
+            ctx = mp.get_context("spawn")
         self._pool = ProcessPoolExecutor(
             max_workers=self.workers,
-            mp_context=mp.get_context("spawn"),
+            mp_context=ctx,
             initializer=_worker_init,
             initargs=(os.getpid(),),
         )
@@ -191,8 +201,8 @@ class DaskExecutor(Executor):
             if n < 1:
                 raise CoopmanipError(f"--workers must be >= 1, got {n}")
             self._cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=processes, host="127.0.0.1",
-                dashboard_address=None, silence_logs=40,
+                n_workers=n, threads_per_worker=1, processes=processes, protocol="tcp",
+                host="127.0.0.1", dashboard_address=None, silence_logs=40,
             )  # fmt: skip
             self._client = Client(self._cluster)
             self.description = f"Dask LocalCluster, {n} workers on 127.0.0.1"

@@ -127,26 +127,39 @@ class ResultsTable:
         self.fragments.mkdir(parents=True, exist_ok=True)
         _write_atomic(rows_to_table([row]), self.fragments / f"{row['trial_id']}.parquet")
 
-    def _fragment_rows(self) -> tuple[list[dict[str, Any]], list[Path]]:
+    def _fragment_rows(self, writer: bool = False) -> tuple[list[dict[str, Any]], list[Path]]:
         if not self.fragments.is_dir():
             return [], []
-        paths = sorted(self.fragments.glob("*.parquet"), key=lambda p: p.stat().st_mtime_ns)
+        stamped = []
+        for p in self.fragments.glob("*.parquet"):
+            try:
+                stamped.append((p.stat().st_mtime_ns, p))
+            except FileNotFoundError:  # folded into the table meanwhile
+                pass
         rows, read = [], []
-        for p in paths:
+        for _, p in sorted(stamped):
             try:
                 rows.extend(_read_rows(p))
                 read.append(p)
-            except (OSError, ValueError):  # unreadable: never written completely; drop it
-                p.unlink(missing_ok=True)
+            except FileNotFoundError:
+                pass
+            except (OSError, ValueError):  # unreadable: not a fragment this table wrote
+                if writer:
+                    p.unlink(missing_ok=True)
         return rows, read
 
     def rows(self) -> dict[str, dict[str, Any]]:
-        """Every recorded trial, trial id -> row (a later record of a trial wins)."""
+        """Every recorded trial, trial id -> row (a later record of a trial wins).
+
+        Safe while a sweep writes: the fragments are read before the table, so a
+        compaction in between can only make a trial appear twice (merged), never vanish.
+        """
+        frag_rows = self._fragment_rows()[0]
         out: dict[str, dict[str, Any]] = {}
         if self.path.is_file():
             for r in _read_rows(self.path):
                 out[r["trial_id"]] = r
-        for r in self._fragment_rows()[0]:
+        for r in frag_rows:
             out[r["trial_id"]] = r
         return out
 
@@ -163,7 +176,7 @@ class ResultsTable:
         if self.path.is_file():
             for r in _read_rows(self.path):
                 rows[r["trial_id"]] = r
-        frag_rows, frag_paths = self._fragment_rows()
+        frag_rows, frag_paths = self._fragment_rows(writer=True)
         for r in frag_rows:
             rows[r["trial_id"]] = r
         if keep is not None:

@@ -226,6 +226,16 @@ def run_trial(task) -> dict[str, Any]:
     }
 
 
+def warm_up() -> None:
+    """Run two tiny simulations (the partial law, and estimation + robust law) so that
+    the compiled kernels are loaded in this process."""
+    from coopmanip.runner import run_scenario
+    from coopmanip.scenario.loader import load_scenario
+
+    for over in (["controller.type=partial"], []):
+        run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
+
+
 def _in_worker() -> bool:
     if IN_WORKER:
         return True

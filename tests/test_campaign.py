@@ -1,0 +1,274 @@
+"""Campaigns: identical tables on local processes and Dask, resumption after a kill,
+failed trials recorded, re-runs of exactly the trials whose scenario changed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from coopmanip.campaign.executors import LocalExecutor, SerialExecutor
+from coopmanip.campaign.spec import load_campaign, parse_campaign
+from coopmanip.campaign.sweep import sweep
+from coopmanip.campaign.table import ResultsTable, read_table
+from coopmanip.cli import main
+from coopmanip.errors import CoopmanipError
+from coopmanip.runner import run_scenario
+from coopmanip.scenario.loader import load_scenario, scenario_hash
+
+#: columns that legitimately differ between two runs of the same trial
+VOLATILE = ["wall_time_s", "host", "finished_at"]
+
+SMALL = """
+name = "small"
+base = "paper-n4"
+set = ["duration=4", "controller.type=partial", "team.n=3"]
+seeds = 2
+[grid]
+"controller.kv" = [2.0, 5.0]
+sensors.sigma = [0.0, 0.1]
+"""
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _stable(df: pd.DataFrame) -> pd.DataFrame:
+    return df.drop(columns=VOLATILE).sort_values("trial_id").reset_index(drop=True)
+
+
+def test_local_processes_and_dask_give_identical_tables(tmp_path):
+    pytest.importorskip("distributed")
+    from coopmanip.campaign.executors import DaskExecutor
+
+    camp = load_campaign(_write(tmp_path / "small.toml", SMALL))
+    trials = camp.trials()
+    assert len(trials) == 8
+    with LocalExecutor(2) as ex:
+        r1 = sweep(camp, tmp_path / "local", executor=ex, quiet=True)
+    with DaskExecutor("local", 2, processes=False) as ex:
+        r2 = sweep(camp, tmp_path / "dask", executor=ex, quiet=True)
+    assert r1.counts == r2.counts == {"ok": 8}
+    a = pd.read_parquet(tmp_path / "local" / "results.parquet")
+    b = pd.read_parquet(tmp_path / "dask" / "results.parquet")
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
+    # the rows are the trials: ids are the scenario hashes, metrics those of a direct run
+    t = trials[5]
+    direct = load_scenario(
+        "paper-n4", [*camp.overrides, "controller.kv=5.0", "sensors.sigma=0.0", "seed=2"]
+    )
+    assert scenario_hash(direct, 2) == t.trial_id
+    row = a.set_index("trial_id").loc[t.trial_id]
+    assert (row["param.controller.kv"], row["param.sensors.sigma"], row["seed"]) == (5.0, 0.0, 2)
+    m = run_scenario(direct, None, plots=False).metrics
+    assert row["metric.ss_rms_error"] == m["ss_rms_error"]
+    assert row["metric.ss_max_force"] == m["ss_max_force"]
+    import polars as pl
+
+    assert pl.read_parquet(tmp_path / "dask" / "results.parquet").height == 8
+
+
+SLOW = """
+name = "slow"
+base = "paper-n4"
+set = ["duration=60", "controller.type=partial", "team.n=3"]
+seeds = 2
+[grid]
+"controller.kv" = [2.0, 3.0, 4.0, 5.0]
+"""
+
+
+def _cli(*args: str) -> subprocess.Popen:
+    code = "import sys; from coopmanip.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.Popen([sys.executable, "-c", code, *args], stderr=subprocess.PIPE)
+
+
+def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        try:
+            k = len(ResultsTable(out).rows())
+        except (OSError, ValueError):  # a fragment renamed away while we list
+            k = 0
+        if k >= n:
+            return k
+        time.sleep(0.05)
+    raise AssertionError("the campaign did not make progress")
+
+
+def test_killed_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
+    camp_file = _write(tmp_path / "slow.toml", SLOW)
+    out = tmp_path / "killed"
+    proc = _cli("sweep", str(camp_file), "--out", str(out), "--workers", "1", "-q")
+    try:
+        _wait_rows(out, 3, proc)
+        proc.kill()  # SIGKILL: no chance to clean up
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    done = ResultsTable(out).rows()
+    assert 3 <= len(done) < 8
+    res = sweep(load_campaign(camp_file), out, executor=SerialExecutor(), quiet=True)
+    assert res.reused == len(done) and res.ran == 8 - len(done)
+    ref = sweep(load_campaign(camp_file), tmp_path / "ref", executor=SerialExecutor(), quiet=True)
+    assert ref.ran == 8
+    a = pd.read_parquet(out / "results.parquet")
+    b = pd.read_parquet(tmp_path / "ref" / "results.parquet")
+    assert a["trial_id"].is_unique and len(a) == 8
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
+    assert not list((out / "fragments").glob("*"))  # all compacted
+
+
+def test_sigterm_stops_the_campaign_keeps_trials_and_its_workers(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    camp_file = _write(tmp_path / "slow.toml", SLOW)
+    out = tmp_path / "term"
+    proc = _cli("sweep", str(camp_file), "--out", str(out), "--workers", "2", "-q")
+    try:
+        _wait_rows(out, 2, proc)
+        children = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 143
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    gone, alive = psutil.wait_procs(children, timeout=10)
+    assert not alive, alive
+    df = pd.read_parquet(out / "results.parquet")  # compacted on the way out
+    assert len(df) >= 2 and df["trial_id"].is_unique and set(df["status"]) == {"ok"}
+    assert not list(out.glob(".*.tmp")) and not list((out / "fragments").glob("*"))
+
+
+def test_a_failing_trial_is_recorded_and_the_rest_complete(tmp_path, capsys):
+    camp = _write(
+        tmp_path / "fail.toml",
+        """
+name = "fail"
+base = "paper-n4"
+set = ["duration=3", "controller.type=partial", "team.n=3"]
+seeds = 2
+[zip]
+label = ["line", "disconnected", "ring"]
+graph = [{kind = "line"}, {kind = "disk", radius = 0.01}, {kind = "ring"}]
+""",
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(camp), "--out", str(out), "--workers", "1", "-q"]) == 1
+    assert "2 trials failed" in capsys.readouterr().err
+    df = read_table(out)
+    assert len(df) == 6
+    bad = df[df["label"] == "disconnected"]
+    assert set(bad["status"]) == {"failed"}
+    assert all("disconnected" in e and "ScenarioError" in e for e in bad["error"])
+    good = df[df["label"] != "disconnected"]
+    assert set(good["status"]) == {"ok"} and good["metric.ss_rms_error"].notna().all()
+    assert set(df["param.graph"]) == {'{"kind":"line"}', '{"kind":"ring"}',
+                                      '{"kind":"disk","radius":0.01}'}  # fmt: skip
+    # summarize: failure rate per point and a statistics table
+    assert main(["summarize", str(out), "-q"]) == 0
+    text = (out / "SUMMARY.md").read_text()
+    assert "| 1 | disconnected | 2 | 0 | 2 | 0 | 0 | 100% |" in text
+    assert "## ss_rms_error" in text and (out / "summary" / "failure_rate.png").is_file()
+    # a re-run skips everything, failed trials included, unless asked
+    assert main(["sweep", str(camp), "--out", str(out), "--workers", "1", "-q"]) == 1
+    assert read_table(out)["finished_at"].tolist() == df["finished_at"].tolist()
+
+
+class _Recording(SerialExecutor):
+    """Runs in this process, records which trials ran; optionally 'Ctrl-C' after k."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        super().__init__()
+        self.ran: list[str] = []
+        self.stop_after = stop_after
+
+    def run(self, fn, tasks):
+        for task, outcome in super().run(fn, tasks):
+            self.ran.append(task.trial_id)
+            yield task, outcome
+            if self.stop_after is not None and len(self.ran) >= self.stop_after:
+                raise KeyboardInterrupt
+
+
+def test_changing_the_base_reruns_exactly_the_changed_trials(tmp_path):
+    common = 'base = "paper-n4"\nduration = 3.0\n[team]\nn = 3\n[controller]\ntype = "partial"\n'
+    _write(tmp_path / "a.toml", common)
+    _write(tmp_path / "b.toml", common + "kv = 3.0\n")
+    camp_file = _write(
+        tmp_path / "two.toml",
+        'name = "two"\nbase = "a.toml"\nseeds = 3\n[zip]\nlabel = ["a", "b"]\n'
+        'base = ["a.toml", "b.toml"]\n',
+    )
+    out = tmp_path / "out"
+    first = _Recording(stop_after=4)
+    res = sweep(load_campaign(camp_file), out, executor=first, quiet=True)
+    assert res.interrupted and len(read_table(out)) == 4
+    old = {t.trial_id: t for t in load_campaign(camp_file).trials()}
+    _write(tmp_path / "b.toml", common + "kv = 4.0\n")  # changes point b only
+    new = {t.trial_id: t for t in load_campaign(camp_file).trials()}
+    changed = set(new) - set(old)
+    assert {new[t].label for t in changed} == {"b"} and len(changed) == 3
+    again = _Recording()
+    res = sweep(load_campaign(camp_file), out, executor=again, quiet=True)
+    expected = changed | {t for t in new if t in old and t not in first.ran}
+    assert set(again.ran) == expected and len(again.ran) == len(expected)
+    df = read_table(out)
+    assert set(df["trial_id"]) == set(new) and len(df) == 6
+    sup = read_table(out, superseded=True)  # old b rows kept aside, not mixed in
+    assert set(sup["trial_id"]) <= set(old) - set(new) and len(sup) >= 1
+
+
+def test_campaign_file_errors_name_the_field(tmp_path):
+    base = {"name": "x", "base": "paper-n4"}
+    cases = [
+        ({**base, "grid": {"team.n": []}}, "grid.team.n"),
+        ({**base, "zip": {"team.n": [2, 3], "sensors.sigma": [0.1]}}, "zip"),
+        ({**base, "random": {"draws": 2, "network.loss": {"normal": [0, 1]}}}, "random"),
+        ({**base, "seeds": 0}, "seeds"),
+        ({**base, "speed": 1}, "speed"),
+        ({**base, "runs": {"dir": "/abs/{seed}"}}, "runs.dir"),
+        ({**base, "grid": {"team.n": [1]}}, "team.n"),
+    ]
+    for data, field in cases:
+        with pytest.raises(CoopmanipError, match=field.replace(".", r"\.")):
+            parse_campaign(data, source="c.toml").trials()
+
+
+def test_random_draws_are_seeded_and_inside_their_ranges():
+    data = {
+        "name": "r", "base": "paper-n4", "set": ["duration=2"],
+        "random": {"draws": 20, "seed": 3, "network": {"loss": {"uniform": [0.0, 0.3]}},
+                   "team.n": {"integers": [2, 5]}, "controller.rho": {"loguniform": [0.1, 3]}},
+    }  # fmt: skip
+    a = parse_campaign(data, source="r.toml")
+    b = parse_campaign(data, source="r.toml")
+    assert [p.params for p in a.points] == [p.params for p in b.points]
+    loss = [p.params["network.loss"] for p in a.points]
+    n = [p.params["team.n"] for p in a.points]
+    rho = [p.params["controller.rho"] for p in a.points]
+    assert all(0 <= x <= 0.3 for x in loss) and set(n) <= {2, 3, 4, 5} and len(set(n)) > 1
+    assert all(0.1 <= x <= 3 for x in rho)
+
+
+def test_shipped_campaigns_expand_and_validate():
+    from coopmanip.campaign.spec import list_campaigns
+
+    names = list_campaigns()
+    assert {"sec5", "sec5-quick"} <= set(names)
+    for name in names:
+        trials = load_campaign(name, seeds=1).trials()
+        assert trials and len({t.trial_id for t in trials}) == len(trials), name
+
+
+if os.name != "posix":  # pragma: no cover
+    pytest.skip("signals and process groups are POSIX", allow_module_level=True)
