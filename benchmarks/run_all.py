@@ -1,7 +1,8 @@
 """Run every benchmark and print their tables (``make bench``; ``--quick`` for a short pass).
 
-Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``) and
-MuJoCo backend (``bench_mujoco``, skipped with a note when ``mujoco`` is not importable).
+Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``),
+campaigns (``bench_campaign``: sweep throughput, local and Dask overhead) and MuJoCo
+backend (``bench_mujoco``, skipped with a note when ``mujoco`` is not importable).
 Results are also written as JSON under ``benchmarks/results/``. The machine is shared and
 noisy: each figure is a median of repeated runs, and speed-ups are ratios measured in the
 same run.
@@ -16,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import bench_campaign  # noqa: E402
 import bench_core  # noqa: E402
 import bench_estimation  # noqa: E402
 from _util import machine  # noqa: E402
@@ -42,6 +44,7 @@ def main() -> None:
     )
     _section("core", bench_core, quick)
     _section("estimation", bench_estimation, quick)
+    _section("campaign", bench_campaign, quick)
     try:
         import mujoco  # noqa: F401
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 
 from coopmanip.cli import main
-from coopmanip.reproduce import trial_metrics
+from coopmanip.reproduce import trial_metrics, trial_scenario
 from coopmanip.results import RunResult
 from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
+from coopmanip.scenario.loader import load_scenario, scenario_hash
 from coopmanip.sim.engine import simulate
 
 
@@ -36,9 +37,32 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and len(summary["claims"]) == len(claims)
     # a rerun reuses finished trials (interrupted work loses nothing)
-    before = (out / "n10-sinusoid" / "trial-0" / "trajectory.npz").stat().st_mtime_ns
+    stamps = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in out.glob("*/trial-*")}
+    assert len(stamps) == 8
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == 8 and set(table["status"]) == {"ok"}
     assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q"]) == 0
-    assert (out / "n10-sinusoid" / "trial-0" / "trajectory.npz").stat().st_mtime_ns == before
+    assert {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps} == stamps
+    # the trial identity is the hash of its resolved scenario and seed, kept in the trial
+    t1 = out / "n4-constant" / "trial-1"
+    ident = json.loads((t1 / "trial.json").read_text())
+    resolved = trial_scenario("paper-n4-const", 1, quick=True)
+    assert ident["trial_id"] == scenario_hash(resolved, resolved["seed"])
+    # a trial that does not load, or whose directory holds another run, is run again;
+    # the others are not, and the report uses only the campaign's trials
+    t0 = out / "n4-sinusoid" / "trial-1"
+    data = (t1 / "trajectory.npz").read_bytes()
+    (t1 / "trajectory.npz").write_bytes(data[: len(data) // 2])  # truncated
+    (t0 / "scenario.toml").write_text(
+        (t0 / "scenario.toml").read_text().replace("seed = ", "seed = 9", 1)
+    )  # someone's own run, not this trial
+    assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q", "--jobs", "1"]) == 0
+    after = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps}
+    assert {d for d in stamps if after[d] != stamps[d]} == {t0, t1}
+    rerun = pd.read_parquet(out / "results.parquet")
+    assert len(rerun) == 8 and rerun["trial_id"].is_unique
+    assert set(rerun["trial_id"]) == set(table["trial_id"])
+    assert (out / "REPORT.md").read_text().count("\n") == report.count("\n")
 
 
 def test_robots_learn_the_load_rather_than_read_it():

@@ -21,6 +21,7 @@ import signal
 import sys
 import threading
 import time
+import tomllib
 import zipfile
 from collections import Counter
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from coopmanip.campaign.spec import Campaign, TrialTask, format_value
 from coopmanip.campaign.table import ResultsTable
 from coopmanip.campaign.trial import run_trial
 from coopmanip.errors import CoopmanipError
+from coopmanip.scenario.loader import scenario_hash
 
 __all__ = ["SweepResult", "sweep", "plan_file"]
 
@@ -103,16 +105,23 @@ def _sigterm_as_interrupt(state: dict[str, int | None]):
 
 
 def _run_dir_ok(task: TrialTask) -> bool:
-    """The trial's run directory holds this trial, complete, with what was asked."""
+    """The trial's run directory holds this trial, complete, with what was asked: its
+    ``trial.json`` names the trial, the hash of its ``scenario.toml`` and seed is the
+    trial id (so a run written there by other means is not taken for it), its metrics
+    and trajectory load."""
     d = Path(task.run_dir)
     try:
         ident = json.loads((d / "trial.json").read_text(encoding="utf-8"))
+        scenario = tomllib.loads((d / "scenario.toml").read_text(encoding="utf-8"))
         metrics = json.loads((d / "metrics.json").read_text(encoding="utf-8"))
         with zipfile.ZipFile(d / "trajectory.npz") as z:
-            z.namelist()
-    except (OSError, ValueError, zipfile.BadZipFile):
+            if "t.npy" not in z.namelist():
+                return False
+    except (OSError, ValueError, zipfile.BadZipFile):  # TOMLDecodeError is a ValueError
         return False
     if not isinstance(ident, dict) or ident.get("trial_id") != task.trial_id:
+        return False
+    if scenario_hash(scenario, scenario.get("seed")) != task.trial_id:
         return False
     if not isinstance(metrics, dict):
         return False
