@@ -124,9 +124,9 @@ def main(quick: bool = False, trials: int | None = None) -> dict:
     if l1["throughput_per_s"] and l2["throughput_per_s"]:
         out["speedup_2_vs_1"] = l2["throughput_per_s"] / l1["throughput_per_s"]
     t = out["tiny"]
-    out["dask_vs_local_overhead_s"] = t["dask_2"]["overhead_s_per_trial"] - t["local_2"][
-        "overhead_s_per_trial"
-    ]
+    out["dask_vs_local_overhead_s"] = (
+        t["dask_2"]["overhead_s_per_trial"] - t["local_2"]["overhead_s_per_trial"]
+    )
     save("campaign_quick" if quick else "campaign", out)
     return out
 

@@ -105,48 +105,46 @@ def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0)
     raise AssertionError("the campaign did not make progress")
 
 
-def test_killed_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
+def test_killed_or_terminated_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
+    psutil = pytest.importorskip("psutil")
     camp_file = _write(tmp_path / "slow.toml", SLOW)
-    out = tmp_path / "killed"
+    out = tmp_path / "stopped"
+    # 1. SIGKILL the runner mid-campaign: no chance to clean up
     proc = _cli("sweep", str(camp_file), "--out", str(out), "--workers", "1", "-q")
     try:
-        _wait_rows(out, 3, proc)
-        proc.kill()  # SIGKILL: no chance to clean up
+        _wait_rows(out, 2, proc)
+        proc.kill()
         proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
-    done = ResultsTable(out).rows()
-    assert 3 <= len(done) < 8
-    res = sweep(load_campaign(camp_file), out, executor=SerialExecutor(), quiet=True)
-    assert res.reused == len(done) and res.ran == 8 - len(done)
-    ref = sweep(load_campaign(camp_file), tmp_path / "ref", executor=SerialExecutor(), quiet=True)
-    assert ref.ran == 8
-    a = pd.read_parquet(out / "results.parquet")
-    b = pd.read_parquet(tmp_path / "ref" / "results.parquet")
-    assert a["trial_id"].is_unique and len(a) == 8
-    pd.testing.assert_frame_equal(_stable(a), _stable(b))
-    assert not list((out / "fragments").glob("*"))  # all compacted
-
-
-def test_sigterm_stops_the_campaign_keeps_trials_and_its_workers(tmp_path):
-    psutil = pytest.importorskip("psutil")
-    camp_file = _write(tmp_path / "slow.toml", SLOW)
-    out = tmp_path / "term"
+    killed = len(ResultsTable(out).rows())
+    assert 2 <= killed < 8
+    # 2. resume on 2 worker processes, SIGTERM it: exit 143, table folded, workers gone
     proc = _cli("sweep", str(camp_file), "--out", str(out), "--workers", "2", "-q")
+    children = []
     try:
-        _wait_rows(out, 2, proc)
+        _wait_rows(out, killed + 1, proc)
         children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 143
     finally:
         if proc.poll() is None:
             proc.kill()
-    gone, alive = psutil.wait_procs(children, timeout=10)
+    _gone, alive = psutil.wait_procs(children, timeout=10)
     assert not alive, alive
-    df = pd.read_parquet(out / "results.parquet")  # compacted on the way out
-    assert len(df) >= 2 and df["trial_id"].is_unique and set(df["status"]) == {"ok"}
     assert not list(out.glob(".*.tmp")) and not list((out / "fragments").glob("*"))
+    termed = pd.read_parquet(out / "results.parquet")  # readable, compacted on the way out
+    assert termed["trial_id"].is_unique and len(termed) > killed
+    # 3. resume to the end: every trial exactly once, the same table as an uninterrupted run
+    res = sweep(load_campaign(camp_file), out, executor=SerialExecutor(), quiet=True)
+    assert res.reused == len(termed) and res.ran == 8 - len(termed)
+    ref = sweep(load_campaign(camp_file), tmp_path / "ref", executor=SerialExecutor(), quiet=True)
+    assert ref.ran == 8
+    a = pd.read_parquet(out / "results.parquet")
+    b = pd.read_parquet(tmp_path / "ref" / "results.parquet")
+    assert a["trial_id"].is_unique and len(a) == 8
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
 
 
 def test_a_failing_trial_is_recorded_and_the_rest_complete(tmp_path, capsys):
@@ -272,3 +270,43 @@ def test_shipped_campaigns_expand_and_validate():
 
 if os.name != "posix":  # pragma: no cover
     pytest.skip("signals and process groups are POSIX", allow_module_level=True)
+
+
+def test_statuses_metrics_and_provenance_columns(tmp_path, monkeypatch):
+    """diverged / estimation-failed come from metrics.json keys (absent = ok); provenance
+    becomes columns; lists named explicitly become one column per element."""
+    from coopmanip.campaign import trial as trial_mod
+
+    metrics = {
+        "ss_rms_error": 0.5, "ss_max_force_per_robot": [1.0, 2.0], "n": 2,
+        "estimation": {"ok": False, "diagnosis": ["robots 0: no rotation"],
+                       "mass_rel_error": {"median": 0.1, "max": 0.2}},
+        "provenance": {"git": "abc", "numpy": "2.0"},
+    }  # fmt: skip
+    assert trial_mod.classify(metrics) == ("estimation-failed", "robots 0: no rotation")
+    assert trial_mod.classify({"status": "diverged", "reason": "p_C at t = 3 s"})[0] == "diverged"
+    assert trial_mod.classify({"ss_rms_error": 1.0}) == ("ok", "")
+    flat = trial_mod.collect_metrics(metrics, None)
+    assert flat["estimation.mass_rel_error.max"] == 0.2 and "ss_max_force_per_robot.0" not in flat
+    assert not any(k.startswith("provenance") for k in flat)
+    picked = trial_mod.collect_metrics(metrics, ("ss_max_force_per_robot", "missing.key"))
+    assert picked == {"ss_max_force_per_robot.0": 1.0, "ss_max_force_per_robot.1": 2.0,
+                      "missing.key": None}  # fmt: skip
+
+    class _Run:
+        pass
+
+    def fake_run_scenario(scenario, out_dir, plots=False):
+        r = _Run()
+        r.metrics = dict(metrics)
+        return r
+
+    import coopmanip.runner
+
+    monkeypatch.setattr(coopmanip.runner, "run_scenario", fake_run_scenario)
+    camp = parse_campaign({"name": "p", "base": "paper-n4", "seeds": 1}, source="p.toml")
+    res = sweep(camp, tmp_path / "p", executor=SerialExecutor(), quiet=True)
+    assert res.counts == {"estimation-failed": 1}
+    row = read_table(tmp_path / "p").iloc[0]
+    assert row["provenance.git"] == "abc" and row["status"] == "estimation-failed"
+    assert row["error"] == "robots 0: no rotation" and row["version"]

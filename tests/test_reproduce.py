@@ -56,7 +56,9 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     (t0 / "scenario.toml").write_text(
         (t0 / "scenario.toml").read_text().replace("seed = ", "seed = 9", 1)
     )  # someone's own run, not this trial
-    assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q", "--jobs", "1"]) == 0
+    assert (
+        main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q", "--jobs", "1"]) == 0
+    )
     after = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps}
     assert {d for d in stamps if after[d] != stamps[d]} == {t0, t1}
     rerun = pd.read_parquet(out / "results.parquet")

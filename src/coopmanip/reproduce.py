@@ -311,7 +311,7 @@ def _unflatten(row: dict[str, Any], prefix: str = "metric.sec5.") -> dict[str, A
     for col, v in row.items():
         if not col.startswith(prefix):
             continue
-        key = col[len(prefix):]
+        key = col[len(prefix) :]
         if isinstance(v, float) and not math.isfinite(v):
             v = None
         head, _, idx = key.rpartition(".")
@@ -426,7 +426,8 @@ def _write_report(data: ReportData) -> None:
         "",
         f"{len(per_case)} cases x {data.seeds} trials{' (quick schedule)' if data.quick else ''}"
         f" (campaign `{data.campaign}`, {n_trials} trials in the table"
-        + (f", wall time {data.elapsed:.1f} s" if data.elapsed else "") + "). Line graph, "
+        + (f", wall time {data.elapsed:.1f} s" if data.elapsed else "")
+        + "). Line graph, "
         "sigma = 0.2 m/s, m = 50 kg, J = 86.91 kg m^2 (load and grasp: see the presets). "
         "Each run estimates the load (Sec. IV-A), then the robust law of Prop. IV.1 tracks "
         "the reference on the robots' own estimates. Figures: `fig3_n10.png` (Fig. 3), "

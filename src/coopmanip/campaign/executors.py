@@ -186,9 +186,7 @@ class DaskExecutor(Executor):
     on several machines the output directory must be on a shared file system.
     """
 
-    def __init__(
-        self, address: str, workers: int | None = None, *, processes: bool = True
-    ) -> None:
+    def __init__(self, address: str, workers: int | None = None, *, processes: bool = True) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError:

@@ -299,7 +299,9 @@ def _random_points(source: str, table: Any) -> list[dict[str, Any]]:
     draws = table.pop("draws", None)
     seed = table.pop("seed", 0)
     if not isinstance(draws, int) or isinstance(draws, bool) or not 1 <= draws <= _MAX_TRIALS:
-        raise _err(source, "random.draws", f"must be an integer in [1, {_MAX_TRIALS}], got {draws!r}")
+        raise _err(
+            source, "random.draws", f"must be an integer in [1, {_MAX_TRIALS}], got {draws!r}"
+        )
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise _err(source, "random.seed", f"must be an integer >= 0, got {seed!r}")
     dists = _flatten(table, lambda v: isinstance(v, dict) and len(v) == 1 and
@@ -378,25 +380,33 @@ def parse_campaign(
         if not 1 <= seeds_v <= _MAX_TRIALS:
             raise _err(source, "seeds", f"must be in [1, {_MAX_TRIALS}], got {seeds_v}")
         seeds, absolute = list(range(seeds_v)), False
-    elif isinstance(seeds_v, list) and seeds_v and all(
-        isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_v
+    elif (
+        isinstance(seeds_v, list)
+        and seeds_v
+        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_v)
     ):
         if len(set(seeds_v)) != len(seeds_v):
             raise _err(source, "seeds", "lists a seed twice")
         seeds, absolute = list(seeds_v), True
     else:
-        raise _err(source, "seeds", f"must be a count >= 1 or a list of seeds >= 0, got {seeds_v!r}")
+        raise _err(
+            source, "seeds", f"must be a count >= 1 or a list of seeds >= 0, got {seeds_v!r}"
+        )
     step = data.get("seed_step", 1)
     if not isinstance(step, int) or isinstance(step, bool) or step < 1:
         raise _err(source, "seed_step", f"must be an integer >= 1, got {step!r}")
     transform = data.get("transform")
     if transform is not None and transform not in TRANSFORMS:
-        raise _err(source, "transform", f"must be one of {', '.join(TRANSFORMS)}, got {transform!r}")
+        raise _err(
+            source, "transform", f"must be one of {', '.join(TRANSFORMS)}, got {transform!r}"
+        )
     metrics = _str_list(source, "metrics", data["metrics"]) if "metrics" in data else None
     extra = _str_list(source, "extra_metrics", data.get("extra_metrics", []))
     for e in extra:
         if e not in EXTRA_METRICS:
-            raise _err(source, "extra_metrics", f"unknown {e!r}; allowed: {', '.join(EXTRA_METRICS)}")
+            raise _err(
+                source, "extra_metrics", f"unknown {e!r}; allowed: {', '.join(EXTRA_METRICS)}"
+            )
     summary = _str_list(source, "summary", data["summary"]) if "summary" in data else None
     runs = data.get("runs", {})
     if not isinstance(runs, dict):

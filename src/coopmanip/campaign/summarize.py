@@ -93,7 +93,9 @@ def summarize(out: str | Path, metrics: list[str] | None = None, *, figures: boo
     for p, g in points:
         st = g["status"].value_counts()
         bad = int(sum(st.get(s, 0) for s in _FAILED))
-        fail_rates.append((str(g["label"].iloc[0]), {s: int(st.get(s, 0)) / len(g) for s in _FAILED}))
+        fail_rates.append(
+            (str(g["label"].iloc[0]), {s: int(st.get(s, 0)) / len(g) for s in _FAILED})
+        )
         lines.append(
             f"| {p} | {_esc(g['label'].iloc[0])} | {len(g)} | {int(st.get('ok', 0))} | "
             + " | ".join(str(int(st.get(s, 0))) for s in _FAILED)
@@ -103,15 +105,18 @@ def summarize(out: str | Path, metrics: list[str] | None = None, *, figures: boo
     if len(errors):
         lines += ["", "First messages of trials that did not succeed:", ""]
         for _, r in errors.head(10).iterrows():
-            lines.append(f"- point {r['point']} seed {r['seed']} ({r['status']}): {_esc(r['error'])}")
+            lines.append(
+                f"- point {r['point']} seed {r['seed']} ({r['status']}): {_esc(r['error'])}"
+            )
     ok = df[df["status"] == "ok"]
     for c in cols:
-        lines += ["", f"## {c[len('metric.'):]}", "", "| point | label | n | median | p90 | worst |",
-                  "|---|---|---|---|---|---|"]  # fmt: skip
+        head = "| point | label | n | median | p90 | worst |"
+        lines += ["", f"## {c[len('metric.') :]}", "", head, "|---|---|---|---|---|---|"]
         for p, g in ok.groupby("point", sort=True):
-            med, p90, worst = _stats(g[c].to_numpy(dtype=float))
+            v = g[c].to_numpy(dtype=float)
+            med, p90, worst = _stats(v)
             lines.append(
-                f"| {p} | {_esc(g['label'].iloc[0])} | {int(np.isfinite(g[c].to_numpy(float)).sum())}"
+                f"| {p} | {_esc(g['label'].iloc[0])} | {int(np.isfinite(v).sum())}"
                 f" | {_fmt(med)} | {_fmt(p90)} | {_fmt(worst)} |"
             )
     path = out / "SUMMARY.md"
@@ -179,10 +184,10 @@ def _figures(folder: Path, ok, cols, params, fail_rates) -> list[Path]:
                 ax.plot([x0], [np.median(y)], "_", ms=18, mew=2, color="tab:red")
             if fin.min() > 0 and fin.max() / fin.min() > 100:
                 ax.set_yscale("log")
-            ax.set_xlabel(p[len("param."):])
-            ax.set_ylabel(c[len("metric."):])
+            ax.set_xlabel(p[len("param.") :])
+            ax.set_ylabel(c[len("metric.") :])
             ax.set_title("trials (dots) and median (bar), status ok", fontsize=9)
-            f = folder / f"{_slug(c[len('metric.'):])}__vs__{_slug(p[len('param.'):])}.png"
+            f = folder / f"{_slug(c[len('metric.') :])}__vs__{_slug(p[len('param.') :])}.png"
             fig.savefig(f, dpi=110)
             plt.close(fig)
             written.append(f)
