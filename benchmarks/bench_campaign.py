@@ -85,8 +85,8 @@ def _sweep(campaign, make_executor) -> dict:
 
 
 def main(quick: bool = False, trials: int | None = None) -> dict:
-    n_big = trials or (6 if quick else 20)
-    n_tiny = 20 if quick else 60
+    n_big = trials or (6 if quick else 12)
+    n_tiny = 20 if quick else 40
     out: dict = {"trials": n_big, "tiny_trials": n_tiny}
     big = load_scenario("paper-n4")
     simulate(build_spec(big))  # load / compile the kernels
