@@ -80,9 +80,11 @@ def summarize(out: str | Path, metrics: list[str] | None = None, *, figures: boo
     lines = [
         f"# Campaign {plan['name']}",
         "",
-        (plan.get("description") or "") + f" {len(df)} of {total} trials in the table; "
-        f"{plan.get('points')} points x {plan.get('seeds')} seeds. Statistics over the trials "
-        "with status ok; worst = maximum.",
+        (
+            (plan.get("description") or "") + f" {len(df)} of {total} trials in the table; "
+            f"{plan.get('points')} points x {plan.get('seeds')} seeds. Statistics over the "
+            "trials with status ok; worst = maximum."
+        ).strip(),
         "",
         "## Trials per point",
         "",
@@ -215,4 +217,4 @@ def _spread(positions: list[float], log: bool) -> float:
     if len(positions) < 2:
         return 0.1 if log else 0.15
     p = np.log(positions) if log else np.asarray(positions)
-    return 0.15 * float(np.min(np.diff(np.sort(p)))) if np.ptp(p) > 0 else 0.1
+    return 0.06 * float(np.min(np.diff(np.sort(p)))) if np.ptp(p) > 0 else 0.1
