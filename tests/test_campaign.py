@@ -310,3 +310,13 @@ def test_statuses_metrics_and_provenance_columns(tmp_path, monkeypatch):
     row = read_table(tmp_path / "p").iloc[0]
     assert row["provenance.git"] == "abc" and row["status"] == "estimation-failed"
     assert row["error"] == "robots 0: no rotation" and row["version"]
+
+
+def test_a_dead_worker_is_replaced_and_its_trial_reported():
+    """A worker that dies (here: os._exit) breaks the pool: it is restarted, the trial is
+    tried again, and after a second death reported as an exception, not a hang."""
+    with LocalExecutor(1) as ex:
+        (task, outcome), *rest = list(ex.run(os._exit, [3]))
+        assert task == 3 and not rest
+        assert isinstance(outcome, RuntimeError) and "died twice" in str(outcome)
+        assert sorted(r for _, r in ex.run(abs, [-1, -2])) == [1, 2]  # usable again
