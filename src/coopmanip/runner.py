@@ -79,9 +79,9 @@ def run_scenario(
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
     ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.plots.FIRST_LOOK`;
     ``coopmanip plot DIR`` draws every figure, PNG and PDF). It is written into a staging
-    sibling and moved into place when done (:func:`coopmanip.io.rundir.staged_run_dir`); a non-empty ``out_dir``
-    is refused unless ``overwrite``, in which case the old run stays until the new one
-    replaces it.
+    sibling and moved into place when done (:func:`coopmanip.io.rundir.staged_run_dir`);
+    a non-empty ``out_dir`` is refused unless ``overwrite``, in which case the old run
+    stays until the new one replaces it.
 
     - A run whose state becomes non-finite stops there: the samples before it are saved
       with ``completed = False``, ``status = "diverged"`` and a ``stop_reason``; the
