@@ -3,6 +3,7 @@ failed trials recorded, re-runs of exactly the trials whose scenario changed."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -24,6 +25,9 @@ from coopmanip.scenario.loader import load_scenario, scenario_hash
 
 #: columns that legitimately differ between two runs of the same trial
 VOLATILE = ["wall_time_s", "host", "finished_at"]
+#: provenance fields that differ between two runs of the same trial (when, how long, which
+#: process command line); the versions, source and scenario hashes and seed must agree
+VOLATILE_PROVENANCE = ("start_time", "wall_time", "command")
 
 SMALL = """
 name = "small"
@@ -42,7 +46,18 @@ def _write(path: Path, text: str) -> Path:
 
 
 def _stable(df: pd.DataFrame) -> pd.DataFrame:
-    return df.drop(columns=VOLATILE).sort_values("trial_id").reset_index(drop=True)
+    drop = VOLATILE + [f"provenance.{k}" for k in VOLATILE_PROVENANCE]
+    df = df.drop(columns=[c for c in drop if c in df.columns])
+    if "metrics_json" in df.columns:
+        df = df.assign(metrics_json=[_without_volatile(text) for text in df["metrics_json"]])
+    return df.sort_values("trial_id").reset_index(drop=True)
+
+
+def _without_volatile(text: str) -> str:
+    m = json.loads(text)
+    for k in VOLATILE_PROVENANCE:
+        (m.get("provenance") or {}).pop(k, None)
+    return json.dumps(m, sort_keys=True)
 
 
 def test_local_processes_and_dask_give_identical_tables(tmp_path):
