@@ -4,6 +4,8 @@
 ``coopmanip presets``, ``coopmanip show SCENARIO``, ``coopmanip plot DIR``,
 ``coopmanip reproduce [--out DIR]``, ``coopmanip export-mjcf SCENARIO -o FILE``,
 ``coopmanip tune SCENARIO [--write FILE]`` (exit 1 when controller.rho is below the bound).
+``coopmanip run`` exits with status 3 when the estimation failed (a step ended without
+enough signal, or the run ended before the schedule did): control never started.
 
 User errors (bad scenario, missing run directory, ...) print one line
 ``coopmanip: error: ...`` on stderr and exit with status 2; no traceback.
@@ -18,6 +20,10 @@ from importlib import import_module
 from pathlib import Path
 
 __all__ = ["main"]
+
+#: exit status of ``coopmanip run`` when the estimation failed (metrics.json has
+#: ``estimation.ok = false`` and ``estimation.reason``); no control ran
+EXIT_ESTIMATION_FAILED = 3
 
 #: Modules that add their own subcommands: each has ``add_parser(sub)``, which adds a
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
@@ -65,7 +71,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"interrupted: partial results written to {out}", file=sys.stderr)
         return 130
     close()
-    for problem in ((run.metrics or {}).get("estimation") or {}).get("diagnosis", []):
+    est = (run.metrics or {}).get("estimation") or {}
+    if est and est.get("ok") is False:
+        # no reaching time, no convergence figures: control never ran on these estimates
+        print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
+        print(
+            f"coopmanip: control never started (the robots held zero force); results in {out}",
+            file=sys.stderr,
+        )
+        return EXIT_ESTIMATION_FAILED
+    for problem in est.get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
     if not args.quiet:
         m = run.metrics or {}

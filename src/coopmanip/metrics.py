@@ -193,7 +193,62 @@ def _estimation_metrics(run: RunResult, ss: slice) -> dict[str, Any] | None:
             times[str(int(k))] = float(run.t[reached[0]]) if reached.size else None
         out["phase_end_times"] = times
     out["diagnosis"] = estimation_diagnosis(run)
+    ok, reason = estimation_status(run)
+    out["ok"] = ok
+    out["reason"] = reason
+    gain = run.extras.get("est_gain") if run.extras else None
+    if gain is not None:
+        out["excitation_gain"] = _f(np.median(np.asarray(gain, dtype=float)[-1]))
     return out
+
+
+def _team_flags(run: RunResult) -> int:
+    flags = run.extras.get("est_diag") if run.extras else None
+    if flags is None:
+        return 0
+    return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
+
+
+def estimation_status(run: RunResult) -> tuple[bool, str]:
+    """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
+
+    ``ok`` is True when every robot finished the schedule (phase 4) and no step failed.
+    Otherwise ``reason`` names the first step that failed, the quantity it measures, the
+    signal the team saw (the weakest robot's) and the signal it needed; or says that the
+    run ended before the schedule did.
+    """
+    from coopmanip.estimation.layout import DIAG_STEP, DIAG_TEXT, INFO_TEXT
+
+    flags = _team_flags(run)
+    if flags:
+        bit = min(b for b in DIAG_TEXT if flags & b)  # the earliest step is the cause
+        step = DIAG_STEP[bit]
+        text = DIAG_TEXT[bit]
+        info = run.extras.get("est_info")
+        if info is not None:
+            info = np.asarray(info, dtype=float)[-1]  # (n, 8)
+            sig = info[:, 2 * (step - 1)]
+            need = info[:, 2 * (step - 1) + 1]
+            if np.any(np.isfinite(sig)):
+                what, unit = INFO_TEXT[step]
+                u = f" {unit}" if unit else ""
+                text += (
+                    f" ({what}: {np.nanmin(sig):.3g}{u}, needed > {np.nanmax(need):.3g}{u})"
+                )
+        return False, text
+    if run.phase is not None:
+        last = np.asarray(run.phase)[-1]
+        if np.any(last < 4):
+            step = int(last.min()) + 1
+            return False, (
+                f"the run ended at t = {float(run.t[-1]):g} s, before the estimation schedule "
+                f"finished (the team was in Step {step})"
+            )
+    for name in ("m_hat", "J_hat"):
+        v = getattr(run, name)
+        if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)[-1])):
+            return False, f"the estimator published no {name} (NaN)"
+    return True, ""
 
 
 def estimation_diagnosis(run: RunResult) -> list[str]:

@@ -33,15 +33,17 @@ __all__ = ["common_force", "ls3_add", "ls3_solve"]
 
 
 @njit
-def common_force(cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray) -> tuple:
-    """Add the common force ``f_bar(t)`` (world, N) to ``wrench``; return it.
+def common_force(
+    cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray, gain: float
+) -> tuple:
+    """Add the common force ``gain f_bar(t)`` (world, N) to ``wrench``; return it.
 
     It turns at ``nu_f`` rounded to whole turns in the window ``[t0, t1)``, so its impulse
     over the window is zero and the load ends the window with the velocity it began with.
     """
     a = whole_periods(cfg[E.C_NUF], t1 - t0) * (t - t0)
-    fx = cfg[E.C_FBAR] * np.cos(a)
-    fy = cfg[E.C_FBAR] * np.sin(a)
+    fx = gain * cfg[E.C_FBAR] * np.cos(a)
+    fy = gain * cfg[E.C_FBAR] * np.sin(a)
     wrench[0] += fx
     wrench[1] += fy
     return fx, fy

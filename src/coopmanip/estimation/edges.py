@@ -34,17 +34,161 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
+from coopmanip.robot import layout as L
 
-__all__ = ["step1_excitation", "step1_update", "step1_agree"]
+__all__ = ["probe_step", "step1_agree", "step1_excitation", "step1_update"]
 
-FIT_START = 0.3  #: t_a / T1
-FIT_END = 0.8  #: t_b / T1
+FIT_START = 0.3  #: t_a as a fraction of the excitation profile [t_0, T1]
+FIT_END = 0.8  #: t_b alike
+PROBE_AT = 0.175  #: probe time after the profile's start, / T1: own value from the edges
+PROBE_END = 0.2  #: decision time after the profile's start, / T1 (after a min-flood)
+#: mean over [FIT_START, FIT_END] of the squared normalised rate ((1 - cos)/2)^2
+FIT_POWER = 0.6777
+PROBE_LO = 1.6  #: keep the profile if the predicted fit power is >= this x the needed one
+PROBE_HI = 40.0  #: ... and <= this x (a faster spin degrades the later steps)
+PROBE_AIM = 4.0  #: when adapting, aim at this x the needed power
+PROBE_STEP = 10.0  #: gain step when the probe could not resolve the rotation
+PROBE_ROUNDS = 2  #: at most this many probe decisions
 
 
 @njit
-def step1_excitation(t: float, cfg: np.ndarray, wrench: np.ndarray) -> None:
-    """Step 1 wrench: no force, local torque ``tau_0 sin(2 pi t / T1)`` (N m)."""
-    wrench[2] = cfg[E.C_TAU0] * np.sin(2.0 * np.pi * t / cfg[E.C_T1])
+def step1_excitation(t: float, cfg: np.ndarray, state: np.ndarray, wrench: np.ndarray) -> None:
+    """Step 1 wrench: no force, local torque ``g tau_0 sin(2 pi (t - t_0) / (T1 - t_0))``
+    (N m), ``g = 1``, ``t_0 = 0`` unless the probe adapted it; while braking, the mirror
+    image (in time, negated) of the profile being left, which returns the load's rotation
+    rate to its value at that profile's start whatever J is."""
+    t0 = state[E.S_G1START]
+    t1 = cfg[E.C_T1]
+    if t < t0 and not np.isnan(state[E.S_BRAKE0]):
+        b0 = state[E.S_BRAKE0]
+        tm = 2.0 * state[E.S_BRAKE_T] - t  # mirror time
+        wrench[2] = -state[E.S_BRAKE_G] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (tm - b0) / (t1 - b0))
+        return
+    wrench[2] = state[E.S_GAIN] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (t - t0) / (t1 - t0))
+
+
+@njit
+def _theta_unit(a: float) -> float:
+    """Angle turned at fraction ``a`` of a profile, per unit peak rate and duration."""
+    return 0.5 * (a - np.sin(2.0 * np.pi * a) / (2.0 * np.pi))
+
+
+@njit
+def probe_own(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> float:
+    """This robot's estimate of the nominal peak speed^2 ``u^2`` of its weakest edge
+    (m^2/s^2): ``u = omega_pk |z_ij|`` with ``omega_pk = n tau_0 T1 / (pi J)`` the peak
+    rate of the nominal profile; 0 when the edge's signal is not above its noise.
+
+    The current profile (gain ``g``, start ``t_0``, duration ``D = T1 - t_0``) has turned
+    the load by ``theta = g u (D / T1) D theta_unit(a) / |z_ij|`` at ``t = t_0 + a D``, so
+    the raw integral since ``t_0``, ``|int w_ij| ~ |z_ij| theta``, gives ``u`` once the
+    integrated noise power ``4 sigma^2 dt (t - t_0)`` is subtracted. The integral is a
+    matched filter for this slow signal, far more sensitive than the power of ``w_ij``.
+    """
+    t1 = cfg[E.C_T1]
+    t0 = state[E.S_G1START]
+    D = t1 - t0
+    noise = 4.0 * cfg[E.C_SIG] ** 2 * cfg[L.C_DT] * (t - t0)
+    scale = state[E.S_GAIN] * (D / t1) * D * _theta_unit((t - t0) / D)
+    best = np.inf
+    for sl in range(n_in):
+        b = E.S_EDGE + sl * E.EW
+        d2 = state[b + E.E_IR] ** 2 + state[b + E.E_IR + 1] ** 2 - noise
+        # below 4x the noise power the signal is not resolved: report it as none
+        v2 = d2 / (scale * scale) if d2 > 3.0 * noise + 1e-30 else 0.0
+        if v2 < best:
+            best = v2
+    return best
+
+
+@njit
+def _restart(state: np.ndarray, n_in: int, t0: float, g: float) -> None:
+    state[E.S_G1START] = t0
+    state[E.S_GAIN] = g
+    for sl in range(n_in):
+        b = E.S_EDGE + sl * E.EW
+        state[b + E.E_IR] = 0.0
+        state[b + E.E_IR + 1] = 0.0
+
+
+@njit
+def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> None:
+    """Decide Step 1's excitation from the team's weakest edge (``S_PROBE``, min-flooded,
+    so every robot decides the same): keep the current profile if the fit window will see
+    between ``PROBE_LO`` and ``PROBE_HI`` times the needed power; if the signal was not
+    resolved, restart now with ``PROBE_STEP`` times the gain and probe again (once);
+    if it was, restart now (too weak) or after braking (too strong) with the gain that aims
+    at ``PROBE_AIM`` times the needed power, within ``[1 / C_GMAX, C_GMAX]``.
+    """
+    gmax = cfg[E.C_GMAX]
+    state[E.S_PROBE_ROUND] += 1.0
+    state[E.S_PROBE_DONE] = 2.0
+    if not gmax > 1.0:
+        return
+    t1 = cfg[E.C_T1]
+    tau = cfg[E.C_FTAU]
+    dt = cfg[L.C_DT]
+    alpha = dt / (tau + dt)
+    noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
+    need = E.STEP1_SNR_NEEDED * noise
+    u2 = state[E.S_PROBE]
+    if not np.isfinite(u2):
+        return  # no edge seen at all (no neighbour): nothing to base a decision on
+    g = state[E.S_GAIN]
+    t0 = state[E.S_G1START]
+    D = t1 - t0
+
+    if noise <= 0.0:
+        if u2 > 0.0:
+            return  # noise-free: any resolved rotation is enough
+        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
+            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
+            state[E.S_PROBE_DONE] = 0.0
+        else:
+            _restart(state, n_in, t, gmax)
+        return
+    p = FIT_POWER * u2 * (g * D / t1) ** 2
+    if PROBE_LO * need <= p <= PROBE_HI * need:
+        return
+    if u2 <= 0.0:  # not resolved: step the gain up and look again
+        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
+            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
+            state[E.S_PROBE_DONE] = 0.0
+        else:
+            _restart(state, n_in, t, gmax)
+        return
+    if p < PROBE_LO * need:
+        Df = t1 - t
+        gn = np.sqrt(PROBE_AIM * need / (FIT_POWER * u2)) * t1 / Df
+        _restart(state, n_in, t, min(max(gn, g), gmax))
+        return
+    # too strong: brake by the mirror image of the profile so far, then restart gently
+    tb = t + (t - t0)
+    Df = t1 - tb
+    gn = np.sqrt(PROBE_AIM * need / (FIT_POWER * u2)) * t1 / Df
+    state[E.S_BRAKE0] = t0
+    state[E.S_BRAKE_T] = t
+    state[E.S_BRAKE_G] = g
+    _restart(state, n_in, tb, min(max(gn, 1.0 / gmax), g))
+
+
+@njit
+def probe_step(cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, t: float):
+    """The probe's work in one Step 1 control step (clock-driven, so the team is in step)."""
+    if state[E.S_PROBE_DONE] == 2.0:
+        return
+    t1 = cfg[E.C_T1]
+    t0 = state[E.S_G1START]
+    if state[E.S_PROBE_DONE] == 0.0 and t >= t0 + PROBE_AT * t1:
+        state[E.S_PROBE] = probe_own(cfg, state, n_in, t)
+        state[E.S_PROBE_DONE] = 1.0
+    if state[E.S_PROBE_DONE] == 1.0:
+        for sl in range(n_in):  # min-flood: the team agrees on its weakest edge
+            pj = inbox[sl, E.MSG_PROBE]
+            if inbox[sl, L.MSG_VALID] > 0.0 and pj < state[E.S_PROBE]:
+                state[E.S_PROBE] = pj
+        if t >= t0 + PROBE_END * t1:
+            probe_decide(cfg, state, n_in, t)
 
 
 @njit
@@ -52,8 +196,9 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
     """Feed the fresh pairs (time ``ts``) into each edge's filters and LS sums; at
     ``t_b`` finish the fit and define frame B and ``psi_hat``."""
     t1 = cfg[E.C_T1]
-    ta = FIT_START * t1
-    tb = FIT_END * t1
+    t0 = state[E.S_G1START]
+    ta = t0 + FIT_START * (t1 - t0)
+    tb = t0 + FIT_END * (t1 - t0)
     if state[E.S_PSI_OK] > 0.0:
         return
     tau = cfg[E.C_FTAU]
@@ -68,6 +213,11 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         state[b + E.E_WF] += alpha * (wx - state[b + E.E_WF])
         state[b + E.E_WF + 1] += alpha * (wy - state[b + E.E_WF + 1])
         if ts < ta:
+            # raw integral since the start (the probe's signal); restarted at t_a
+            if state[b + E.E_TLAST] >= 0.0:
+                h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
+                state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
+                state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
             continue
         if state[b + E.E_HAVE] <= 0.0:
             state[b + E.E_IR] = 0.0
@@ -99,17 +249,21 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         state[b + E.E_SXX] += w2 * (ax * ax + ay * ay)
         state[b + E.E_SXY] += w2 * (state[b + E.E_IF] * ax + state[b + E.E_IF + 1] * ay)
     if ts >= tb:
+        noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
+        needed = E.STEP1_SNR_NEEDED * noise + 1e-12
+        weakest = np.inf
         for sl in range(n_in):
             b = E.S_EDGE + sl * E.EW
             fx = state[b + E.E_WF]
             fy = state[b + E.E_WF + 1]
             nf = np.sqrt(fx * fx + fy * fy)
             sw = state[b + E.E_SW]
+            power = sw / state[b + E.E_N] if state[b + E.E_N] > 0.0 else 0.0
+            weakest = min(weakest, power)
             if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0:
                 continue
             # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
-            noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
-            if not sw / state[b + E.E_N] > 25.0 * noise + 1e-12:
+            if not power > needed:
                 continue
             sxx = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
             sxy = (
@@ -159,6 +313,8 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         w = acc / cnt if cnt > 0 else 0.0
         psi = np.arctan2(sy, sx) if cnt > 0 else 0.0
         state[E.S_PSI] = psi + np.arctan(w * tau)
+        state[E.S_INFO] = weakest if n_in > 0 else 0.0
+        state[E.S_INFO + 1] = needed
         state[E.S_TPSI] = ts
         state[E.S_WPAIR] = w
         state[E.S_PSI_OK] = 1.0

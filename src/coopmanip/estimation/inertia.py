@@ -82,19 +82,23 @@ def spin_excitation(
     c: float,
     s: float,
     wrench: np.ndarray,
+    gain: float,
 ) -> float:
-    """Add ``k_z cos(nu (t - t0)) z_i_hat^perp`` (world, N) to ``wrench`` for a window
+    """Add ``gain k_z cos(nu (t - t0)) z_i_hat^perp`` (world, N) to ``wrench`` for a window
     ``[t0, t1)`` (``nu`` rounded to whole periods); return the team's angular impulse
-    rate ``k_z S_hat cos(...)`` (N m) this robot assumes."""
-    g = cfg[E.C_KZ] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    rate ``gain k_z S_hat cos(...)`` (N m) this robot assumes."""
+    g = gain * cfg[E.C_KZ] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
     return _spin_forces(state, g, c, s, wrench)
 
 
 @njit
-def spin_torque(cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray) -> float:
-    """Step 2.3 with local torques: ``tau_i = tau_J cos(nu (t - t0))``; return the team's
-    torque ``n tau_J cos(...)`` (N m). Known exactly, whatever the geometry estimates."""
-    g = cfg[E.C_JTAU] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+def spin_torque(
+    cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray, gain: float
+) -> float:
+    """Step 2.3 with local torques: ``tau_i = gain tau_J cos(nu (t - t0))``; return the
+    team's torque ``n gain tau_J cos(...)`` (N m). Known exactly, whatever the geometry
+    estimates (``gain`` is the team's agreed excitation gain)."""
+    g = gain * cfg[E.C_JTAU] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
     wrench[2] += g
     return cfg[L.C_N] * g
 

@@ -40,6 +40,7 @@ C_PSI_VREF = _c + 17  #: relative speed below which that correction fades out, m
 C_LAT = _c + 18  #: network latency in rounds (a property of the radio, known to robots)
 C_SIG = _c + 19  #: the robot's own sensor noise std per component, m/s (its data sheet)
 C_JTAU = _c + 20  #: Step 2.3 local-torque excitation amplitude per robot, N m (0: forces)
+C_GMAX = _c + 21  #: largest factor the team may scale its excitation by (1: no adaptation)
 
 # ---------------------------------------------------------------------------- state
 _s = L.S_EST_BASE
@@ -94,7 +95,22 @@ E_N = 31  #: number of samples in the fit
 E_RHOY = 25  #: last running sum of mass received from this neighbour (4)
 E_RHOZ = 29  #: last running sum of weight received
 EW = 32
-NSTATE_EST = S_EDGE + DMAX * EW
+# adaptive excitation, team diagnosis and information record (after the edge blocks)
+_x = S_EDGE + DMAX * EW
+S_GAIN = _x + 0  #: gain g of Step 1's current torque profile (1 unless the probe adapted it)
+S_G1START = _x + 1  #: start of Step 1's (possibly restarted) excitation profile, s
+S_PROBE = _x + 2  #: Step 1 probe: min over the team of the predicted peak edge speed^2, m^2/s^2
+S_PROBE_DONE = _x + 3  #: 0: probe measuring, 1: own value in and flooding, 2: final profile
+S_DIAGT = _x + 4  #: team diagnosis: OR of every robot's S_DIAG (flooded through messages)
+S_GAINF = _x + 5  #: gain of the force excitation of Steps 3-4 (g capped by the force limit)
+S_INFO = _x + 6  #: per step k = 1..4: (signal, needed) at S_INFO + 2 (k - 1), see INFO_TEXT
+NINFO = 8
+S_PROBE_ROUND = S_INFO + NINFO  #: number of probe decisions taken so far
+S_BRAKE0 = S_PROBE_ROUND + 1  #: start of the profile being mirrored to brake (s); NaN: none
+S_BRAKE_T = S_PROBE_ROUND + 2  #: time the brake started, s
+S_BRAKE_G = S_PROBE_ROUND + 3  #: gain of the profile being mirrored
+S_GAINL = S_PROBE_ROUND + 4  #: excitation gain of Steps 2-4 (nominal-profile equivalent)
+NSTATE_EST = S_GAINL + 1
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE
@@ -110,21 +126,50 @@ MSG_EDGES = _m + 13  #: per sender edge: neighbour id, z_ij^B (x, y) as the send
 MSG_AVGWIN = MSG_EDGES + 3 * DMAX  #: id of the sender's static-consensus window
 MSG_AVGZ = MSG_AVGWIN + 1  #: sender's running sum of consensus weight sent
 MSG_PSI_OK = MSG_AVGZ + 1  #: 1 once the sender's MSG_PSI / MSG_WLOC are defined
-MSG_WIDTH_EST = MSG_PSI_OK + 1
+MSG_DIAG = MSG_PSI_OK + 1  #: sender's team diagnosis (S_DIAGT), flooded
+MSG_PROBE = MSG_DIAG + 1  #: sender's Step 1 probe minimum (NaN until it has one)
+MSG_WIDTH_EST = MSG_PROBE + 1
 
-# diagnosis flags
-DIAG_NO_ROTATION = 1  #: Step 1 saw no rotation: edge geometry cannot be estimated
-DIAG_S_ZERO = 2  #: S_hat ~ 0: contact points coincide (Remark III.1)
-DIAG_J_DEGENERATE = 4  #: Step 2 regression had no excitation
+# diagnosis flags: a step that fails sets its flag and the team stops there (the first
+# failure is the cause; later steps are not flagged). The numbers behind each flag are in
+# S_INFO (signal seen, signal needed) and INFO_TEXT says what they are.
+DIAG_NO_ROTATION = 1  #: Step 1 saw too little rotation: z_ij cannot be estimated
+DIAG_S_ZERO = 2  #: S_hat ~ 0 although Step 1 fitted every edge (contacts coincide)
+DIAG_J_DEGENERATE = 4  #: Step 2 saw too little angular response to the torque
 DIAG_ZC_DEGENERATE = 8  #: Step 3 regression singular (no net force or no rotation)
-DIAG_M_DEGENERATE = 16  #: Step 4 regression had no excitation
+DIAG_M_DEGENERATE = 16  #: Step 4 saw too little linear response to the force
 DIAG_TEXT = {
-    DIAG_NO_ROTATION: "no rotation seen in Step 1 (relative contact velocities at noise "
-    "level): z_ij cannot be estimated (can the robots apply torques? do contacts coincide?)",
-    DIAG_S_ZERO: "S_hat = 0: the contact points coincide, the control law (3) is undefined",
-    DIAG_J_DEGENERATE: "Step 2: no angular acceleration measured, J cannot be estimated",
-    DIAG_ZC_DEGENERATE: "Step 3: regression for z_C is singular (no net force or no rotation)",
-    DIAG_M_DEGENERATE: "Step 4: no linear acceleration measured, m cannot be estimated",
+    DIAG_NO_ROTATION: "Step 1 (edge vectors z_ij) ended without enough signal: the relative "
+    "contact velocities show too little rotation",
+    DIAG_S_ZERO: "Step 2.1: S_hat = 0 although every edge was fitted: the contact points "
+    "coincide, the control law (3) is undefined",
+    DIAG_J_DEGENERATE: "Step 2.3 (inertia J) ended without enough signal: too little "
+    "rotation in response to the applied torque",
+    DIAG_ZC_DEGENERATE: "Step 3 (centre of mass z_C) ended without enough signal: the "
+    "regression is singular (no net force or no rotation)",
+    DIAG_M_DEGENERATE: "Step 4 (mass m) ended without enough signal: too little linear "
+    "acceleration in response to the applied force",
 }
+#: step (1..4) whose S_INFO pair belongs to each flag
+DIAG_STEP = {
+    DIAG_NO_ROTATION: 1,
+    DIAG_S_ZERO: 1,
+    DIAG_J_DEGENERATE: 2,
+    DIAG_ZC_DEGENERATE: 3,
+    DIAG_M_DEGENERATE: 4,
+}
+#: what the (signal, needed) pair of step k measures: (quantity, unit); team value = min
+INFO_TEXT = {
+    1: ("mean power of the filtered relative contact velocity on the weakest edge", "m^2/s^2"),
+    2: ("attitude swing explained by the applied torque", "rad"),
+    3: ("smallest singular value of the net-force regressor, relative", ""),
+    4: ("RMS velocity change explained by the applied force", "m/s"),
+}
+#: Step 1 needs a filtered relative-velocity power of this many times the filtered noise
+STEP1_SNR_NEEDED = 25.0
+#: Step 2 needs this attitude swing from the torque, rad
+STEP2_SWING_NEEDED = 0.05
+#: Step 4 needs this RMS velocity change from the force, in units of the sensor sigma
+STEP4_SPEED_NEEDED = 0.05
 
 assert NSTATE_EST <= L.NSTATE, "estimator state does not fit in NSTATE"

@@ -13,7 +13,7 @@ import numpy as np
 
 from coopmanip._jit import njit
 
-__all__ = ["reg_mass_add", "reg_mass_slope"]
+__all__ = ["reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
 
 
 @njit
@@ -46,3 +46,13 @@ def reg_mass_slope(state: np.ndarray, base: int) -> float:
     if not sxx > 0.0:
         return np.nan
     return sxy / sxx
+
+
+@njit
+def reg_mass_speed(state: np.ndarray, base: int, slope: float) -> float:
+    """RMS velocity change the impulse explains, ``|slope| sqrt(var(P))`` (m/s); 0 if none."""
+    n = state[base]
+    if n < 3 or not np.isfinite(slope):
+        return 0.0
+    sxx = state[base + 5] - state[base + 1] ** 2 / n + state[base + 6] - state[base + 2] ** 2 / n
+    return abs(slope) * np.sqrt(max(sxx, 0.0) / n)

@@ -30,13 +30,18 @@ from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_start, avg_step, avg_value
 from coopmanip.estimation.com import common_force, ls3_add, ls3_solve
 from coopmanip.estimation.common import own_get, own_push, pair_edges, propagate_attitude
-from coopmanip.estimation.edges import step1_agree, step1_excitation, step1_update
+from coopmanip.estimation.edges import (
+    probe_step,
+    step1_agree,
+    step1_excitation,
+    step1_update,
+)
 from coopmanip.estimation.inertia import (
     centroid_step,
     spin_excitation,
     spin_torque,
 )
-from coopmanip.estimation.mass import reg_mass_add, reg_mass_slope
+from coopmanip.estimation.mass import reg_mass_add, reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -57,6 +62,35 @@ def init_state(state: np.ndarray) -> None:
     for sl in range(E.DMAX):
         state[E.S_EDGE + sl * E.EW + E.E_ID] = -1
         state[E.S_EDGE + sl * E.EW + E.E_STAMP] = -1
+        state[E.S_EDGE + sl * E.EW + E.E_TLAST] = -1
+    state[E.S_GAIN] = 1.0
+    state[E.S_GAINF] = 1.0
+    state[E.S_GAINL] = 1.0
+    state[E.S_PROBE_ROUND] = 0.0
+    state[E.S_BRAKE0] = np.nan
+    state[E.S_BRAKE_T] = np.nan
+    state[E.S_BRAKE_G] = np.nan
+    state[E.S_G1START] = 0.0
+    state[E.S_PROBE] = np.nan
+    state[E.S_PROBE_DONE] = 0.0
+    state[E.S_DIAGT] = 0.0
+    state[E.S_INFO : E.S_INFO + E.NINFO] = np.nan
+
+
+@njit
+def _flag(state: np.ndarray, bit: int) -> None:
+    """Record a failed step, unless an earlier failure (own or team) is already known:
+    the first failure is the cause, what follows it is its consequence."""
+    if int(state[E.S_DIAGT]) == 0 and int(state[E.S_DIAG]) == 0:
+        state[E.S_DIAG] = bit
+        state[E.S_DIAGT] = bit
+
+
+@njit
+def _info(state: np.ndarray, step: int, signal: float, needed: float) -> None:
+    """Record how much signal step ``step`` (1..4) saw and how much it needed."""
+    state[E.S_INFO + 2 * (step - 1)] = signal
+    state[E.S_INFO + 2 * (step - 1) + 1] = needed
 
 
 @njit
@@ -132,13 +166,15 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
     """Actions at the first step of a stage."""
     n = cfg[L.C_N]
     if stage == 1:
-        any_fit = False
+        all_fit = n_in > 0
         for sl in range(n_in):
-            if state[E.S_EDGE + sl * E.EW + E.E_D] > 0.0:
-                any_fit = True
-        if not any_fit or state[E.S_PSI_OK] <= 0.0:
-            state[E.S_DIAG] = int(state[E.S_DIAG]) | E.DIAG_NO_ROTATION
+            if not state[E.S_EDGE + sl * E.EW + E.E_D] > 0.0:
+                all_fit = False
+        if not all_fit or state[E.S_PSI_OK] <= 0.0:
+            _flag(state, E.DIAG_NO_ROTATION)
         step1_agree(cfg, state, inbox, n_in)
+        # Steps 2-4 scale their excitation as Step 1's final profile scaled its peak rate
+        state[E.S_GAINL] = state[E.S_GAIN] * (cfg[E.C_T1] - state[E.S_G1START]) / cfg[E.C_T1]
         state[E.S_CX] = 0.0
         state[E.S_CX + 1] = 0.0
         state[E.S_CX_K0] = np.round(t / cfg[L.C_DT])  # first round of the iteration
@@ -155,7 +191,16 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_ZIB + 1] = state[E.S_CX + 1] - my
         state[L.S_S_HAT] = n * (avg_value(state, 2) - mx * mx - my * my)
         if not state[L.S_S_HAT] > 1e-12:
-            state[E.S_DIAG] = int(state[E.S_DIAG]) | E.DIAG_S_ZERO
+            _flag(state, E.DIAG_S_ZERO)
+        # force excitation of Steps 3-4: the agreed gain, capped by the force limit
+        # (|f_i| <= g (f_bar + k_z sqrt(S)), since |z_i| <= sqrt(S)), never below 1
+        gf = state[E.S_GAINL]
+        fmax = cfg[L.C_FMAX]
+        if fmax > 0.0:
+            fnom = cfg[E.C_FBAR] + cfg[E.C_KZ] * np.sqrt(max(state[L.S_S_HAT], 0.0))
+            if fnom > 0.0:
+                gf = min(gf, max(min(gf, 1.0), fmax / fnom))
+        state[E.S_GAINF] = gf
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
@@ -163,9 +208,19 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
     elif stage == 4:
         sol = state[E.S_REG + 10 : E.S_REG + 12]
         ok = ls3_solve(state, E.S_REG, sol)
-        jl = 1.0 / sol[1] if ok and sol[1] > 0.0 else 0.0
-        if not jl > 0.0:
-            state[E.S_DIAG] = int(state[E.S_DIAG]) | E.DIAG_J_DEGENERATE
+        jl = 1.0 / sol[1] if ok and sol[1] > 0.0 else np.nan
+        # attitude swing the torque explains: (1/J) x the spread of Phi2 left after
+        # removing the (psi_0, omega_0) terms, rad
+        r = E.S_REG
+        nn = max(state[r], 1.0)
+        axx = state[r + 3] - state[r + 1] ** 2 / nn
+        axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+        ayy = state[r + 5] - state[r + 2] ** 2 / nn
+        var = (ayy - axy * axy / axx) / nn if axx > 0.0 else 0.0
+        swing = abs(sol[1]) * np.sqrt(max(var, 0.0)) if ok else 0.0
+        _info(state, 2, swing, E.STEP2_SWING_NEEDED)
+        if not (jl > 0.0 and swing > E.STEP2_SWING_NEEDED):
+            _flag(state, E.DIAG_J_DEGENERATE)
         avg_start(state, 2, jl, 0.0, 0.0, 0.0)
     elif stage == 5:
         state[L.S_J_HAT] = avg_value(state, 0)
@@ -188,14 +243,30 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_PHI + 2] = 0.0
     elif stage == 8:
         slope = reg_mass_slope(state, E.S_REG)
-        ml = 1.0 / slope if slope > 0.0 else 0.0
-        if not ml > 0.0:
-            state[E.S_DIAG] = int(state[E.S_DIAG]) | E.DIAG_M_DEGENERATE
+        ml = 1.0 / slope if slope > 0.0 else np.nan
+        speed = reg_mass_speed(state, E.S_REG, slope)
+        needed = E.STEP4_SPEED_NEEDED * cfg[E.C_SIG] + 1e-9
+        _info(state, 4, speed, needed)
+        if not (ml > 0.0 and speed > needed):
+            _flag(state, E.DIAG_M_DEGENERATE)
         avg_start(state, 4, ml, 0.0, 0.0, 0.0)
     elif stage == 9:
         state[L.S_M_HAT] = avg_value(state, 0)
-        state[L.S_EST_OK] = 1.0 if int(state[E.S_DIAG]) == 0 else 0.0
+        failed = int(state[E.S_DIAGT]) != 0 or int(state[E.S_DIAG]) != 0
+        state[L.S_EST_OK] = 0.0 if failed else 1.0
+        if failed:
+            _void(state)
         state[E.S_AVGWIN] = 0
+
+
+@njit
+def _void(state: np.ndarray) -> None:
+    """A failed estimation publishes no estimate: NaN, so no controller can use one."""
+    state[L.S_EST_OK] = 0.0
+    for f in (L.S_M_HAT, L.S_J_HAT, L.S_S_HAT):
+        state[f] = np.nan
+    for f in (E.S_ZIB, E.S_ZCB, L.S_ZI_HAT, L.S_ZC_HAT, L.S_VC_HAT):
+        state[f : f + 2] = np.nan
 
 
 @njit
@@ -213,8 +284,15 @@ def _step3_pair(cfg: np.ndarray, state: np.ndarray, stamp: int, ts: float) -> No
             ls3_add(state, r, px, py, J * w - phi)
             return
         z = state[E.S_ZCB : E.S_ZCB + 2]
-        if not ls3_solve(state, r, z):
-            state[E.S_DIAG] = int(state[E.S_DIAG]) | E.DIAG_ZC_DEGENERATE
+        solved = ls3_solve(state, r, z)
+        nn = max(state[r], 1.0)
+        axx = state[r + 3] - state[r + 1] ** 2 / nn
+        axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+        ayy = state[r + 5] - state[r + 2] ** 2 / nn
+        den = axx * ayy
+        _info(state, 3, (axx * ayy - axy * axy) / den if den > 0.0 else 0.0, 1e-12)
+        if not solved:
+            _flag(state, E.DIAG_ZC_DEGENERATE)
         state[E.S_WOBS] = w
     else:
         dphi = phi - state[r + 9]
@@ -265,6 +343,14 @@ def estimator_step(
             _enter(s_, t, cfg, state, inbox, n_in)
         state[E.S_STAGE] = stage
     own_push(state, k, meas[L.M_VX], meas[L.M_VY])
+    # team diagnosis: OR-flood, so every robot learns of a failure within a few rounds
+    dt_ = int(state[E.S_DIAGT]) | int(state[E.S_DIAG])
+    for sl in range(n_in):
+        if inbox[sl, L.MSG_VALID] > 0.0:
+            dt_ |= int(inbox[sl, E.MSG_DIAG])
+    state[E.S_DIAGT] = dt_
+    if dt_ != 0 and stage == 9 and state[L.S_EST_OK] > 0.0:
+        _void(state)  # a failure learnt late still stops the controller
     # a pair belongs to the current stage only if it was measured inside it
     in_stage = stamp >= 0 and ts >= stage_start(stage, cfg) - 1e-9 * dt
 
@@ -301,7 +387,8 @@ def estimator_step(
 
     # ---- stage work: excitation, regressors (for this step), pair-time updates
     if stage == 0:
-        step1_excitation(t, cfg, wrench)
+        probe_step(cfg, state, inbox, n_in, t)
+        step1_excitation(t, cfg, state, wrench)
     elif stage == 1:
         centroid_step(cfg, state, inbox, n_in, k)
     elif stage == 2:
@@ -314,9 +401,9 @@ def estimator_step(
         t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
         t1 = cfg[E.C_T2] - cfg[E.C_WIN]
         if cfg[E.C_JTAU] > 0.0:
-            rate = spin_torque(cfg, t, t0, t1, wrench)
+            rate = spin_torque(cfg, t, t0, t1, wrench, state[E.S_GAINL])
         else:
-            rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench)
+            rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench, state[E.S_GAINF])
         if in_stage:
             # J from the attitude: psi(t) = psi_0 + omega_0 (t - t0) + Phi2(t) / J, with the
             # zero-order-hold double integral Phi2 of the team torque (no length scale)
@@ -325,8 +412,9 @@ def estimator_step(
         state[E.S_PHI] += rate * dt
     elif stage == 5:
         t_end = cfg[E.C_T3] - cfg[E.C_WIN]
-        rate = spin_excitation(cfg, state, t, cfg[E.C_T2], t_end, c, s, wrench)
-        fx, fy = common_force(cfg, t, cfg[E.C_T2], t_end, wrench)
+        gf = state[E.S_GAINF]
+        rate = spin_excitation(cfg, state, t, cfg[E.C_T2], t_end, c, s, wrench, gf)
+        fx, fy = common_force(cfg, t, cfg[E.C_T2], t_end, wrench, gf)
         if in_stage:
             _step3_pair(cfg, state, stamp, ts)
         # regressors of this step's impulse (midpoint attitude)
@@ -339,7 +427,9 @@ def estimator_step(
         state[E.S_PHI + 1] += (cm * Fy - sm * Fx) * dt
         state[E.S_PHI + 2] += (-sm * Fy - cm * Fx) * dt
     elif stage == 7:
-        fx, fy = common_force(cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench)
+        fx, fy = common_force(
+            cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
+        )
         if in_stage:
             reg_mass_add(
                 state, E.S_REG, own_get(state, stamp, E.OWN_P), own_get(state, stamp, E.OWN_P + 1),
@@ -374,6 +464,8 @@ def estimator_step(
         msg[E.MSG_AVG + q] = state[E.S_SIGY + q]
     msg[E.MSG_AVGZ] = state[E.S_SIGZ]
     msg[E.MSG_AVGWIN] = state[E.S_AVGWIN]
+    msg[E.MSG_DIAG] = state[E.S_DIAGT]
+    msg[E.MSG_PROBE] = state[E.S_PROBE] if state[E.S_PROBE_DONE] == 1.0 else np.nan
     if stage >= 7:
         msg[E.MSG_VF] = state[E.S_VLOC]
         msg[E.MSG_VF + 1] = state[E.S_VLOC + 1]

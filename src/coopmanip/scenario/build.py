@@ -149,6 +149,7 @@ def build_robot_cfg(s: dict[str, Any], built: BuiltLoad, graph: CommGraph) -> np
         cfg[:, E.C_JTAU] = est["j_torque"]
         cfg[:, E.C_NU] = est["nu"]
         cfg[:, E.C_FBAR] = est["fbar"]
+        cfg[:, E.C_GMAX] = est["gain_max"]
         cfg[:, E.C_NUF] = est["nuf"]
         ft = est["filter_tau"]
         cfg[:, E.C_FTAU] = (0.25 if noisy else 0.0) if ft < 0 else ft
@@ -188,6 +189,8 @@ ESTIMATOR_LOG_FIELDS = {
     "omega_hat": (L.S_W_HAT, 1),
     "phase": (L.S_PHASE, 1),
     "est_diag": (E.S_DIAG, 1),
+    "est_info": (E.S_INFO, E.NINFO),
+    "est_gain": (E.S_GAINL, 1),
 }
 
 

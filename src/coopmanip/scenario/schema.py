@@ -324,6 +324,15 @@ SCHEMA: dict[str, Any] = {
             lo_open=True,
         ),
         "fbar": Field("float", 2.0, "Steps 3-4 common force per robot", "N", lo=0.0),
+        "gain_max": Field(
+            "float",
+            100.0,
+            "largest factor by which the team may scale its excitation when the Step 1 probe "
+            "sees too little rotation (1: no adaptation; forces also stay within "
+            "controller.force_limit)",
+            lo=1.0,
+            hi=1e6,
+        ),
         "nuf": Field(
             "float",
             0.6283185307179586,
