@@ -229,12 +229,11 @@ def estimation_status(run: RunResult) -> tuple[bool, str]:
             info = np.asarray(info, dtype=float)[-1]  # (n, 8)
             sig = info[:, 2 * (step - 1)]
             need = info[:, 2 * (step - 1) + 1]
-            if np.any(np.isfinite(sig)):
-                what, unit = INFO_TEXT[step]
-                u = f" {unit}" if unit else ""
-                text += (
-                    f" ({what}: {np.nanmin(sig):.3g}{u}, needed > {np.nanmax(need):.3g}{u})"
-                )
+            what, unit, team, test = INFO_TEXT[step]
+            u = f" {unit}" if unit else ""
+            if np.any(~np.isnan(sig)):
+                value = np.nanmax(sig) if team == "max" else np.nanmin(sig)
+                text += f" ({what}: {value:.3g}{u}, needed {test} {np.nanmax(need):.3g}{u})"
         return False, text
     if run.phase is not None:
         last = np.asarray(run.phase)[-1]
@@ -269,6 +268,17 @@ def estimation_diagnosis(run: RunResult) -> list[str]:
         if who.size:
             ids = ", ".join(str(int(i)) for i in who[:8]) + (", ..." if who.size > 8 else "")
             msgs.append(f"robots {ids}: {text}")
+    info = run.extras.get("est_info")
+    if not last.any() and info is not None:
+        from coopmanip.estimation.layout import STEP1_REL_NEEDED, STEP1_REL_WARN
+
+        eps = np.asarray(info, dtype=float)[-1, :, 0]
+        if np.any(np.isfinite(eps)) and STEP1_REL_WARN < np.nanmax(eps) <= STEP1_REL_NEEDED:
+            msgs.append(
+                f"Step 1: predicted relative error of the weakest edge length "
+                f"{np.nanmax(eps):.3g} (> {STEP1_REL_WARN:g}): the schedule is short for this "
+                "sensor noise; expect degraded estimates (lengthen estimator.t1)"
+            )
     return msgs
 
 

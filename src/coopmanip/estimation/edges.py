@@ -46,7 +46,8 @@ PROBE_END = 0.2  #: decision time after the profile's start, / T1 (after a min-f
 FIT_POWER = 0.6777
 PROBE_LO = 1.6  #: keep the profile if the predicted fit power is >= this x the needed one
 PROBE_HI = 40.0  #: ... and <= this x (a faster spin degrades the later steps)
-PROBE_AIM = 4.0  #: when adapting, aim at this x the needed power
+PROBE_AIM = 4.0  #: when adapting up, aim at this x the needed power
+PROBE_AIM_STRONG = 10.0  #: when adapting down, this x (keep the arc the fit needs)
 PROBE_STEP = 10.0  #: gain step when the probe could not resolve the rotation
 PROBE_ROUNDS = 2  #: at most this many probe decisions
 
@@ -165,7 +166,7 @@ def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> Non
     # too strong: brake by the mirror image of the profile so far, then restart gently
     tb = t + (t - t0)
     Df = t1 - tb
-    gn = np.sqrt(PROBE_AIM * need / (FIT_POWER * u2)) * t1 / Df
+    gn = np.sqrt(PROBE_AIM_STRONG * need / (FIT_POWER * u2)) * t1 / Df
     state[E.S_BRAKE0] = t0
     state[E.S_BRAKE_T] = t
     state[E.S_BRAKE_G] = g
@@ -251,15 +252,25 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
     if ts >= tb:
         noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
         needed = E.STEP1_SNR_NEEDED * noise + 1e-12
-        weakest = np.inf
+        worst = 0.0  # largest predicted relative error of an edge length
         for sl in range(n_in):
             b = E.S_EDGE + sl * E.EW
             fx = state[b + E.E_WF]
             fy = state[b + E.E_WF + 1]
             nf = np.sqrt(fx * fx + fy * fy)
             sw = state[b + E.E_SW]
-            power = sw / state[b + E.E_N] if state[b + E.E_N] > 0.0 else 0.0
-            weakest = min(weakest, power)
+            nn = state[b + E.E_N]
+            power = sw / nn if nn > 0.0 else 0.0
+            # predicted relative error of the length: noise 2 sigma^2 per sample component
+            # against the summed signal power N P (amplitude estimation), divided by the
+            # spread of the axis over the window (a short arc leaves d and the intercept
+            # confounded: var(a) ~ arc^2 / 12)
+            sxx_ = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
+            var_a = sxx_ / sw if sw > 0.0 else 0.0
+            eps = np.inf
+            if power > needed and var_a > 0.0:
+                eps = np.sqrt(2.0 * cfg[E.C_SIG] ** 2 / (nn * power) / min(var_a, 1.0))
+            worst = max(worst, eps)
             if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0:
                 continue
             # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
@@ -313,8 +324,8 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         w = acc / cnt if cnt > 0 else 0.0
         psi = np.arctan2(sy, sx) if cnt > 0 else 0.0
         state[E.S_PSI] = psi + np.arctan(w * tau)
-        state[E.S_INFO] = weakest if n_in > 0 else 0.0
-        state[E.S_INFO + 1] = needed
+        state[E.S_INFO] = worst if n_in > 0 else np.inf
+        state[E.S_INFO + 1] = E.STEP1_REL_NEEDED
         state[E.S_TPSI] = ts
         state[E.S_WPAIR] = w
         state[E.S_PSI_OK] = 1.0

@@ -158,15 +158,23 @@ DIAG_STEP = {
     DIAG_ZC_DEGENERATE: 3,
     DIAG_M_DEGENERATE: 4,
 }
-#: what the (signal, needed) pair of step k measures: (quantity, unit); team value = min
+#: what the (signal, needed) pair of step k measures: (quantity, unit, team value, test)
+#: where the team value is the worst robot's ("max" or "min") and test says which way
 INFO_TEXT = {
-    1: ("mean power of the filtered relative contact velocity on the weakest edge", "m^2/s^2"),
-    2: ("attitude swing explained by the applied torque", "rad"),
-    3: ("smallest singular value of the net-force regressor, relative", ""),
-    4: ("RMS velocity change explained by the applied force", "m/s"),
+    1: ("predicted relative error of the weakest edge length", "", "max", "<="),
+    2: ("attitude swing explained by the applied torque", "rad", "min", ">"),
+    3: ("conditioning of the net-force regressor", "", "min", ">"),
+    4: ("RMS velocity change explained by the applied force", "m/s", "min", ">"),
 }
-#: Step 1 needs a filtered relative-velocity power of this many times the filtered noise
+#: Step 1 detects rotation when the filtered relative-velocity power is this many times
+#: the filtered noise power
 STEP1_SNR_NEEDED = 25.0
+#: Step 1 needs every edge length to a predicted relative error of at most this
+#: (``sqrt(2 sigma^2 / (sum |w_ij|^2 var(a)))`` over the fit window, ``a`` the edge's axis;
+#: a conservative figure: the presets predict about 1 % and reach about 0.3 %)
+STEP1_REL_NEEDED = 0.05
+#: above this predicted error the run succeeds with a warning (schedule short for the noise)
+STEP1_REL_WARN = 0.02
 #: Step 2 needs this attitude swing from the torque, rad
 STEP2_SWING_NEEDED = 0.05
 #: Step 4 needs this RMS velocity change from the force, in units of the sensor sigma

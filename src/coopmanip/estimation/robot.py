@@ -170,7 +170,8 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         for sl in range(n_in):
             if not state[E.S_EDGE + sl * E.EW + E.E_D] > 0.0:
                 all_fit = False
-        if not all_fit or state[E.S_PSI_OK] <= 0.0:
+        precise = state[E.S_INFO] <= E.STEP1_REL_NEEDED
+        if not all_fit or state[E.S_PSI_OK] <= 0.0 or not precise:
             _flag(state, E.DIAG_NO_ROTATION)
         step1_agree(cfg, state, inbox, n_in)
         # Steps 2-4 scale their excitation as Step 1's final profile scaled its peak rate
