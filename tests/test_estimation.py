@@ -209,15 +209,18 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     out = tmp_path / "r"
     sets = [x for o in [*SHORT, "estimator.torque=0.0", "controller.type=\"robust\"",
                         "duration=62"] for x in ("--set", o)]  # fmt: skip
-    code = main(["run", "paper-n4", "--out", str(out), "-q", "--no-plots", *sets])
-    assert code == 0
-    err = capsys.readouterr().err
-    assert "no rotation seen in Step 1" in err
+    code = main(["run", "paper-n4", "--out", str(out), "--no-plots", *sets])
+    assert code == 3  # EXIT_ESTIMATION_FAILED
+    cap = capsys.readouterr()
+    assert "Step 1 (edge vectors z_ij) ended without enough signal" in cap.err
+    assert "coincide" not in cap.err  # the cause is named, not another one
+    assert "reaching time" not in cap.out + cap.err
     import json
 
     m = json.loads((out / "metrics.json").read_text())
+    assert m["estimation"]["ok"] is False and m["estimation"]["reason"].startswith("Step 1")
     diag = m["estimation"]["diagnosis"]
-    assert any("no rotation" in d for d in diag)
+    assert len(diag) == 1 and "Step 1" in diag[0]  # later steps are not blamed
     from coopmanip import load_run
 
     run = load_run(out)
@@ -231,13 +234,14 @@ def test_coincident_contacts_are_diagnosed(tmp_path, capsys):
     sets = [x for o in [*SHORT, "grasp.placement=\"explicit\"", f"grasp.points={pts}"]
             for x in ("--set", o)]  # fmt: skip
     code = main(["run", "paper-n4", "--out", str(out), "-q", "--no-plots", *sets])
-    assert code == 0
+    assert code == 3
     err = capsys.readouterr().err
-    assert "coincide" in err or "no rotation" in err
+    # coincident contacts have no relative velocity: Step 1 sees no signal on any edge
+    assert "Step 1" in err and "without enough signal" in err
     import json
 
     m = json.loads((out / "metrics.json").read_text())
-    assert m["estimation"]["diagnosis"]
+    assert m["estimation"]["diagnosis"] and m["estimation"]["ok"] is False
 
 
 def test_estimator_limits_are_checked():

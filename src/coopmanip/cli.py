@@ -29,6 +29,7 @@ EXIT_ESTIMATION_FAILED = 3
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
 _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
+    "coopmanip.estimation.bound_cmd",
 )
 
 

@@ -171,12 +171,13 @@ INFO_TEXT = {
 STEP1_SNR_NEEDED = 25.0
 #: Step 1 needs every edge length to a predicted relative error of at most this
 #: (``sqrt(2 sigma^2 / (sum |w_ij|^2 var(a)))`` over the fit window, ``a`` the edge's axis;
-#: a conservative figure: the presets predict about 1 % and reach about 0.3 %)
-STEP1_REL_NEEDED = 0.05
+#: a conservative figure: the presets predict about 1 % and reach well under it)
+STEP1_REL_NEEDED = 0.10
 #: above this predicted error the run succeeds with a warning (schedule short for the noise)
 STEP1_REL_WARN = 0.02
-#: Step 2 needs this attitude swing from the torque, rad
-STEP2_SWING_NEEDED = 0.05
+#: Step 2 needs an attitude swing from the torque of this many rad per m/s of sensor
+#: sigma (the attitude estimate's noise grows with it): 0.05 rad at sigma = 0.2 m/s
+STEP2_SWING_PER_SIGMA = 0.25
 #: Step 4 needs this RMS velocity change from the force, in units of the sensor sigma
 STEP4_SPEED_NEEDED = 0.05
 

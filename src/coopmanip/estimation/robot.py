@@ -219,8 +219,9 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         ayy = state[r + 5] - state[r + 2] ** 2 / nn
         var = (ayy - axy * axy / axx) / nn if axx > 0.0 else 0.0
         swing = abs(sol[1]) * np.sqrt(max(var, 0.0)) if ok else 0.0
-        _info(state, 2, swing, E.STEP2_SWING_NEEDED)
-        if not (jl > 0.0 and swing > E.STEP2_SWING_NEEDED):
+        needed = E.STEP2_SWING_PER_SIGMA * cfg[E.C_SIG] + 1e-9
+        _info(state, 2, swing, needed)
+        if not (jl > 0.0 and swing > needed):
             _flag(state, E.DIAG_J_DEGENERATE)
         avg_start(state, 2, jl, 0.0, 0.0, 0.0)
     elif stage == 5:
