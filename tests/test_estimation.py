@@ -255,3 +255,51 @@ def test_estimator_limits_are_checked():
         build_spec(load_scenario("paper-n10", ["estimator.enabled=true", "team.n=12",
                                                "graph.kind=\"complete\""]))  # fmt: skip
     assert E.DMAX == 10
+
+
+def _default_schedule(over: list[str]) -> dict:
+    """Estimation only, at the default schedule (0-145 s), of a preset with overrides."""
+    a, _ = simulate(build_spec(load_scenario("paper-n10", [
+        "estimator.enabled=true", 'controller.type="none"', "duration=145.5",
+        "log.every=500", *over])))  # fmt: skip
+    return a
+
+
+@pytest.mark.parametrize(
+    "mass,inertia,adapt", [(500.0, 869.1, "up"), (5.0, 8.691, "down")], ids=["500kg", "5kg"]
+)
+def test_load_unlike_the_presets_adapts_its_excitation_and_estimates(mass, inertia, adapt):
+    # 10x and 1/10x the preset's m and J: the preset excitation turns the load 10x too
+    # little (Step 1 then lacks signal) or 10x too fast; the team must agree on a new gain
+    a = _default_schedule([f"load.mass={mass}", f"load.inertia={inertia}"])
+    assert np.all(a["phase"][-1] == 4) and np.all(a["est_diag"][-1] == 0)
+    g = a["est_gain"][-1]
+    assert np.all(g == g[0])  # one schedule for the whole team (agreed through messages)
+    assert (g[0] > 2.0) if adapt == "up" else (g[0] < 0.5)
+    K = -1
+    assert np.max(np.abs(a["m_hat"][K] - mass) / mass) < 0.01
+    assert np.max(np.abs(a["J_hat"][K] - inertia) / inertia) < 0.015
+    assert np.median(np.linalg.norm(a["z_i_hat"][K] - a["z_i"][K], axis=-1)) < 0.05
+    assert np.max(np.linalg.norm(a["z_C_hat"][K] - a["z_C"][K], axis=-1)) < 0.03
+
+
+def test_short_schedule_fails_loudly_naming_the_step(tmp_path, capsys):
+    out = tmp_path / "r"
+    sets = [x for o in ["estimator.t1=5", "estimator.t2=9", "estimator.t3=12", "estimator.t4=15",
+                        "estimator.window=1", "duration=18", "log.every=100"]
+            for x in ("--set", o)]  # fmt: skip
+    code = main(["run", "paper-n10", "--out", str(out), "--no-plots", *sets])
+    cap = capsys.readouterr()
+    assert code == 3
+    assert "estimation failed: Step 1 (edge vectors z_ij) ended without enough signal" in cap.err
+    assert "needed <= 0.1" in cap.err  # how much signal it saw versus how much it needed
+    assert "reaching time" not in cap.out + cap.err and "convergence time" not in cap.out
+    import json
+
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimation"]["ok"] is False and "Step 1" in m["estimation"]["reason"]
+    from coopmanip import load_run
+
+    run = load_run(out)
+    assert np.all(run.forces[run.t >= 15.0] == 0.0)  # control never started
+    assert np.all(np.isnan(run.m_hat[-1])) and np.all(np.isnan(run.J_hat[-1]))  # no estimate
