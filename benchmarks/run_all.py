@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import bench_bound  # noqa: E402
 import bench_core  # noqa: E402
 import bench_estimation  # noqa: E402
 from _util import machine  # noqa: E402
@@ -42,6 +43,7 @@ def main() -> None:
     )
     _section("core", bench_core, quick)
     _section("estimation", bench_estimation, quick)
+    _section("estimation against the Cramér–Rao bound", bench_bound, quick)
     try:
         import mujoco  # noqa: F401
 

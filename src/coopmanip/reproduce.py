@@ -94,6 +94,7 @@ class Claim:
     unit: str
     passed: bool | None
     note: str = ""
+    verdict: str = ""  #: replaces pass/miss when set (e.g. "unattainable: bound X")
 
     def row(self) -> str:
         def fmt(v: float | None) -> str:
@@ -102,7 +103,7 @@ class Claim:
         def esc(text: str) -> str:
             return text.replace("|", "\\|")
 
-        verdict = {True: "pass", False: "**miss**", None: "n/a"}[self.passed]
+        verdict = self.verdict or {True: "pass", False: "**miss**", None: "n/a"}[self.passed]
         return (
             f"| {esc(self.text)} | {esc(self.paper)} | {fmt(self.median)} | "
             f"{fmt(self.worst)} | {esc(self.unit)} | {verdict} | {esc(self.note)} |"
@@ -308,11 +309,30 @@ def reproduce(
                 runs0[case] = run
     _figures(out, runs0)
     claims = _claims(per_case)
+    _add_bounds(claims, trial_scenario("paper-n10", 0, quick))
     elapsed = time.perf_counter() - t_start
     _write_report(out, claims, per_case, seeds, elapsed, quick)
     if not quiet:
         print(f"wrote {out / 'REPORT.md'} and figures in {out} ({elapsed:.1f} s)")
     return claims
+
+
+def _add_bounds(claims: list[Claim], scenario: dict[str, Any]) -> None:
+    """Put the Cramér–Rao bound (``coopmanip bound``, n = 10) beside each estimate claim;
+    a quoted error below what any estimator can typically reach is marked unattainable."""
+    from coopmanip.estimation.bound import attainable, claim_bounds
+
+    bounds = claim_bounds(scenario)
+    quoted = {"mass estimate": ("m", PAPER_M_ERR), "moment of inertia estimate": ("J", PAPER_J_ERR)}
+    for c in claims:
+        key = quoted.get(c.text, ("z_C", None) if c.text.startswith("CoM estimate") else None)
+        if key is None:
+            continue
+        b = bounds[key[0]]
+        c.note = f"{c.note}; {b['note']}" if c.note else b["note"]
+        if key[1] is not None and not attainable(key[1], b["schedule"]):
+            c.passed = None
+            c.verdict = f"unattainable: bound {b['schedule']:.3g}"
 
 
 def _figures(out: Path, runs0: dict[str, RunResult]) -> None:

@@ -4,8 +4,9 @@ A *centralized* estimator that knows every applied force and torque and sees eve
 robot's noisy contact-velocity sample is a lower bound for any decentralized one. Its
 data model (world frame, SI units)::
 
-    v~_i(t_k) = v_C(t_k) + omega(t_k) (R(theta(t_k)) r_i)^perp + noise,  noise ~ N(0, sigma^2 I_2)
-    m dv_C/dt = sum_i f_i,     J domega/dt = sum_i [(R(theta) r_i)^perp . f_i + tau_i],  dtheta/dt = omega
+    v~_i(t_k) = v_C(t_k) + omega(t_k) (R(theta(t_k)) r_i)^perp + n_ik,  n_ik ~ N(0, sigma^2 I)
+    m dv_C/dt = sum_i f_i,   J domega/dt = sum_i [(R(theta) r_i)^perp . f_i + tau_i],
+    dtheta/dt = omega
 
 with ``r_i`` the contact points relative to the CoM in the load's frame at the start of the
 window. The parameters are ``p = (m, J, v_C(t_w), omega(t_w), r_1, ..., r_n)``: the
@@ -29,6 +30,7 @@ Windows are those of the estimator (``estimation/robot.py``): Step 1's fit windo
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -36,7 +38,14 @@ import numpy as np
 
 from coopmanip._jit import njit
 
-__all__ = ["bound_for_scenario", "fisher_information", "bounds_from_fisher", "windows_of"]
+__all__ = [
+    "attainable",
+    "bound_for_scenario",
+    "bounds_from_fisher",
+    "claim_bounds",
+    "fisher_information",
+    "windows_of",
+]
 
 #: names of the parameters in the order of ``fisher_information``
 BASE_PARAMS = ("m", "J", "v_x", "v_y", "omega")
@@ -302,6 +311,9 @@ def bound_for_scenario(scenario: dict[str, Any]) -> dict[str, Any]:
     s["controller"] = dict(s["controller"], type="none")
     s["log"] = dict(s["log"], every=1)
     spec = build_spec(s)
+    # every step is logged: keep only the load and the wrenches (the robots' estimator
+    # fields would take ~10x the memory), and run the estimator as in the scenario
+    spec = dataclasses.replace(spec, log_fields={})
     a, _ = simulate(spec)
     dt = float(s["dt"])
     t = np.asarray(a["t"])
@@ -334,3 +346,40 @@ def bound_for_scenario(scenario: dict[str, Any]) -> dict[str, Any]:
         res["t"] = [float(t[k0]), float(t[min(k1, len(t) - 1)])]
         out["windows"][name] = res
     return out
+
+
+#: median of |X| for X ~ N(0, 1): the typical error of an efficient unbiased estimator
+MEDIAN_ABS_NORMAL = 0.6745
+
+
+def claim_bounds(scenario: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Bounds to put beside accuracy claims about m, J and z_C (absolute, SI units).
+
+    ``{"m": {"window": .., "schedule": .., "note": ..}, "J": .., "z_C": {"window": [x, y],
+    "schedule": [x, y], "note": ..}}``: the bound of the estimator's own window (Step 4,
+    Step 2.3, Step 3) and of the whole schedule. :func:`attainable` tells whether a
+    quoted error can be reached at all.
+    """
+    b = bound_for_scenario(scenario)["windows"]
+    out: dict[str, dict[str, Any]] = {}
+    for q, w, unit in (("m", "step4_m", "kg"), ("J", "step2_J", "kg m^2")):
+        win, sch = b[w][q]["abs"], b["schedule"][q]["abs"]
+        out[q] = {
+            "window": win,
+            "schedule": sch,
+            "note": f"Cramér–Rao bound {win:.3g} {unit} (its window), {sch:.3g} {unit} "
+            "(whole schedule)",
+        }
+    win, sch = b["step3_zC"]["z_C"]["abs"], b["schedule"]["z_C"]["abs"]
+    out["z_C"] = {
+        "window": win,
+        "schedule": sch,
+        "note": f"Cramér–Rao bound ({win[0]:.2g}, {win[1]:.2g}) m (Step 3 window)",
+    }
+    return out
+
+
+def attainable(quoted: float, schedule_bound: float) -> bool:
+    """Whether an error ``quoted`` can be a typical error: not below the median absolute
+    error ``0.6745 x bound`` of an efficient estimator using the whole schedule."""
+    return quoted >= MEDIAN_ABS_NORMAL * schedule_bound

@@ -63,7 +63,9 @@ def step1_excitation(t: float, cfg: np.ndarray, state: np.ndarray, wrench: np.nd
     if t < t0 and not np.isnan(state[E.S_BRAKE0]):
         b0 = state[E.S_BRAKE0]
         tm = 2.0 * state[E.S_BRAKE_T] - t  # mirror time
-        wrench[2] = -state[E.S_BRAKE_G] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (tm - b0) / (t1 - b0))
+        wrench[2] = (
+            -state[E.S_BRAKE_G] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (tm - b0) / (t1 - b0))
+        )
         return
     wrench[2] = state[E.S_GAIN] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (t - t0) / (t1 - t0))
 
