@@ -174,7 +174,8 @@ def test_estimation_nan_for_one_robot_is_none():
     est = compute_metrics(run)["estimation"]
     assert est["mass_rel_error"] == {"median": None, "max": None}
     assert est["mass_spread"] is None
-    assert set(est) == {"t_eval", "mass_rel_error", "mass_spread", "diagnosis"}
+    assert set(est) == {"t_eval", "mass_rel_error", "mass_spread", "diagnosis", "ok", "reason"}
+    assert est["ok"] is False and "m_hat" in est["reason"]  # a missing estimate is a failure
 
 
 def test_metrics_table_markdown():
