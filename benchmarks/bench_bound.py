@@ -98,20 +98,24 @@ def main(quick: bool = False) -> dict:
                    "bound_schedule": float(v[3]), "efficiency": float(v[1] / v[2])}
                for k, v in stats.items()},
         }  # fmt: skip
+        known = {"m": W["step4_m"]["m_geometry_known"]["rel"],
+                 "J": W["step2_J"]["J_geometry_known"]["rel"]}  # fmt: skip
         for k, (bias, sd, bw, bs) in stats.items():
             rel = "(m)" not in k
             f = (lambda x: f"{100 * x:.3f} %") if rel else (lambda x: f"{x:.4f}")
+            kn = f"{f(known[k])} ({sd / known[k]:.2f})" if k in known else "-"
             rows.append(
                 f"| {name} | {k} | {'-' if np.isnan(bias) else f(bias)} | {f(sd)} | {f(bw)} | "
-                f"{f(bs)} | {sd / bw:.2f} |"
+                f"{f(bs)} | {sd / bw:.2f} | {kn} |"
             )
         print(f"{name}: {len(seeds) - failed}/{len(seeds)} seeds estimated", file=sys.stderr)
     table = [
         f"sigma = 0.2 m/s, {len(seeds)} seeds, robot 0's estimates at t4; efficiency = std / "
         "bound of the estimator's window",
         "",
-        "| scenario | quantity | bias | std | bound (window) | bound (schedule) | efficiency |",
-        "|---|---|---|---|---|---|---|",
+        "| scenario | quantity | bias | std | bound (window) | bound (schedule) | efficiency "
+        "| bound (window, geometry known) (efficiency) |",
+        "|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     out["table"] = table

@@ -24,7 +24,12 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     for row in claims:
         cells = [c.strip() for c in row.strip("|").split(" | ")]
         assert cells[2] != "n/a" and cells[3] != "n/a", row  # median and worst measured
-        assert cells[5] in ("pass", "**miss**"), row
+        if cells[0] == "moment of inertia estimate":
+            # the quoted 5 ppm is far below the Cramér–Rao bound of the schedule
+            assert cells[5].startswith("unattainable: bound "), row
+            assert "Cramér–Rao bound" in cells[6], row
+        else:
+            assert cells[5] in ("pass", "**miss**"), row
     for case in ("n10-sinusoid", "n10-constant", "n4-sinusoid", "n4-constant"):
         for j in (0, 1):
             d = out / case / f"trial-{j}"
