@@ -23,6 +23,23 @@ error is the window-averaged random walk of the integrated noise, far smaller th
 noise on one axis sample. ``psi_hat(t_b)`` is the circular mean over the robot's edges of
 the angle from ``z_ij^B`` to the filtered axis, plus the filter's lag ``atan(omega tau)``.
 
+Adaptive excitation (the robots know neither m nor J): at ``t_0 + PROBE_AT T1`` every
+robot predicts, from its edges' raw integrals ``|int w_ij| ~ |z_ij| theta``, the peak edge
+speed of the nominal profile on its weakest edge; the team agrees on the minimum by
+min-flooding it through the messages until ``t_0 + PROBE_END T1`` (the decision is taken
+by the clock, so every robot takes the same one at the same step). If the fit window will
+see between ``PROBE_LO`` and ``PROBE_HI`` times the needed relative-velocity power the
+profile is kept (the presets: nothing changes). Too weak: the profile restarts now with
+the gain aiming at ``PROBE_AIM`` times the needed power; not resolved at all: the gain
+steps up by ``PROBE_STEP`` and the probe runs once more. Too strong (a light load spins
+fast, which degrades the fit and the later steps): the team first brakes with the time
+mirror of the torque so far, which returns the rotation rate to its initial value whatever
+J is, then restarts gently. Gains stay within ``[1 / C_GMAX, C_GMAX]``; Steps 2-4 scale
+their excitation by ``g D / T1`` of the final profile (``D`` its duration). At ``t_b`` the
+step reports the predicted relative error of its weakest edge length,
+``sqrt(2 sigma^2 / (N P var(a)))`` (``N`` samples of power ``P``, ``var(a)`` the spread
+of the edge's axis over the window), against ``STEP1_REL_NEEDED``.
+
 The two ends of an edge see the same samples (negated), so they compute the same
 ``d_ij``; to be exact under packet loss the lower-indexed robot's ``z_ij^B`` is adopted
 by both (Step 2 starts with that agreement).

@@ -16,6 +16,13 @@ information (the clock) alone::
     stage 8  [T4-W, T4)         Step 4   average consensus -> m
     stage 9  [T4, ...)          tracking: psi, omega, v_C, z_i(t), z_C(t) keep updating
 
+Step 1 starts with a probe that adapts the excitation to the load (``edges.py``); the gain
+the team agrees on scales every later torque and force. A step that ends without enough
+signal sets its ``DIAG_*`` flag and records (signal, needed) in ``S_INFO``; only the first
+failure is flagged (what follows is its consequence), the flags are OR-flooded through the
+messages, and a team with any flag publishes no estimate (NaN) and never sets
+``S_EST_OK``, so no controller starts.
+
 The rotation rate and attitude are tracked from the end of Step 1's fit onwards (Step 2.2).
 Outputs go to the ``S_*_HAT`` fields of ``robot/layout.py`` (world frame, NaN until
 estimated); ``S_PHASE`` is the paper's step index (0..3, 4 = done).
