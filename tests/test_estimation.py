@@ -303,3 +303,13 @@ def test_short_schedule_fails_loudly_naming_the_step(tmp_path, capsys):
     run = load_run(out)
     assert np.all(run.forces[run.t >= 15.0] == 0.0)  # control never started
     assert np.all(np.isnan(run.m_hat[-1])) and np.all(np.isnan(run.J_hat[-1]))  # no estimate
+
+
+def test_high_noise_degrades_gracefully():
+    # sigma = 0.5 m/s (2.5x the paper's): the probe raises the excitation instead of
+    # letting the edge fit drown (median z_i error was 0.5 m with the preset excitation)
+    a = _default_schedule(["sensors.sigma=0.5"])
+    assert np.all(a["phase"][-1] == 4) and np.all(a["est_diag"][-1] == 0)
+    assert a["est_gain"][-1, 0] > 1.5
+    assert np.median(np.linalg.norm(a["z_i_hat"][-1] - a["z_i"][-1], axis=-1)) < 0.2
+    assert np.max(np.abs(a["m_hat"][-1] - 50.0) / 50.0) < 0.01
