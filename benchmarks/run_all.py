@@ -17,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+import bench_bound  # noqa: E402
 import bench_campaign  # noqa: E402
 import bench_core  # noqa: E402
 import bench_estimation  # noqa: E402
@@ -47,6 +48,7 @@ def main() -> None:
     _section("estimation", bench_estimation, quick)
     _section("viz", bench_viz, quick)
     _section("campaign", bench_campaign, quick)
+    _section("estimation against the Cramér–Rao bound", bench_bound, quick)
     try:
         import mujoco  # noqa: F401
 

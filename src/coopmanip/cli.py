@@ -4,6 +4,8 @@
 ``coopmanip presets``, ``coopmanip show SCENARIO``, ``coopmanip plot DIR``,
 ``coopmanip reproduce [--out DIR]``, ``coopmanip export-mjcf SCENARIO -o FILE``,
 ``coopmanip tune SCENARIO [--write FILE]`` (exit 1 when controller.rho is below the bound).
+``coopmanip run`` exits with status 3 when the estimation failed (a step ended without
+enough signal, or the run ended before the schedule did): control never started.
 
 User errors (:class:`coopmanip.errors.CoopmanipError`: a bad scenario, a missing run
 directory, ...) print one line ``coopmanip: error: ...`` on stderr and exit with status 2;
@@ -28,6 +30,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
     "coopmanip.io.cli",
     "coopmanip.campaign.cli",
+    "coopmanip.estimation.bound_cmd",
 )
 
 
@@ -106,7 +109,7 @@ def _run_summary(run, out: Path, plots: bool) -> list[str]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from coopmanip.errors import EXIT_DIVERGED
+    from coopmanip.errors import EXIT_DIVERGED, EXIT_ESTIMATION_FAILED
     from coopmanip.io.rundir import check_output_dir
     from coopmanip.runner import STATUS_DIVERGED, run_scenario
     from coopmanip.scenario.checks import advisories
@@ -131,8 +134,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from coopmanip.io.cli import export_run_dir
 
         export_run_dir(out, args.format, quiet=args.quiet)
-    for problem in (m.get("estimation") or {}).get("diagnosis", []):
-        print(f"warning: estimation: {problem}", file=sys.stderr)
     if m.get("status") == STATUS_DIVERGED:
         print(
             f"coopmanip: error: the run diverged: {m.get('stop_reason', '')}; the samples "
@@ -140,6 +141,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_DIVERGED
+    est = m.get("estimation") or {}
+    if est and est.get("ok") is False:
+        # no reaching time, no convergence figures: control never ran on these estimates
+        print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
+        print(
+            f"coopmanip: control never started (the robots held zero force); results in {out}",
+            file=sys.stderr,
+        )
+        return EXIT_ESTIMATION_FAILED
+    for problem in est.get("diagnosis", []):
+        print(f"warning: estimation: {problem}", file=sys.stderr)
     if not args.quiet:
         for line in _run_summary(run, Path(args.out), not args.no_plots):
             print(line)

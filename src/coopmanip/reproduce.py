@@ -123,6 +123,7 @@ class Claim:
     passed: bool | None
     note: str = ""
     extra: dict[str, str] = field(default_factory=dict)
+    verdict: str = ""  #: replaces pass/miss when set (e.g. "unattainable: bound X")
 
     def row(self) -> str:
         def fmt(v: float | None) -> str:
@@ -131,7 +132,7 @@ class Claim:
         def esc(text: str) -> str:
             return text.replace("|", "\\|")
 
-        verdict = {True: "pass", False: "**miss**", None: "n/a"}[self.passed]
+        verdict = self.verdict or {True: "pass", False: "**miss**", None: "n/a"}[self.passed]
         extra = "".join(f"{esc(self.extra.get(c, ''))} | " for c in CLAIM_EXTRA_COLUMNS)
         return (
             f"| {esc(self.text)} | {esc(self.paper)} | {fmt(self.median)} | "
@@ -398,8 +399,27 @@ def build_report(out: Path, *, elapsed: float = 0.0) -> list[Claim]:
             runs0[case] = load_run(out / first[0]["run_dir"])
     _figures(out, runs0)
     data.claims = _claims(data.per_case)
+    _add_bounds(data.claims, trial_scenario("paper-n10", 0, data.quick))
     _write_report(data)
     return data.claims
+
+
+def _add_bounds(claims: list[Claim], scenario: dict[str, Any]) -> None:
+    """Put the Cramér–Rao bound (``coopmanip bound``, n = 10) beside each estimate claim;
+    a quoted error below what any estimator can typically reach is marked unattainable."""
+    from coopmanip.estimation.bound import attainable, claim_bounds
+
+    bounds = claim_bounds(scenario)
+    quoted = {"mass estimate": ("m", PAPER_M_ERR), "moment of inertia estimate": ("J", PAPER_J_ERR)}
+    for c in claims:
+        key = quoted.get(c.text, ("z_C", None) if c.text.startswith("CoM estimate") else None)
+        if key is None:
+            continue
+        b = bounds[key[0]]
+        c.note = f"{c.note}; {b['note']}" if c.note else b["note"]
+        if key[1] is not None and not attainable(key[1], b["schedule"]):
+            c.passed = None
+            c.verdict = f"unattainable: bound {b['schedule']:.3g}"
 
 
 def _figures(out: Path, runs0: dict[str, RunResult]) -> None:
