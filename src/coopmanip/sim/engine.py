@@ -313,9 +313,9 @@ class EngineRun:
     )
 
     def check_divergence(self) -> bool:
-        """Check the samples logged since the last call (and the current load state):
-        on the first non-finite value, drop that sample and everything after it, record a
-        :class:`Divergence` in ``self.divergence`` and return True."""
+        """Check the load state, wrenches and task logged since the last call, and the
+        current load state: on the first non-finite value, drop that sample and everything
+        after it, record a :class:`Divergence` in ``self.divergence`` and return True."""
         j1 = int(self.log_pos[0])
         j0 = self._checked
         rows = slice(j0, j1)
@@ -324,8 +324,8 @@ class EngineRun:
             a = getattr(self, attr)[rows]
             a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
             bad |= ~(np.abs(a.reshape(j1 - j0, -1)) <= DIVERGED).all(axis=1)
-        if self.log_state.shape[2] and j1 > j0:
-            bad |= (np.abs(self.log_state[rows].reshape(j1 - j0, -1)) > DIVERGED).any(axis=1)
+        # the robots' logged memory (estimates, diagnostics) is not checked: an estimator
+        # may legitimately hold NaN or inf (no estimate, no signal) while the load is fine
         self._checked = j1
         if bad.any():
             j = j0 + int(np.flatnonzero(bad)[0])
@@ -334,9 +334,6 @@ class EngineRun:
                 a = getattr(self, attr)[j]
                 a = a[cols] if isinstance(cols, tuple) else a[cols]
                 if not (np.abs(a) <= DIVERGED).all():
-                    names.append(name)
-            for name, sl in self.field_slices.items():
-                if (np.abs(self.log_state[j, :, sl]) > DIVERGED).any():
                     names.append(name)
             self._stop(tuple(names) or ("state",), float(self.log_t[j]), j)
             return True
