@@ -23,6 +23,7 @@ __all__ = ["main"]
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
 _COMMAND_MODULES: tuple[str, ...] = (
     # one module per line
+    "coopmanip.runtime.cli",
 )
 
 

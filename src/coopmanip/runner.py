@@ -20,7 +20,7 @@ from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import dumps
 from coopmanip.sim.engine import simulate
 
-__all__ = ["run_scenario"]
+__all__ = ["finish_run", "run_scenario"]
 
 
 def run_scenario(
@@ -45,6 +45,30 @@ def run_scenario(
         arrays, completed = simulate_mujoco(spec, mj_options, progress=progress)
     else:
         arrays, completed = simulate(spec, progress=progress)
+    run = finish_run(scenario, arrays, completed, out_dir, plots=plots)
+    if not completed:
+        raise KeyboardInterrupt
+    return run
+
+
+def finish_run(
+    scenario: dict[str, Any],
+    arrays: dict[str, Any],
+    completed: bool,
+    out_dir: str | Path | None = None,
+    *,
+    plots: bool = True,
+    extra_metrics: dict[str, Any] | None = None,
+) -> RunResult:
+    """Turn a trajectory in the results schema into a :class:`RunResult` with metrics and,
+    if ``out_dir`` is given, write the run directory (``scenario.toml``, ``trajectory.npz``,
+    ``metrics.json``, figures). Shared by every way of running a scenario (in process,
+    MuJoCo, the networked runtime) so their run directories are the same.
+
+    ``metrics["completed"]`` is ``completed``; ``extra_metrics`` are merged into the
+    metrics (e.g. the runtime's per-robot deadline counts). Figures are drawn only when
+    ``plots`` and the run has more than one sample.
+    """
     run = RunResult.from_arrays(arrays)
     if run.G_hat is None and all(
         getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
@@ -55,6 +79,8 @@ def run_scenario(
     metrics = compute_metrics(run)
     metrics["completed"] = completed
     metrics["scenario"] = scenario.get("name", "")
+    if extra_metrics:
+        metrics.update(extra_metrics)
     run.metrics = metrics
     if out_dir is not None:
         out = Path(out_dir)
@@ -64,6 +90,4 @@ def run_scenario(
             from coopmanip.plots import plot_run
 
             plot_run(run, out)
-    if not completed:
-        raise KeyboardInterrupt
     return run

@@ -105,3 +105,25 @@ MSG_VY = 3
 MSG_ZBX = 4  #: sender's body-frame z_j (only when it knows it), m
 MSG_ZBY = 5
 MSG_WIDTH_CORE = 6
+
+
+def layout_hash() -> str:
+    """Identity of the record layouts: 16 hex digits of SHA-256 over every UPPERCASE
+    integer constant (name and value, widths included) of this module and of
+    ``coopmanip.estimation.layout``.
+
+    Two programs exchange records only if their layout hashes agree (the networked
+    runtime refuses a node whose hash differs from the world's).
+    """
+    import hashlib
+    import sys
+
+    from coopmanip.estimation import layout as E
+
+    parts: list[str] = []
+    for mod in (sys.modules[__name__], E):
+        for name in sorted(vars(mod)):
+            value = getattr(mod, name)
+            if name.isupper() and isinstance(value, int) and not isinstance(value, bool):
+                parts.append(f"{mod.__name__.rsplit('.', 2)[-2]}.{name}={value}")
+    return hashlib.sha256(";".join(parts).encode("ascii")).hexdigest()[:16]

@@ -113,24 +113,23 @@ class SimSpec:
 
 
 @njit
-def _control_step(
-    k, n_steps, t0, dt, q, contacts_body,
-    cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-    indptr, indices, latency, loss, comm_period,
-    sigma, sensor_period, oracle, noise, lossu,
+def _sense_step(
+    k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
     ref_terms, ref_tt, ref_tx, task,
-    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
 ):  # fmt: skip
-    """Steps 1-5 of the loop at step ``k`` for load state ``q``: everything but physics.
-
-    Leaves the team's wrench (to hold over the next step) in ``wrench`` (n, 3). Physics
-    backends (built-in below, MuJoCo) call this once per control step.
-    """
-    n = cfg.shape[0]
-    nf = log_idx.shape[0]
+    """Steps 1-2 at step ``k``: every robot's sensor record (``meas``) and the task."""
     t = t0 + k * dt
     sense(q, contacts_body, meas, k % sensor_period == 0, sigma, noise, oracle)
     eval_reference(ref_terms, ref_tt, ref_tx, t, task)
+
+
+@njit
+def _team_round(
+    k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
+    indptr, indices, latency, loss, comm_period, lossu, task,
+):  # fmt: skip
+    """Steps 3-4 at step ``k``: deliver the round's messages, then every ``robot_step``."""
+    t = t0 + k * dt
     if k % comm_period == 0:
         r = k // comm_period
         deliver(r, hist, latency, indptr, indices, inbox, loss, lossu)
@@ -138,9 +137,20 @@ def _control_step(
     else:
         out = scratch
     team_step(t, task, cfg, state, meas, inbox, n_in, wrench, out)
+
+
+@njit
+def _log_step(
+    k, n_steps, t0, dt, q, wrench, meas, state, task,
+    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
+):  # fmt: skip
+    """Step 5 at step ``k``: log the load state, task, wrenches, measurements and the
+    robots' logged state fields (every ``log_every`` steps and the last one)."""
     if k % log_every == 0 or k == n_steps:
+        n = wrench.shape[0]
+        nf = log_idx.shape[0]
         j = log_pos[0]
-        log_t[j] = t
+        log_t[j] = t0 + k * dt
         for a in range(NQ):
             log_q[j, a] = q[a]
         for a in range(6):
@@ -154,6 +164,36 @@ def _control_step(
             for f in range(nf):
                 log_state[j, i, f] = state[i, log_idx[f]]
         log_pos[0] = j + 1
+
+
+@njit
+def _control_step(
+    k, n_steps, t0, dt, q, contacts_body,
+    cfg, state, meas, inbox, n_in, wrench, scratch, hist,
+    indptr, indices, latency, loss, comm_period,
+    sigma, sensor_period, oracle, noise, lossu,
+    ref_terms, ref_tt, ref_tx, task,
+    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
+):  # fmt: skip
+    """Steps 1-5 of the loop at step ``k`` for load state ``q``: everything but physics.
+
+    Leaves the team's wrench (to hold over the next step) in ``wrench`` (n, 3). Physics
+    backends (built-in below, MuJoCo) call this once per control step. The networked
+    runtime (``coopmanip.runtime``) runs the same three parts, with steps 3-4 split
+    across the robot processes.
+    """
+    _sense_step(
+        k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
+        ref_terms, ref_tt, ref_tx, task,
+    )  # fmt: skip
+    _team_round(
+        k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
+        indptr, indices, latency, loss, comm_period, lossu, task,
+    )  # fmt: skip
+    _log_step(
+        k, n_steps, t0, dt, q, wrench, meas, state, task,
+        log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
+    )  # fmt: skip
 
 
 @njit

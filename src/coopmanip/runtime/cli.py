@@ -1,0 +1,207 @@
+"""Subcommands ``robot``, ``world`` and ``launch`` (the networked runtime)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from coopmanip.runtime.common import MODES
+
+__all__ = ["add_parser"]
+
+
+def _sigterm_as_interrupt() -> None:
+    def handler(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _positive(kind: type, what: str):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what}: expected a number, got {text!r}") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"{what}: must be > 0, got {text}")
+        return v
+
+    return parse
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario field (repeatable; every node must use the same)",
+    )  # fmt: skip
+    p.add_argument(
+        "--session", default="default",
+        help="name of the run on the network: keys are coopmanip/<session>/... (default: "
+        "default)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mode", choices=MODES, default="lockstep",
+        help="lockstep: the world's tick orders everything; realtime: wall-clock ticks",
+    )  # fmt: skip
+
+
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from coopmanip.runtime.robot_node import RobotNode
+    from coopmanip.runtime.transport import Transport, check_endpoint
+    from coopmanip.scenario.loader import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)
+    ep = check_endpoint(args.connect, "--connect")
+    tr = Transport("client", connect=[ep])
+    try:
+        node = RobotNode(
+            scenario, args.id, tr, session=args.session, mode=args.mode, timeout=args.timeout
+        )
+        node.warm()
+        node.subscribe()
+        node.handshake(args.connect_timeout)
+        code = node.run()
+        if not args.quiet:
+            print(f"robot {args.id}: {node.steps} steps; world stopped the run (status {code})")
+        return 0
+    finally:
+        tr.close()
+
+
+def _cmd_world(args: argparse.Namespace) -> int:
+    from coopmanip.cli import _progress_bar
+    from coopmanip.runtime.transport import Transport, check_endpoint
+    from coopmanip.runtime.world_node import run_world, summary
+    from coopmanip.scenario.loader import load_scenario
+
+    _sigterm_as_interrupt()
+    scenario = load_scenario(args.scenario, args.set)
+    ep = check_endpoint(args.listen, "--listen")
+
+    def log(msg: str) -> None:
+        if not args.quiet or msg.startswith("world: refused"):
+            print(msg, file=sys.stderr, flush=True)
+
+    if args.progress_lines:
+
+        def update(done: int, total: int) -> None:
+            print(f"@progress {done} {total}", flush=True)
+
+        close = lambda: None  # noqa: E731
+    else:
+        update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
+    tr = Transport("router", listen=[ep])
+    try:
+        res = run_world(
+            scenario, tr, Path(args.out), session=args.session, mode=args.mode,
+            rate=args.rate, timeout=args.timeout, budget=args.budget,
+            connect_timeout=args.connect_timeout, progress=update, plots=not args.no_plots,
+            log=log,
+        )  # fmt: skip
+    finally:
+        close()
+        tr.close()
+    if res.message:
+        print(res.message, file=sys.stderr, flush=True)
+    if res.run is not None:
+        if res.status:
+            print(f"partial results written to {args.out} (completed = false)", file=sys.stderr)
+        elif not args.quiet:
+            m = res.run.metrics or {}
+            ct = m.get("convergence_time")
+            ct_text = f"{ct:.3f} s" if isinstance(ct, float) else "not reached"
+            print(f"wrote {args.out}/ (trajectory.npz, metrics.json, figures)")
+            print(
+                f"convergence time (|e| < {m.get('threshold', 1e-3):g}): {ct_text}; "
+                f"steady-state max |e| = {m.get('ss_max_error', float('nan')):.3g}"
+            )
+        if not args.quiet or res.status:
+            print(summary(res.stats), flush=True)
+    return res.status
+
+
+def _cmd_launch(args: argparse.Namespace) -> int:
+    from coopmanip.cli import _progress_bar
+    from coopmanip.runtime.launcher import launch
+    from coopmanip.scenario.loader import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)  # fail early on a bad scenario
+    n = int(scenario["team"]["n"])
+    update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
+    try:
+        return launch(
+            args.scenario, args.set, args.out, n=n, mode=args.mode, rate=args.rate,
+            timeout=args.timeout, connect_timeout=args.connect_timeout, quiet=args.quiet,
+            plots=not args.no_plots, progress=update,
+        )  # fmt: skip
+    finally:
+        close()
+
+
+def add_parser(sub) -> None:
+    """Add ``robot``, ``world`` and ``launch`` to the ``coopmanip`` sub-parsers."""
+    r = sub.add_parser("robot", help="run one robot as its own process (robot_step over Zenoh)")
+    r.add_argument("--id", type=int, required=True, help="robot index, 0..n-1")
+    r.add_argument("--scenario", required=True, help="scenario .toml file or preset name")
+    r.add_argument(
+        "--connect", required=True, metavar="ENDPOINT",
+        help="the world's Zenoh endpoint, e.g. tcp/192.168.1.10:7447",
+    )  # fmt: skip
+    _common(r)
+    r.add_argument(
+        "--timeout", type=_positive(float, "--timeout"), default=10.0,
+        help="give up when the world is silent this long during the run, s (default 10)",
+    )  # fmt: skip
+    r.add_argument(
+        "--connect-timeout", type=_positive(float, "--connect-timeout"), default=60.0,
+        help="give up when the world has not started the run after this long, s",
+    )  # fmt: skip
+    r.add_argument("--quiet", "-q", action="store_true")
+    r.set_defaults(func=_cmd_robot)
+
+    w = sub.add_parser("world", help="run the load (physics + sensors) as its own process")
+    w.add_argument("--scenario", required=True, help="scenario .toml file or preset name")
+    w.add_argument(
+        "--listen", required=True, metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (all interfaces) or "
+        "tcp/127.0.0.1:7447",
+    )  # fmt: skip
+    w.add_argument("--out", "-o", required=True, help="run directory to write")
+    _common(w)
+    _world_options(w)
+    w.add_argument(
+        "--budget", type=float, default=0.8,
+        help="real time: fraction of the period robots have to answer (default 0.8)",
+    )  # fmt: skip
+    w.add_argument("--progress-lines", action="store_true", help=argparse.SUPPRESS)
+    w.set_defaults(func=_cmd_world)
+
+    la = sub.add_parser(
+        "launch", help="run the world and one process per robot on loopback over Zenoh"
+    )
+    la.add_argument("scenario", help="scenario .toml file or preset name")
+    la.add_argument("--out", "-o", required=True, help="run directory to write")
+    la.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    la.add_argument("--mode", choices=MODES, default="lockstep")
+    _world_options(la)
+    la.set_defaults(func=_cmd_launch)
+
+
+def _world_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rate", type=_positive(float, "--rate"), default=100.0,
+        help="real-time tick rate, Hz (default 100; one tick advances the scenario's dt)",
+    )  # fmt: skip
+    p.add_argument(
+        "--timeout", type=_positive(float, "--timeout"), default=1.0,
+        help="a robot silent this long is dead or hung: the run ends, s (default 1)",
+    )  # fmt: skip
+    p.add_argument(
+        "--connect-timeout", type=_positive(float, "--connect-timeout"), default=60.0,
+        help="how long to wait for every robot to connect, s (default 60)",
+    )  # fmt: skip
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")

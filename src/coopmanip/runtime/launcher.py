@@ -1,0 +1,202 @@
+"""``coopmanip launch``: the world and n robot processes on loopback, started and stopped.
+
+The launcher picks a free port, starts ``coopmanip world --listen tcp/127.0.0.1:PORT``
+and ``coopmanip robot --id i --connect tcp/127.0.0.1:PORT`` for every robot (each in its
+own process group, each dying with the launcher through ``PR_SET_PDEATHSIG`` on Linux),
+shows the world's progress, and returns the world's exit status. Whatever happens - a run
+that ends, a robot that dies, Ctrl-C, SIGTERM - every process it started is stopped
+before it returns.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import IO
+
+__all__ = ["Launch", "free_port", "launch"]
+
+PROGRESS_PREFIX = "@progress "
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` right now (bound to port 0, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Ask Linux to SIGKILL this process when its parent dies (no-op elsewhere)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    os.setpgid(0, 0)
+
+
+@dataclass
+class Launch:
+    """Processes of one launch: ``world`` and ``robots`` (``subprocess.Popen``)."""
+
+    world: subprocess.Popen | None = None
+    robots: list[subprocess.Popen] = field(default_factory=list)
+
+    def pids(self) -> list[int]:
+        """Process ids of every child started so far."""
+        return [p.pid for p in ([self.world] if self.world else []) + self.robots]
+
+    def stop_all(self, grace: float = 1.0) -> None:
+        """SIGTERM every child still running, SIGKILL after ``grace`` s, reap them all."""
+        procs = [p for p in ([*self.robots, self.world]) if p is not None]
+        for p in procs:
+            if p.poll() is None:
+                try:
+                    p.send_signal(signal.SIGTERM)
+                except ProcessLookupError:  # pragma: no cover
+                    pass
+        end = time.monotonic() + grace
+        for p in procs:
+            try:
+                p.wait(timeout=max(end - time.monotonic(), 0.01))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def _child_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "coopmanip.cli", *args]
+
+
+def launch(
+    scenario: str,
+    overrides: Sequence[str],
+    out: str,
+    *,
+    n: int,
+    mode: str = "lockstep",
+    rate: float = 100.0,
+    timeout: float = 1.0,
+    connect_timeout: float = 60.0,
+    quiet: bool = False,
+    plots: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+    on_start: Callable[[Launch], None] | None = None,
+    err: IO[str] | None = None,
+) -> int:
+    """Run ``scenario`` (file or preset, with ``--set`` overrides) as a world and ``n``
+    robot processes on loopback; write the run directory ``out``; return the exit status
+    (the world's: 0 done, 3 robot fault, 130 interrupted; 2 if a robot failed to start).
+
+    ``on_start(launch)`` is called once every process is started (tests use it to find
+    the pids). Every child is stopped before this returns.
+    """
+    err = err or sys.stderr
+    session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    common = ["--scenario", scenario, "--session", session, "--mode", mode]
+    for item in overrides:
+        common += ["--set", item]
+    world_cmd = _child_cmd(
+        "world", *common, "--listen", ep, "--out", str(out), "--rate", str(rate),
+        "--timeout", str(timeout), "--connect-timeout", str(connect_timeout),
+        "--progress-lines",
+    )  # fmt: skip
+    if quiet:
+        world_cmd.append("--quiet")
+    if not plots:
+        world_cmd.append("--no-plots")
+    procs = Launch()
+    started = threading.Event()
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt
+
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        signal.signal(signal.SIGTERM, on_term)
+    try:
+        procs.world = subprocess.Popen(
+            world_cmd, stdout=subprocess.PIPE, text=True, bufsize=1,
+            preexec_fn=_die_with_parent,
+        )  # fmt: skip
+
+        def pump(stream: IO[str]) -> None:
+            for line in stream:
+                if line.startswith(PROGRESS_PREFIX):
+                    started.set()
+                    if progress is not None:
+                        done, total = line[len(PROGRESS_PREFIX) :].split()
+                        progress(int(done), int(total))
+                else:
+                    sys.stdout.write(line)
+                    sys.stdout.flush()
+
+        reader = threading.Thread(target=pump, args=(procs.world.stdout,), daemon=True)
+        reader.start()
+        for i in range(n):
+            procs.robots.append(
+                subprocess.Popen(
+                    _child_cmd("robot", *common, "--id", str(i), "--connect", ep),
+                    stdout=subprocess.DEVNULL,
+                    preexec_fn=_die_with_parent,
+                )  # fmt: skip
+            )
+        if on_start is not None:
+            on_start(procs)
+        return _supervise(procs, started, timeout, err, reader)
+    except KeyboardInterrupt:
+        w = procs.world
+        if w is not None and w.poll() is None:
+            w.send_signal(signal.SIGINT)  # the world writes the partial run
+            try:
+                w.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pass
+        print("launch: interrupted; every process stopped", file=err, flush=True)
+        return 130
+    finally:
+        procs.stop_all()
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _supervise(
+    procs: Launch, started: threading.Event, timeout: float, err: IO[str], reader: threading.Thread
+) -> int:
+    world = procs.world
+    assert world is not None
+    dead_at: float | None = None
+    while True:
+        code = world.poll()
+        if code is not None:
+            reader.join(timeout=1.0)
+            return int(code)
+        for i, p in enumerate(procs.robots):
+            rc = p.poll()
+            if rc is None:
+                continue
+            if not started.is_set():
+                print(
+                    f"launch: robot {i} exited with status {rc} before the run started",
+                    file=err,
+                    flush=True,
+                )
+                return 2
+            if dead_at is None:  # the world detects it, writes the partial run and exits
+                dead_at = time.monotonic()
+        if dead_at is not None and time.monotonic() - dead_at > timeout + 10.0:
+            print("launch: the world did not end after a robot died; stopping", file=err)
+            return 3
+        time.sleep(0.02)

@@ -1,0 +1,295 @@
+"""``coopmanip robot``: one robot as its own process, running the unchanged ``robot_step``.
+
+What the process knows: its own records (``cfg``, initial ``state``) and its neighbours'
+ids, both taken from the scenario (the same ones the in-process engine gives robot i), the
+task ``x^d(t)`` (evaluated from the scenario's reference, as every robot is given it),
+the network model's latency and period (properties of its radio). Per control step it
+receives only its own sensor record (key ``robot/<i>/sensor``) and its neighbours'
+messages (``robot/<j>/msg``), and sends its message and its wrench.
+
+Delivery (``network/rounds.py``): at round ``r`` inbox slot ``s`` is given neighbour
+``indices[indptr[i] + s]``'s message of round ``r - latency`` unless the network model
+drops it; the drop decisions are the seeded loss draws of the world, which stands in for
+the radio channel and sends robot i its slots' flags inside its sensor packet. A dropped
+message leaves the slot with the last one received (last value held).
+
+- **lock-step**: the robot waits for the neighbour's message of exactly round
+  ``r - latency`` (it was sent ``latency`` rounds ago), so the inbox is the in-process one;
+- **real-time**: it uses the newest message it has with round ``<= r - latency`` and
+  never waits; the age (rounds) of the oldest message in its inbox is reported.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from coopmanip.errors import CoopmanipError
+from coopmanip.robot import layout as L
+from coopmanip.robot.step import robot_step
+from coopmanip.runtime import keys, wire
+from coopmanip.runtime.common import MODES, identity, log_index
+from coopmanip.runtime.transport import Transport
+from coopmanip.scenario.build import build_spec
+from coopmanip.sim.reference import eval_reference
+
+__all__ = ["RobotNode", "Refused"]
+
+#: seconds between repeats of a handshake packet (hello, probe, ready)
+HANDSHAKE_PERIOD = 0.05
+
+
+class Refused(CoopmanipError):
+    """The world refused this robot (hash mismatch or unknown id)."""
+
+
+class RobotNode:
+    """Robot ``robot_id`` of a resolved ``scenario`` on a :class:`Transport`.
+
+    ``mode`` is ``"lockstep"`` or ``"realtime"``; ``timeout`` (s) is how long the robot
+    waits for the world during a run before it gives up (the world has gone).
+    """
+
+    def __init__(
+        self,
+        scenario: dict[str, Any],
+        robot_id: int,
+        transport: Transport,
+        *,
+        session: str = "default",
+        mode: str = "lockstep",
+        timeout: float = 10.0,
+    ) -> None:
+        spec = build_spec(scenario)
+        n = spec.n
+        if not 0 <= int(robot_id) < n:
+            raise CoopmanipError(f"--id {robot_id}: the scenario has robots 0..{n - 1}")
+        if mode not in MODES:
+            raise CoopmanipError(f"--mode {mode!r}: use one of {', '.join(MODES)}")
+        i = int(robot_id)
+        self.i = i
+        self.n = n
+        self.mode = mode
+        self.timeout = float(timeout)
+        self.session = keys.valid_session(session)
+        self.ident = identity(scenario, spec)
+        g = spec.graph
+        a, b = int(g.indptr[i]), int(g.indptr[i + 1])
+        self.neighbours = [int(j) for j in g.indices[a:b]]
+        self.slot_of = {j: s for s, j in enumerate(self.neighbours)}
+        self.deg = b - a
+        w = int(spec.msg_width)
+        # this robot's records, exactly as the engine hands them to robot_step
+        self.cfg = np.ascontiguousarray(spec.cfg[i], dtype=np.float64).copy()
+        self.state = np.ascontiguousarray(spec.state0[i], dtype=np.float64).copy()
+        self.meas = np.zeros(L.NMEAS)
+        self.inbox = np.zeros((max(g.max_degree, 1), w))
+        self.n_in = int(self.deg)
+        self.wrench = np.zeros(3)
+        self.msg = np.zeros(w)
+        self.scratch = np.zeros(w)
+        self.task = np.zeros(L.NTASK)
+        self.ref_terms, self.ref_tt, self.ref_tx = spec.reference.to_arrays()
+        self.log_idx = log_index(spec)
+        self.out = np.zeros(4 + len(self.log_idx))  # wrench, age, logged fields
+        self.t0 = float(spec.t0)
+        self.dt = float(spec.dt)
+        self.n_steps = int(spec.n_steps)
+        self.latency = int(spec.latency)
+        self.period = int(spec.round_period)
+        # received, not yet used: per slot, round -> message
+        self.pending: list[dict[int, np.ndarray]] = [{} for _ in range(self.deg)]
+        self.slot_round = np.full(self.deg, -1, dtype=np.int64)  # round held in each slot
+        self.sensors: dict[int, np.ndarray] = {}
+        self.stop_code: int | None = None
+        self.acked = False
+        self.refusal: str | None = None
+        self.heard = set()
+        self.t = transport
+        self.k_sensor = keys.sensor(self.session, i)
+        self.k_msg = keys.msg(self.session, i)
+        self.k_wrench = keys.wrench(self.session, i)
+        self.k_control = keys.control(self.session)
+        self.k_neigh = {keys.msg(self.session, j): j for j in self.neighbours}
+        self.steps = 0
+
+    # -- set-up --------------------------------------------------------------------------
+
+    def subscribe(self) -> None:
+        """Subscribe to exactly: own sensor key, each neighbour's message key, control."""
+        self.t.subscribe(self.k_sensor)
+        for key in self.k_neigh:
+            self.t.subscribe(key)
+        self.t.subscribe(self.k_control)
+        for key in (self.k_msg, self.k_wrench):
+            self.t.publisher(key)
+
+    def warm(self) -> None:
+        """Call the compiled kernels once on copies (load them from the on-disk cache)."""
+        eval_reference(self.ref_terms, self.ref_tt, self.ref_tx, self.t0, self.task.copy())
+        robot_step(
+            self.t0, self.task.copy(), self.cfg.copy(), self.state.copy(), self.meas.copy(),
+            self.inbox.copy(), self.n_in, self.wrench.copy(), self.msg.copy(),
+        )  # fmt: skip
+
+    def _send(self, key: str, kind: int, tick: int, payload: np.ndarray | None = None) -> None:
+        self.t.put(
+            key,
+            wire.encode(
+                kind, self.ident.layout_int, self.ident.scenario_int, self.i, tick, payload
+            ),
+        )
+
+    def _dispatch(self, key: str, data: bytes) -> None:
+        p = wire.decode(data)
+        if key == self.k_sensor:
+            if p.kind == wire.K_SENSOR:
+                self.sensors[p.tick] = p.payload
+            elif p.kind == wire.K_ACK:
+                if p.flags == 1:
+                    self.acked = True
+                else:
+                    self.refusal = (
+                        f"robot {self.i} refused by the world: robot has layout hash "
+                        f"{self.ident.layout}, scenario hash {self.ident.scenario}; world has "
+                        f"layout hash {wire.int_to_hash(p.layout)}, scenario hash "
+                        f"{wire.int_to_hash(p.scenario)}"
+                    )
+        elif key in self.k_neigh:
+            j = self.k_neigh[key]
+            if p.robot != j:  # the id field must match the key it came on
+                return
+            if p.kind == wire.K_MSG:
+                self.pending[self.slot_of[j]][p.tick] = p.payload
+            elif p.kind == wire.K_PROBE:
+                self.heard.add(j)
+        elif key == self.k_control and p.kind == wire.K_STOP:
+            self.stop_code = int(p.payload[0]) if p.payload.size else 0
+
+    def _pump(self, deadline: float) -> bool:
+        """Handle one received packet; False if none came before ``deadline``."""
+        item = self.t.get(deadline)
+        if item is None:
+            return False
+        self._dispatch(*item)
+        return True
+
+    def handshake(self, timeout: float = 60.0) -> None:
+        """Hello until acked, probe neighbours until the first sensor record; ready once
+        every neighbour's probe was heard. Raises :class:`Refused` or CoopmanipError."""
+        end = time.monotonic() + timeout
+        next_send = 0.0
+        ready_sent = False
+        while 0 not in self.sensors and self.stop_code is None:
+            now = time.monotonic()
+            if now > end:
+                missing = sorted(set(self.neighbours) - self.heard)
+                what = (
+                    "no answer from the world"
+                    if not self.acked
+                    else (f"never heard neighbours {missing}" if missing else "world did not start")
+                )
+                raise CoopmanipError(f"robot {self.i}: handshake timed out ({what})")
+            if now >= next_send:
+                next_send = now + HANDSHAKE_PERIOD
+                if not self.acked:
+                    self._send(self.k_wrench, wire.K_HELLO, -1)
+                else:
+                    self._send(self.k_msg, wire.K_PROBE, -1)
+                    if self.heard >= set(self.neighbours):
+                        self._send(self.k_wrench, wire.K_READY, -1)
+                        ready_sent = True
+            self._pump(min(next_send, end))
+            if self.refusal is not None:
+                raise Refused(self.refusal)
+        del ready_sent
+
+    # -- the run -------------------------------------------------------------------------
+
+    def _wait_sensor(self, k: int) -> int | None:
+        """Tick to run next (``k`` in lock-step; the newest received in real time), or
+        None once the world says stop."""
+        deadline = time.monotonic() + self.timeout
+        while True:
+            if self.stop_code is not None:
+                return None
+            if self.mode == "lockstep":
+                if k in self.sensors:
+                    return k
+            elif self.sensors:
+                return max(self.sensors)
+            if not self._pump(deadline) and time.monotonic() >= deadline:
+                raise CoopmanipError(
+                    f"robot {self.i}: no sensor record from the world for {self.timeout:g} s "
+                    f"(waiting for tick {k})"
+                )
+
+    def _fill_inbox(self, r: int, flags: np.ndarray) -> None:
+        """Inbox of round ``r`` (see the module docstring)."""
+        q = r - self.latency
+        if q < 0:
+            return
+        for s in range(self.deg):
+            pend = self.pending[s]
+            if flags[s] > 0.0:
+                if self.mode == "lockstep":
+                    deadline = time.monotonic() + self.timeout
+                    while q not in pend:
+                        if not self._pump(deadline) and time.monotonic() >= deadline:
+                            raise CoopmanipError(
+                                f"robot {self.i}: no message of round {q} from robot "
+                                f"{self.neighbours[s]} within {self.timeout:g} s"
+                            )
+                        if self.stop_code is not None:
+                            return
+                    use = q
+                else:
+                    ready = [x for x in pend if x <= q]
+                    use = max(ready) if ready else -1
+                if use >= 0:
+                    self.inbox[s, :] = pend[use]
+                    self.slot_round[s] = use
+            for x in [x for x in pend if x <= q]:
+                del pend[x]
+
+    def step(self, k: int, payload: np.ndarray) -> None:
+        """Control step ``k`` with the world's sensor payload (``meas`` + slot flags)."""
+        self.meas[:] = payload[: L.NMEAS]
+        t = self.t0 + k * self.dt
+        eval_reference(self.ref_terms, self.ref_tt, self.ref_tx, t, self.task)
+        is_round = k % self.period == 0
+        if is_round:
+            r = k // self.period
+            self._fill_inbox(r, payload[L.NMEAS :])
+            out = self.msg
+        else:
+            out = self.scratch
+        robot_step(
+            t, self.task, self.cfg, self.state, self.meas, self.inbox, self.n_in,
+            self.wrench, out,
+        )  # fmt: skip
+        if is_round:
+            self._send(self.k_msg, wire.K_MSG, r, out)
+            held = self.slot_round[: self.deg]
+            age = float(r - held.min()) if self.deg and held.min() >= 0 else -1.0
+            self.out[3] = age
+        o = self.out
+        o[0:3] = self.wrench
+        o[4:] = self.state[self.log_idx]
+        self._send(self.k_wrench, wire.K_WRENCH, k, o)
+        self.steps += 1
+
+    def run(self) -> int:
+        """Run until the world stops the run; returns the world's stop code."""
+        k = 0
+        while True:
+            kk = self._wait_sensor(k)
+            if kk is None:
+                return int(self.stop_code or 0)
+            payload = self.sensors.pop(kk)
+            for old in [x for x in self.sensors if x < kk]:  # real time: stale, skipped
+                del self.sensors[old]
+            self.step(kk, payload)
+            k = kk + 1

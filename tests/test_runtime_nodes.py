@@ -1,0 +1,147 @@
+"""Robot and world nodes over real Zenoh sessions on loopback, in one test process
+(threads): structural decentralization, the handshake, and lock-step equivalence."""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+
+from coopmanip.runtime import keys, wire  # noqa: E402
+from coopmanip.runtime.common import identity, warm_kernels  # noqa: E402
+from coopmanip.runtime.launcher import free_port  # noqa: E402
+from coopmanip.runtime.robot_node import Refused, RobotNode  # noqa: E402
+from coopmanip.runtime.transport import Transport  # noqa: E402
+from coopmanip.runtime.world_node import RemoteTeamRun, run_world  # noqa: E402
+from coopmanip.scenario.build import build_spec  # noqa: E402
+from coopmanip.scenario.loader import load_scenario  # noqa: E402
+from coopmanip.sim.engine import simulate  # noqa: E402
+
+PARTIAL = ['controller.type="partial"', "dt=0.01", "duration=1.5", "network.loss=0.2",
+           "network.latency=2", 'controller.twist_source="sensors"']  # fmt: skip
+
+
+@pytest.fixture
+def net():
+    """A router (the world's session) and a factory of client sessions; all closed after."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    opened = [Transport("router", listen=[ep])]
+
+    def client() -> Transport:
+        opened.append(Transport("client", connect=[ep]))
+        return opened[-1]
+
+    yield opened[0], client, "t" + secrets.token_hex(4)
+    for t in reversed(opened):
+        t.close()
+
+
+def test_robot_subscribes_only_to_its_neighbours_and_never_sees_another(net):
+    router, client, session = net
+    sc = load_scenario("paper-n4", ["dt=0.01", "duration=0.1"])  # line graph 0-1-2-3
+    node = RobotNode(sc, 1, client(), session=session)
+    node.subscribe()
+    assert set(node.t.subscribed) == {
+        keys.sensor(session, 1), keys.msg(session, 0), keys.msg(session, 2),
+        keys.control(session),
+    }  # fmt: skip
+    ident = node.ident
+    inject = client()
+    payload = np.arange(float(node.msg.size))
+
+    def put(j: int, sender: int, tick: int) -> None:
+        data = wire.encode(wire.K_MSG, ident.layout_int, ident.scenario_int, sender, tick, payload)
+        inject.put(keys.msg(session, j), data)
+
+    seen: list[str] = []
+    end = time.monotonic() + 10.0
+    while 7 not in node.pending[0] and time.monotonic() < end:
+        put(3, 3, 7)  # robot 3 is not robot 1's neighbour
+        put(2, 3, 7)  # robot 3's id on neighbour 2's key: not from robot 2
+        put(0, 0, 7)  # neighbour 0: must arrive
+        t_next = time.monotonic() + 0.05
+        while (item := node.t.get(t_next)) is not None:
+            seen.append(item[0])
+            node._dispatch(*item)
+    assert 7 in node.pending[0], "the neighbour's message never arrived"
+    for _ in range(5):
+        put(3, 3, 8)
+    t_end = time.monotonic() + 0.3
+    while (item := node.t.get(t_end)) is not None:
+        seen.append(item[0])
+        node._dispatch(*item)
+    assert keys.msg(session, 3) not in seen  # never delivered to this process
+    assert node.pending[1] == {}  # the spoofed id on a neighbour's key is dropped
+
+
+def test_a_robot_with_another_scenario_is_refused_naming_both_hashes(net):
+    router, client, session = net
+    sc = load_scenario("paper-n4", ["dt=0.01", "duration=0.1"])
+    other = load_scenario("paper-n4", ["dt=0.01", "duration=0.1", "seed=7"])
+    spec = build_spec(sc)
+    world = RemoteTeamRun(spec, router, identity(sc, spec), session=session)
+    errors: list[str] = []
+
+    def world_thread() -> None:
+        try:
+            world.connect(1.5)
+        except ValueError as exc:
+            errors.append(str(exc))
+
+    th = threading.Thread(target=world_thread)
+    th.start()
+    node = RobotNode(other, 0, client(), session=session)
+    node.subscribe()
+    with pytest.raises(Refused) as info:
+        node.handshake(10.0)
+    th.join(10.0)
+    h_world, h_robot = identity(sc, spec).scenario, node.ident.scenario
+    assert h_world != h_robot
+    assert h_world in str(info.value) and h_robot in str(info.value)
+    assert world.refusals and h_world in world.refusals[0] and h_robot in world.refusals[0]
+    assert errors and "not connected" in errors[0]
+
+
+def _team_in_threads(sc, client, router, session, out):
+    n = sc["team"]["n"]
+    nodes = [RobotNode(sc, i, client(), session=session) for i in range(n)]
+    errors: list[BaseException] = []
+
+    def robot(node: RobotNode) -> None:
+        try:
+            node.subscribe()
+            node.handshake(30.0)
+            node.run()
+        except BaseException as exc:  # reported by the test
+            errors.append(exc)
+
+    threads = [threading.Thread(target=robot, args=(nd,), daemon=True) for nd in nodes]
+    for th in threads:
+        th.start()
+    res = run_world(sc, router, out, session=session, timeout=10.0, connect_timeout=30.0,
+                    plots=False)  # fmt: skip
+    for th in threads:
+        th.join(10.0)
+    assert not errors, errors
+    return res
+
+
+def test_partial_law_lockstep_over_zenoh_equals_in_process(net, tmp_path):
+    router, client, session = net
+    sc = load_scenario("paper-n4", PARTIAL)
+    warm_kernels(build_spec(sc))
+    res = _team_in_threads(sc, client, router, session, tmp_path / "run")
+    assert res.status == 0 and res.run.metrics["completed"]
+    ref, ok = simulate(build_spec(sc))
+    got = np.load(tmp_path / "run" / "trajectory.npz")
+    for k in ("p_C", "theta", "v_C", "omega", "forces", "x_hat", "v_meas"):
+        np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-9, err_msg=k)
+    assert np.abs(ref["forces"]).max() > 0.1  # the law really acted
+    rt = res.run.metrics["runtime"]
+    assert rt["ticks"] == 151 and rt["missed_total"] == 0
+    assert all(r["msg_age_rounds_max"] >= 2 for r in rt["robots"])  # latency 2 + losses
