@@ -1,7 +1,8 @@
 """Run every benchmark and print their tables (``make bench``; ``--quick`` for a short pass).
 
-Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``) and
-MuJoCo backend (``bench_mujoco``, skipped with a note when ``mujoco`` is not importable).
+Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``),
+MuJoCo backend (``bench_mujoco``, skipped with a note when ``mujoco`` is not importable)
+and the networked runtime (``bench_runtime``: one process per robot over Zenoh).
 Results are also written as JSON under ``benchmarks/results/``. The machine is shared and
 noisy: each figure is a median of repeated runs, and speed-ups are ratios measured in the
 same run.
@@ -53,6 +54,9 @@ def main() -> None:
         )
     else:
         _section("mujoco", bench_mujoco, quick)
+    import bench_runtime
+
+    _section("runtime (one process per robot over Zenoh)", bench_runtime, quick)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -17,6 +18,24 @@ def _sigterm_as_interrupt() -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, handler)
+
+
+def _exit(args: argparse.Namespace, status: int) -> int:
+    """``status``; a launched child (``--child``) leaves at once instead of returning: its
+    results are written and its session closed, and the Zenoh runtime's teardown at
+    interpreter exit can take seconds after a peer died."""
+    if getattr(args, "child", False):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+def _node_process() -> None:
+    """Settings of a node process: hand the GIL over every 0.1 ms (default 5 ms), so a
+    packet arriving on a Zenoh thread waits less for the main loop (measured: p99 one-way
+    latency 1.7 ms -> 0.27 ms on a loaded 2-core machine)."""
+    sys.setswitchinterval(1e-4)
 
 
 def _positive(kind: type, what: str):
@@ -42,6 +61,7 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="name of the run on the network: keys are coopmanip/<session>/... (default: "
         "default)",
     )  # fmt: skip
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # by launch
     p.add_argument(
         "--mode", choices=MODES, default="lockstep",
         help="lockstep: the world's tick orders everything; realtime: wall-clock ticks",
@@ -53,6 +73,7 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     from coopmanip.runtime.transport import Transport, check_endpoint
     from coopmanip.scenario.loader import load_scenario
 
+    _node_process()
     scenario = load_scenario(args.scenario, args.set)
     ep = check_endpoint(args.connect, "--connect")
     tr = Transport("client", connect=[ep])
@@ -66,9 +87,9 @@ def _cmd_robot(args: argparse.Namespace) -> int:
         code = node.run()
         if not args.quiet:
             print(f"robot {args.id}: {node.steps} steps; world stopped the run (status {code})")
-        return 0
     finally:
         tr.close()
+    return _exit(args, 0)
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
@@ -78,6 +99,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
     from coopmanip.scenario.loader import load_scenario
 
     _sigterm_as_interrupt()
+    _node_process()
     scenario = load_scenario(args.scenario, args.set)
     ep = check_endpoint(args.listen, "--listen")
 
@@ -85,7 +107,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
         if not args.quiet or msg.startswith("world: refused"):
             print(msg, file=sys.stderr, flush=True)
 
-    if args.progress_lines:
+    if args.child:
 
         def update(done: int, total: int) -> None:
             print(f"@progress {done} {total}", flush=True)
@@ -120,7 +142,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
             )
         if not args.quiet or res.status:
             print(summary(res.stats), flush=True)
-    return res.status
+    return _exit(args, res.status)
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
@@ -176,7 +198,6 @@ def add_parser(sub) -> None:
         "--budget", type=float, default=0.8,
         help="real time: fraction of the period robots have to answer (default 0.8)",
     )  # fmt: skip
-    w.add_argument("--progress-lines", action="store_true", help=argparse.SUPPRESS)
     w.set_defaults(func=_cmd_world)
 
     la = sub.add_parser(

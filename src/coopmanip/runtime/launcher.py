@@ -110,7 +110,7 @@ def launch(
     world_cmd = _child_cmd(
         "world", *common, "--listen", ep, "--out", str(out), "--rate", str(rate),
         "--timeout", str(timeout), "--connect-timeout", str(connect_timeout),
-        "--progress-lines",
+        "--child",
     )  # fmt: skip
     if quiet:
         world_cmd.append("--quiet")
@@ -148,7 +148,7 @@ def launch(
         for i in range(n):
             procs.robots.append(
                 subprocess.Popen(
-                    _child_cmd("robot", *common, "--id", str(i), "--connect", ep),
+                    _child_cmd("robot", *common, "--id", str(i), "--connect", ep, "--child"),
                     stdout=subprocess.DEVNULL,
                     preexec_fn=_die_with_parent,
                 )  # fmt: skip

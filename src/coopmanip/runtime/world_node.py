@@ -377,7 +377,7 @@ def run_world(
     (``metrics["completed"] = False``; figures only for completed runs) and the status
     says why.
     """
-    from coopmanip.runner import finish_run
+    from coopmanip.runner import finish_run  # imported now: a fault must write fast
 
     spec = build_spec(scenario)
     ident = identity(scenario, spec)

@@ -1,0 +1,153 @@
+"""Networked runtime benchmark (issue 9): the team as one process per robot over Zenoh.
+
+- lock-step ticks per second, n = 4 and n = 10 (``coopmanip launch``, estimator on,
+  dt = 0.01 s; the rate is the world's ticks over the run's wall time, startup excluded);
+- real time at 100 Hz, n = 10: missed deadlines (fraction of robot-ticks) over 60 s;
+- per-message latency on loopback: half the round trip of a 300-byte packet (the size of
+  an estimator message) world -> robot -> world through the same Transport and wire code,
+  median and p99 over 5000 round trips.
+
+Run: ``.venv/bin/python benchmarks/bench_runtime.py [--quick]`` (quick: 10 s of real time,
+shorter lock-step runs).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _util import save  # noqa: I001
+from coopmanip.runtime import wire
+from coopmanip.runtime.common import warm_kernels
+from coopmanip.runtime.launcher import free_port, launch
+from coopmanip.runtime.transport import Transport
+from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.loader import load_scenario
+
+ECHO = """
+import sys, time
+sys.setswitchinterval(1e-4)  # as the node processes do
+from coopmanip.runtime.transport import Transport
+t = Transport("client", connect=[sys.argv[1]])
+t.subscribe("bench/ping")
+t.publisher("bench/pong")
+while (item := t.get(time.monotonic() + 5.0)) is not None:
+    t.put("bench/pong", item[1])
+t.close()
+"""
+
+
+def latency(n_msgs: int = 5000) -> dict:
+    sys.setswitchinterval(1e-4)  # as the node processes do
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    tr = Transport("router", listen=[ep])
+    child = subprocess.Popen([sys.executable, "-c", ECHO, ep])
+    try:
+        tr.subscribe("bench/pong")
+        payload = np.zeros(35)  # 44 + 280 bytes
+        while True:  # until the echo is connected and matched
+            tr.put("bench/ping", wire.encode(wire.K_MSG, 1, 2, 0, -1, payload))
+            if tr.get(time.monotonic() + 0.1) is not None:
+                break
+        while tr.get(time.monotonic() + 0.2) is not None:
+            pass
+        rtt = np.empty(n_msgs)
+        for k in range(n_msgs):
+            t0 = time.perf_counter()
+            tr.put("bench/ping", wire.encode(wire.K_MSG, 1, 2, 0, k, payload))
+            item = tr.get(time.monotonic() + 1.0)
+            rtt[k] = time.perf_counter() - t0
+            if item is None or wire.decode(item[1]).tick != k:
+                raise RuntimeError("echo lost a packet")
+    finally:
+        child.kill()
+        child.wait()
+        tr.close()
+    one_way = rtt / 2 * 1e6
+    return {
+        "messages": n_msgs,
+        "one_way_us_median": float(np.median(one_way)),
+        "one_way_us_p99": float(np.quantile(one_way, 0.99)),
+        "rtt_us_median": float(np.median(rtt) * 1e6),
+    }
+
+
+def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over)["team"]["n"],
+                      mode=mode, rate=100.0, quiet=True, plots=False,
+                      connect_timeout=300.0)  # fmt: skip
+        wall = time.perf_counter() - t0
+        if code != 0:
+            raise RuntimeError(f"launch {preset} exited with {code}")
+        rt = json.loads(Path(f"{d}/run/metrics.json").read_text())["runtime"]
+    rt["launch_wall_s"] = wall
+    return rt
+
+
+def main(quick: bool = False) -> dict:
+    est = ["dt=0.01", "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5",
+           "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
+    warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
+    out: dict = {"latency": latency(2000 if quick else 5000)}
+    dur = 3.0 if quick else 10.0
+    for preset in ("paper-n4", "paper-n10"):
+        rt = run_launch(preset, [*est, f"duration={dur}"])
+        out[f"lockstep_{preset}"] = {k: rt[k] for k in ("ticks", "wall_seconds",
+                                     "ticks_per_second", "launch_wall_s")}  # fmt: skip
+    rt_dur = 10.0 if quick else 60.0
+    rt = run_launch(
+        "paper-n10", [*est, f"duration={rt_dur}", 'controller.type="robust"'], mode="realtime"
+    )
+    resp = [r["response_ms_p99"] for r in rt["robots"]]
+    out["realtime_paper-n10"] = {
+        **{
+            k: rt[k]
+            for k in ("ticks", "wall_seconds", "missed_total", "missed_fraction", "world_overruns")
+        },  # fmt: skip
+        "response_ms_median": float(np.median([r["response_ms_median"] for r in rt["robots"]])),
+        "response_ms_p99_max": float(max(resp)),
+        "late_total": int(sum(r["late"] for r in rt["robots"])),
+    }
+    save("runtime_quick" if quick else "runtime", out)
+    return out
+
+
+def report(out: dict) -> str:
+    lat = out["latency"]
+    lines = [
+        "| measurement | value | target |",
+        "|---|---|---|",
+        f"| one-way latency, 300-byte packet, median | {lat['one_way_us_median']:.0f} us | |",
+        f"| one-way latency, p99 | {lat['one_way_us_p99']:.0f} us | |",
+    ]
+    for preset in ("paper-n4", "paper-n10"):
+        r = out[f"lockstep_{preset}"]
+        target = ">= 500" if preset == "paper-n10" else ""
+        miss = " (MISS)" if preset == "paper-n10" and r["ticks_per_second"] < 500 else ""
+        lines.append(
+            f"| lock-step {preset}: ticks/s ({r['ticks']} ticks) | "
+            f"{r['ticks_per_second']:.0f}{miss} | {target} |"
+        )
+    rt = out["realtime_paper-n10"]
+    miss = " (MISS)" if rt["missed_fraction"] >= 1e-3 else ""
+    lines.append(
+        f"| real time paper-n10 at 100 Hz, {rt['ticks']} ticks: missed deadlines | "
+        f"{100 * rt['missed_fraction']:.3f} % ({rt['missed_total']}){miss} | < 0.1 % |"
+    )
+    lines.append(
+        f"| real time: robot response median / worst p99 | {rt['response_ms_median']:.2f} / "
+        f"{rt['response_ms_p99_max']:.2f} ms | < 8 ms (budget) |"
+    )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(report(main(quick="--quick" in sys.argv)))

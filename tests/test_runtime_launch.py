@@ -1,0 +1,125 @@
+"""``coopmanip launch``: one OS process per robot plus the world, on loopback.
+
+Every test is bounded in time and checks by pid that no child outlives it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+
+from coopmanip.results import load_run  # noqa: E402
+from coopmanip.runtime.common import warm_kernels  # noqa: E402
+from coopmanip.runtime.launcher import Launch, launch  # noqa: E402
+from coopmanip.scenario.build import build_spec  # noqa: E402
+from coopmanip.scenario.loader import load_scenario  # noqa: E402
+from coopmanip.sim.engine import simulate  # noqa: E402
+
+# estimator on (Step 1 into Step 4), robust law, sensor noise, loss 0.1, latency 2 rounds
+ESTIMATOR = ["estimator.enabled=true", 'controller.type="robust"', "dt=0.01", "duration=2.2",
+             "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5", "estimator.t3=1.8",
+             "estimator.t4=2.05", "network.loss=0.1", "network.latency=2"]  # fmt: skip
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _warm():
+    """Compile (or load) the kernels in this process so every child finds them cached."""
+    warm_kernels(build_spec(load_scenario("paper-n4", ESTIMATOR)))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped) does not count
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _launch(over, out, **kw):
+    procs: list[Launch] = []
+    try:
+        code = launch("paper-n4", over, str(out), n=4, quiet=True, plots=False,
+                      connect_timeout=120.0, on_start=procs.append, **kw)  # fmt: skip
+    finally:
+        pids = procs[0].pids() if procs else []
+        assert pids and not [p for p in pids if _alive(p)], "a child process outlived launch"
+    return code
+
+
+def test_lockstep_processes_equal_the_in_process_engine_with_the_estimator(tmp_path):
+    code = _launch(ESTIMATOR, tmp_path / "run")
+    assert code == 0
+    run = load_run(tmp_path / "run")
+    assert run.metrics["completed"] is True
+    ref, _ = simulate(build_spec(load_scenario("paper-n4", ESTIMATOR)))
+    got = np.load(tmp_path / "run" / "trajectory.npz")
+    for k in ("p_C", "theta", "v_C", "omega", "forces", "torques", "v_meas", "m_hat",
+              "z_i_hat", "omega_hat", "phase"):  # fmt: skip
+        np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-9, err_msg=k)
+    assert np.abs(ref["torques"]).max() > 0 and ref["phase"].max() >= 3  # estimator ran
+    assert run.metrics["runtime"]["missed_total"] == 0
+
+
+def test_killing_a_robot_ends_the_run_naming_it_and_keeps_the_partial_run(tmp_path, capfd):
+    over = ['controller.type="partial"', "dt=0.01", "duration=600"]
+    killed: dict[str, float] = {}
+
+    def on_start(procs: Launch) -> None:
+        def killer() -> None:
+            # wait until the run is under way (the world has logged samples), then kill
+            end = time.monotonic() + 120
+            while time.monotonic() < end and not killed:
+                if progress_seen and progress_seen[-1] > 100:
+                    os.kill(procs.robots[2].pid, signal.SIGKILL)
+                    killed["t"] = time.monotonic()
+                time.sleep(0.01)
+
+        threading.Thread(target=killer, daemon=True).start()
+
+    progress_seen: list[int] = []
+    procs: list[Launch] = []
+
+    def start(p: Launch) -> None:
+        procs.append(p)
+        on_start(p)
+
+    code = launch("paper-n4", over, str(tmp_path / "run"), n=4, quiet=True, plots=False,
+                  connect_timeout=120.0, on_start=start,
+                  progress=lambda d, t: progress_seen.append(d))  # fmt: skip
+    t_exit = time.monotonic()
+    assert "t" in killed
+    assert code == 3
+    assert t_exit - killed["t"] < 2.0
+    assert not [p for p in procs[0].pids() if _alive(p)]
+    err = capfd.readouterr().err
+    assert "robot 2 did not answer" in err
+    run = load_run(tmp_path / "run")
+    assert run.metrics["completed"] is False and 2 <= run.K and run.t[-1] < 100.0
+    assert "robot 2" in run.metrics["runtime"]["fault"]
+
+
+def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
+    over = ['controller.type="partial"', 'controller.twist_source="sensors"', "dt=0.01",
+            "duration=10", "network.latency=1"]  # fmt: skip
+    code = _launch(over, tmp_path / "run", mode="realtime", rate=100.0)
+    assert code == 0
+    rt = load_run(tmp_path / "run").metrics["runtime"]
+    assert rt["mode"] == "realtime" and rt["rate_hz"] == 100.0
+    assert rt["ticks"] == 1001
+    assert 9.9 < rt["wall_seconds"] < 12.0  # paced by the wall clock
+    for r in rt["robots"]:
+        assert r["on_time"] + r["missed"] == 1001  # every tick accounted for
+        assert r["msg_age_rounds_median"] >= 1  # latency 1 round at least
+        assert r["response_ms_median"] is not None
+    assert rt["missed_total"] == sum(r["missed"] for r in rt["robots"])
