@@ -14,6 +14,8 @@ shorter lock-step runs).
 from __future__ import annotations
 
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -78,8 +80,16 @@ def latency(n_msgs: int = 5000) -> dict:
     }
 
 
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
+    """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
+    included) and ``launch_wall_s``."""
     with tempfile.TemporaryDirectory() as d:
+        cpu0 = _children_cpu()
         t0 = time.perf_counter()
         code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over)["team"]["n"],
                       mode=mode, rate=100.0, quiet=True, plots=False,
@@ -89,7 +99,25 @@ def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
             raise RuntimeError(f"launch {preset} exited with {code}")
         rt = json.loads(Path(f"{d}/run/metrics.json").read_text())["runtime"]
     rt["launch_wall_s"] = wall
+    rt["cpu_s"] = _children_cpu() - cpu0
     return rt
+
+
+def cpu_per_tick(preset: str, over: list[str], dur: float) -> dict:
+    """CPU seconds per tick of all the launched processes (world + robots), from two
+    launches that differ only in duration (the difference removes start-up). This does not
+    depend on what else the machine runs; ``2 / cpu_per_tick`` bounds the ticks/s two idle
+    cores could sustain."""
+    short = run_launch(preset, [*over, "duration=0.05"])
+    long = run_launch(preset, [*over, f"duration={dur}"])
+    per = (long["cpu_s"] - short["cpu_s"]) / (long["ticks"] - short["ticks"])
+    return {
+        "cpu_ms_per_tick": per * 1e3,
+        "bound_ticks_per_second_2_cores": 2.0 / per,
+        "ticks_per_second_measured": long["ticks_per_second"],
+        "ticks": long["ticks"],
+        "startup_cpu_s": short["cpu_s"],
+    }
 
 
 def main(quick: bool = False) -> dict:
@@ -98,10 +126,9 @@ def main(quick: bool = False) -> dict:
     warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
     out: dict = {"latency": latency(2000 if quick else 5000)}
     dur = 3.0 if quick else 10.0
+    out["load_avg_1min_start"] = os.getloadavg()[0]
     for preset in ("paper-n4", "paper-n10"):
-        rt = run_launch(preset, [*est, f"duration={dur}"])
-        out[f"lockstep_{preset}"] = {k: rt[k] for k in ("ticks", "wall_seconds",
-                                     "ticks_per_second", "launch_wall_s")}  # fmt: skip
+        out[f"lockstep_{preset}"] = cpu_per_tick(preset, est, dur)
     rt_dur = 10.0 if quick else 60.0
     rt = run_launch(
         "paper-n10", [*est, f"duration={rt_dur}", 'controller.type="robust"'], mode="realtime"
@@ -116,6 +143,7 @@ def main(quick: bool = False) -> dict:
         "response_ms_p99_max": float(max(resp)),
         "late_total": int(sum(r["late"] for r in rt["robots"])),
     }
+    out["load_avg_1min_end"] = os.getloadavg()[0]
     save("runtime_quick" if quick else "runtime", out)
     return out
 
@@ -131,10 +159,15 @@ def report(out: dict) -> str:
     for preset in ("paper-n4", "paper-n10"):
         r = out[f"lockstep_{preset}"]
         target = ">= 500" if preset == "paper-n10" else ""
-        miss = " (MISS)" if preset == "paper-n10" and r["ticks_per_second"] < 500 else ""
+        miss = " (MISS)" if preset == "paper-n10" and r["ticks_per_second_measured"] < 500 else ""
         lines.append(
-            f"| lock-step {preset}: ticks/s ({r['ticks']} ticks) | "
-            f"{r['ticks_per_second']:.0f}{miss} | {target} |"
+            f"| lock-step {preset}: ticks/s measured ({r['ticks']} ticks) | "
+            f"{r['ticks_per_second_measured']:.0f}{miss} | {target} |"
+        )
+        lines.append(
+            f"| lock-step {preset}: CPU per tick, all processes / bound on 2 idle cores | "
+            f"{r['cpu_ms_per_tick']:.2f} ms / {r['bound_ticks_per_second_2_cores']:.0f} "
+            "ticks/s | |"
         )
     rt = out["realtime_paper-n10"]
     miss = " (MISS)" if rt["missed_fraction"] >= 1e-3 else ""
@@ -145,6 +178,10 @@ def report(out: dict) -> str:
     lines.append(
         f"| real time: robot response median / worst p99 | {rt['response_ms_median']:.2f} / "
         f"{rt['response_ms_p99_max']:.2f} ms | < 8 ms (budget) |"
+    )
+    lines.append(
+        f"\nload average (1 min) {out['load_avg_1min_start']:.1f} at the start, "
+        f"{out['load_avg_1min_end']:.1f} at the end (2 CPUs)"
     )
     return "\n".join(lines)
 

@@ -123,3 +123,34 @@ def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
         assert r["msg_age_rounds_median"] >= 1  # latency 1 round at least
         assert r["response_ms_median"] is not None
     assert rt["missed_total"] == sum(r["missed"] for r in rt["robots"])
+
+
+def test_sigterm_to_the_launcher_writes_the_partial_run_and_stops_every_child(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "coopmanip.cli", "launch", "paper-n4", "--out", str(out),
+           "--set", 'controller.type="partial"', "--set", "dt=0.01", "--set", "duration=600",
+           "--no-plots", "--connect-timeout", "120"]  # fmt: skip
+    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    children: set[int] = set()
+    try:
+        assert p.stderr is not None
+        for line in p.stderr:  # the world logs when the run starts
+            for task in os.listdir(f"/proc/{p.pid}/task"):
+                with open(f"/proc/{p.pid}/task/{task}/children") as f:
+                    children.update(int(c) for c in f.read().split())
+            if "robots ready" in line:
+                break
+        time.sleep(0.5)
+        p.send_signal(signal.SIGTERM)
+        code = p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert code == 130
+    assert len(children) == 5 and not [c for c in children if _alive(c)]
+    run = load_run(out)
+    assert run.metrics["completed"] is False and run.K >= 2

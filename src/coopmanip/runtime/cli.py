@@ -76,7 +76,7 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     _node_process()
     scenario = load_scenario(args.scenario, args.set)
     ep = check_endpoint(args.connect, "--connect")
-    tr = Transport("client", connect=[ep])
+    tr = Transport("client", connect=[ep], connect_timeout=args.connect_timeout)
     try:
         node = RobotNode(
             scenario, args.id, tr, session=args.session, mode=args.mode, timeout=args.timeout

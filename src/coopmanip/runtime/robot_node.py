@@ -106,7 +106,7 @@ class RobotNode:
         self.stop_code: int | None = None
         self.acked = False
         self.refusal: str | None = None
-        self.heard = set()
+        self.heard: set[int] = set()  # neighbours whose probe arrived
         self.t = transport
         self.k_sensor = keys.sensor(self.session, i)
         self.k_msg = keys.msg(self.session, i)
@@ -181,7 +181,6 @@ class RobotNode:
         every neighbour's probe was heard. Raises :class:`Refused` or CoopmanipError."""
         end = time.monotonic() + timeout
         next_send = 0.0
-        ready_sent = False
         while 0 not in self.sensors and self.stop_code is None:
             now = time.monotonic()
             if now > end:
@@ -200,11 +199,9 @@ class RobotNode:
                     self._send(self.k_msg, wire.K_PROBE, -1)
                     if self.heard >= set(self.neighbours):
                         self._send(self.k_wrench, wire.K_READY, -1)
-                        ready_sent = True
             self._pump(min(next_send, end))
             if self.refusal is not None:
                 raise Refused(self.refusal)
-        del ready_sent
 
     # -- the run -------------------------------------------------------------------------
 

@@ -50,7 +50,8 @@ def check_endpoint(ep: str, option: str) -> str:
 class Transport:
     """One Zenoh session of a node and the queue its subscribers feed.
 
-    ``mode`` is ``"router"`` (the world) or ``"client"`` (a robot). ``subscribe(key)``
+    ``mode`` is ``"router"`` (the world) or ``"client"`` (a robot; opening waits for the
+    connection, retrying for at most ``connect_timeout`` s). ``subscribe(key)``
     registers ``key`` (an exact key, never a wildcard); every sample received on any of
     them is queued as ``(key it was published on, bytes)``.
     """
@@ -60,6 +61,7 @@ class Transport:
         mode: str,
         listen: Sequence[str] = (),
         connect: Sequence[str] = (),
+        connect_timeout: float = 60.0,
     ) -> None:
         import zenoh
 
@@ -69,13 +71,14 @@ class Transport:
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        if connect:  # a client keeps retrying until the world is up
-            conf.insert_json5("connect/timeout_ms", "-1")
+        if connect:  # a client retries until the world is up, at most connect_timeout s
+            conf.insert_json5("connect/timeout_ms", str(int(connect_timeout * 1000)))
         try:
             self.session = zenoh.open(conf)
         except Exception as exc:  # zenoh.ZError: bad endpoint, port in use, ...
             where = ", ".join([*listen, *connect])
-            raise CoopmanipError(f"cannot open a Zenoh session on {where}: {exc}") from exc
+            why = str(exc).split(" at /")[0]  # drop the Rust source location
+            raise CoopmanipError(f"cannot open a Zenoh session on {where}: {why}") from exc
         self.queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self.subscribed: list[str] = []
         self._subs: list[Any] = []
