@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("zenoh")
+pytestmark = pytest.mark.slow  # each test starts 5 processes (about 5-20 s)
 
 from coopmanip.results import load_run  # noqa: E402
 from coopmanip.runtime.common import warm_kernels  # noqa: E402

@@ -31,7 +31,7 @@ Payloads (float64, in the records' own layout, ``robot/layout.py``):
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,6 +53,7 @@ MAGIC = b"CMNP"
 FORMAT_VERSION = 1
 #: magic, version, kind, layout hash, scenario hash, robot id, flags, tick, count
 HEADER = struct.Struct("<4sHHQQiiqI")
+_unpack = HEADER.unpack_from
 
 K_HELLO = 1  #: robot -> world: "I am robot i with these hashes" (repeated until acked)
 K_ACK = 2  #: world -> robot: accepted (flags 1) or refused (flags 0); world's hashes
@@ -89,9 +90,9 @@ def int_to_hash(v: int) -> str:
     return f"{v:016x}"
 
 
-@dataclass(frozen=True)
-class Packet:
-    """A decoded packet; ``payload`` is a read-only float64 view of the bytes."""
+class Packet(NamedTuple):
+    """A decoded packet; ``payload`` is a read-only float64 view of the bytes (a named
+    tuple: cheap to build, once per received packet)."""
 
     kind: int
     layout: int
@@ -128,7 +129,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Packet:
     """Parse a packet; raises :class:`WireError` if it is not one of this format."""
     if len(buf) < HEADER.size:
         raise WireError(f"packet of {len(buf)} bytes is shorter than the {HEADER.size}-byte header")
-    magic, version, kind, layout, scenario, robot, flags, tick, count = HEADER.unpack_from(buf)
+    magic, version, kind, layout, scenario, robot, flags, tick, count = _unpack(buf)
     if magic != MAGIC:
         raise WireError(f"bad magic {magic!r} (expected {MAGIC!r}): not a coopmanip packet")
     if version != FORMAT_VERSION:
