@@ -55,3 +55,14 @@ def test_keys_are_per_robot_and_sessions_are_checked():
     for bad in ("a/b", "*", "", "x$y"):
         with pytest.raises(ValueError, match="session"):
             keys.valid_session(bad)
+
+
+def test_node_commands_reject_bad_input_in_one_line_before_using_the_network(capsys):
+    from coopmanip.cli import main
+
+    base = ["robot", "--scenario", "paper-n4", "--set", "dt=0.01", "--set", "duration=0.1"]
+    assert main([*base, "--id", "9", "--connect", "tcp/127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "--id 9" in err and "0..3" in err and len(err.strip().splitlines()) == 1
+    assert main([*base, "--id", "0", "--connect", "127.0.0.1:7447"]) == 2
+    assert "--connect" in capsys.readouterr().err

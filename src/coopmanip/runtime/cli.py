@@ -76,12 +76,13 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     _node_process()
     scenario = load_scenario(args.scenario, args.set)
     ep = check_endpoint(args.connect, "--connect")
+    node = RobotNode(  # checks --id before anything waits on the network
+        scenario, args.id, None, session=args.session, mode=args.mode, timeout=args.timeout
+    )
+    node.warm()
     tr = Transport("client", connect=[ep], connect_timeout=args.connect_timeout)
+    node.t = tr
     try:
-        node = RobotNode(
-            scenario, args.id, tr, session=args.session, mode=args.mode, timeout=args.timeout
-        )
-        node.warm()
         node.subscribe()
         node.handshake(args.connect_timeout)
         code = node.run()

@@ -49,14 +49,15 @@ class RobotNode:
     """Robot ``robot_id`` of a resolved ``scenario`` on a :class:`Transport`.
 
     ``mode`` is ``"lockstep"`` or ``"realtime"``; ``timeout`` (s) is how long the robot
-    waits for the world during a run before it gives up (the world has gone).
+    waits for the world during a run before it gives up (the world has gone). The
+    transport may be attached later (``node.t``), before :meth:`subscribe`.
     """
 
     def __init__(
         self,
         scenario: dict[str, Any],
         robot_id: int,
-        transport: Transport,
+        transport: Transport | None,
         *,
         session: str = "default",
         mode: str = "lockstep",
