@@ -165,7 +165,7 @@ def report(out: dict) -> str:
             f"{r['ticks_per_second_measured']:.0f}{miss} | {target} |"
         )
         lines.append(
-            f"| lock-step {preset}: CPU per tick, all processes / bound on 2 idle cores | "
+            f"| lock-step {preset}: CPU per tick, all processes / 2 cores' worth | "
             f"{r['cpu_ms_per_tick']:.2f} ms / {r['bound_ticks_per_second_2_cores']:.0f} "
             "ticks/s | |"
         )
