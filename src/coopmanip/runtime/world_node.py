@@ -18,7 +18,6 @@ draws, logs, ``arrays()``), so the run directory is the one ``coopmanip run`` wr
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -450,7 +449,3 @@ def summary(stats: dict[str, Any]) -> str:
             f"{age if age is None else int(age)} rounds"
         )
     return "\n".join(lines)
-
-
-def _stderr(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
