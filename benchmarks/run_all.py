@@ -4,7 +4,8 @@ Sections: core engine (``bench_core``), decentralized estimator (``bench_estimat
 figures and animation (``bench_viz``), campaigns (``bench_campaign``: sweep throughput,
 local and Dask overhead) and MuJoCo backend (``bench_mujoco``, skipped with a note when
 ``mujoco`` is not importable). Results are also written as JSON under
-``benchmarks/results/``. The machine is shared and noisy: each figure is a median of
+``benchmarks/results/``; the networked runtime (``bench_runtime``: one process per robot
+over Zenoh) comes last. The machine is shared and noisy: each figure is a median of
 repeated runs, and speed-ups are ratios measured in the same run.
 """
 
@@ -60,6 +61,9 @@ def main() -> None:
         )
     else:
         _section("mujoco", bench_mujoco, quick)
+    import bench_runtime
+
+    _section("runtime (one process per robot over Zenoh)", bench_runtime, quick)
 
 
 if __name__ == "__main__":

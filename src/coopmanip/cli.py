@@ -31,6 +31,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "coopmanip.io.cli",
     "coopmanip.campaign.cli",
     "coopmanip.estimation.bound_cmd",
+    "coopmanip.runtime.cli",
 )
 
 

@@ -14,6 +14,7 @@ __all__ = [
     "EXIT_USAGE",
     "EXIT_ESTIMATION_FAILED",
     "EXIT_DIVERGED",
+    "EXIT_ROBOT_FAULT",
     "EXIT_BUG",
     "EXIT_SIGINT",
     "EXIT_SIGTERM",
@@ -36,6 +37,8 @@ EXIT_USAGE = 2
 EXIT_ESTIMATION_FAILED = 3
 #: the run diverged (saved up to the first non-finite state, ``completed = false``)
 EXIT_DIVERGED = 4
+#: ``launch``/``world``: a robot process died, hung or could not start (partial run saved)
+EXIT_ROBOT_FAULT = 5
 #: an internal error (a bug): traceback shown
 EXIT_BUG = 70
 #: interrupted by SIGINT (Ctrl-C); what was computed is saved

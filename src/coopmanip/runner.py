@@ -33,7 +33,14 @@ from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
 from coopmanip.sim.engine import SimSpec, simulate
 
-__all__ = ["check_run", "run_scenario", "STATUS_OK", "STATUS_INTERRUPTED", "STATUS_DIVERGED"]
+__all__ = [
+    "check_run",
+    "finish_run",
+    "run_scenario",
+    "STATUS_OK",
+    "STATUS_INTERRUPTED",
+    "STATUS_DIVERGED",
+]
 
 STATUS_OK = "ok"
 STATUS_INTERRUPTED = "interrupted"
@@ -116,46 +123,83 @@ def run_scenario(
         if int(len(arrays.get("t", ()))) == 0:
             if divergence is None:  # interrupted before the first sample: nothing to save
                 raise KeyboardInterrupt
-            what = divergence.describe() if divergence is not None else "no sample"
             raise DivergedError(
-                f"the run diverged in its first step ({what}); {divergence_cause(scenario)}"
+                f"the run diverged in its first step ({divergence.describe()}); "
+                f"{divergence_cause(scenario)}"
             )
-        run = RunResult.from_arrays(arrays)
-        if run.G_hat is None and all(
-            getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
-        ):
-            from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
-
-            run.G_hat = g_hat_from_run(run)
-        metrics = compute_metrics(run)
-        if divergence is not None:
-            status = STATUS_DIVERGED
-            reason = f"{divergence.describe()}; {divergence_cause(scenario)}"
-        elif not completed:
-            status = STATUS_INTERRUPTED
-            reason = _interrupt_reason(float(run.t[-1]))
-        else:
-            status, reason = STATUS_OK, None
-        metrics["completed"] = status == STATUS_OK
-        metrics["status"] = status
-        if reason is not None:
-            metrics["stop_reason"] = reason
-        metrics["scenario"] = scenario.get("name", "")
-        metrics["provenance"] = provenance(
-            scenario, start=start, wall_time=time.perf_counter() - t_start
-        )
-        run.metrics = metrics
+        if preload is not None:
+            preload.join()
+        run = finish_run(
+            scenario, arrays, completed, tmp, plots=plots, start=start,
+            wall_time=time.perf_counter() - t_start,
+        )  # fmt: skip
         if tmp is not None:
-            save_run(tmp, run, scenario_text=dumps(scenario), metrics=metrics)
-            if preload is not None:
-                preload.join()
-            if plots and run.K > 1:
-                from coopmanip.plots import plot_run
-
-                plot_run(run, tmp, quick=True)  # the first-look figures; the rest: plot DIR
             run.directory = Path(out_dir).absolute()
-        if status == STATUS_INTERRUPTED:
+        if run.metrics["status"] == STATUS_INTERRUPTED:
             raise KeyboardInterrupt
+    return run
+
+
+def finish_run(
+    scenario: dict[str, Any],
+    arrays: dict[str, Any],
+    completed: bool,
+    out_dir: str | Path | None = None,
+    *,
+    plots: bool = True,
+    extra_metrics: dict[str, Any] | None = None,
+    start: datetime.datetime | None = None,
+    wall_time: float = float("nan"),
+) -> RunResult:
+    """Turn a trajectory in the results schema into a :class:`RunResult` with metrics and,
+    if ``out_dir`` is given, write the run directory into it (``scenario.toml``,
+    ``trajectory.npz``, ``metrics.json``, the first-look figures). Shared by every way of
+    running a scenario (in process, MuJoCo, the networked runtime) so that their run
+    directories are the same.
+
+    ``metrics["status"]`` is "diverged" when ``arrays.divergence`` is set (with a
+    ``stop_reason``), "interrupted" when not ``completed``, else "ok";
+    ``metrics["completed"]`` is True only for "ok". ``extra_metrics`` are merged into the
+    metrics (e.g. the runtime's per-robot deadline counts); ``start`` (UTC) and
+    ``wall_time`` (s) go into the provenance record. Figures are drawn only when ``plots``
+    and the run has more than one sample.
+    """
+    divergence = getattr(arrays, "divergence", None)
+    run = RunResult.from_arrays(arrays)
+    if run.G_hat is None and all(
+        getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
+    ):
+        from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
+
+        run.G_hat = g_hat_from_run(run)
+    metrics = compute_metrics(run)
+    if divergence is not None:
+        status = STATUS_DIVERGED
+        reason = f"{divergence.describe()}; {divergence_cause(scenario)}"
+    elif not completed:
+        status = STATUS_INTERRUPTED
+        reason = _interrupt_reason(float(run.t[-1]))
+    else:
+        status, reason = STATUS_OK, None
+    metrics["completed"] = status == STATUS_OK
+    metrics["status"] = status
+    if reason is not None:
+        metrics["stop_reason"] = reason
+    metrics["scenario"] = scenario.get("name", "")
+    if extra_metrics:
+        metrics.update(extra_metrics)
+    metrics["provenance"] = provenance(
+        scenario, start=start or datetime.datetime.now(datetime.UTC), wall_time=wall_time
+    )
+    run.metrics = metrics
+    if out_dir is not None:
+        out = Path(out_dir)
+        save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
+        run.directory = out.absolute()
+        if plots and run.K > 1:
+            from coopmanip.plots import plot_run
+
+            plot_run(run, out, quick=True)  # the first-look figures; the rest: plot DIR
     return run
 
 
