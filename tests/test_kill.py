@@ -103,8 +103,9 @@ def test_sigterm_at_random_points(tmp_path):
                             p.send_signal(signal.SIGTERM)
                         pending.remove(item)
                 time.sleep(0.02)
-            for p, _staged, _delay, out, had_old in procs:
+            for p, *_ in procs:  # every run ends (saves, swaps, sweeps) before any check
                 p.wait(timeout=120)
+            for p, _staged, _delay, out, had_old in procs:
                 err = p.stderr.read().decode(errors="replace")
                 assert p.returncode in (0, 143, -signal.SIGTERM), err
                 assert "Traceback" not in err, err

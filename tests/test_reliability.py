@@ -28,9 +28,11 @@ DIVERGING = [
     "--set", 'controller.twist_source="sensors"', "--set", "sensors.period_steps=2",
 ]  # fmt: skip
 #: a two-phase run (estimation, then the robust law) of a few seconds of CPU
+#: the shortest schedule on which paper-n4's estimation still has the signal it needs
+#: (a shorter one fails loudly, exit 3), then 6 s of control
 TWO_PHASE = [
-    "--set", "duration=40", "--set", "estimator.t1=8", "--set", "estimator.window=1",
-    "--set", "estimator.t2=13", "--set", "estimator.t3=18", "--set", "estimator.t4=25",
+    "--set", "duration=64", "--set", "estimator.t1=20", "--set", "estimator.window=1",
+    "--set", "estimator.t2=33", "--set", "estimator.t3=46", "--set", "estimator.t4=58",
 ]  # fmt: skip
 
 

@@ -431,18 +431,20 @@ def _check_frames(run, args: argparse.Namespace) -> None:
     """Refuse an animation of more than :data:`MAX_FRAMES` frames, giving the count."""
     import math
 
+    from coopmanip.animate import default_speed
     from coopmanip.errors import OptionError
 
-    if not all(math.isfinite(v) and v > 0 for v in (args.fps, args.speed)):
-        return  # animate_run refuses these itself
     t0 = float(run.t[0]) if args.t_from is None else max(float(args.t_from), float(run.t[0]))
     t1 = float(run.t[-1]) if args.t_to is None else min(float(args.t_to), float(run.t[-1]))
-    frames = (t1 - t0) / args.speed * args.fps
+    speed = default_speed(t1 - t0) if args.speed is None else args.speed
+    if not all(math.isfinite(v) and v > 0 for v in (args.fps, speed)):
+        return  # animate_run refuses these itself
+    frames = (t1 - t0) / speed * args.fps
     if frames > MAX_FRAMES:
         need = (t1 - t0) * args.fps / MAX_FRAMES
         raise OptionError(
             "--speed",
-            f"{args.speed:g} gives {frames:.4g} frames for {t1 - t0:g} s at {args.fps:g} fps "
+            f"{speed:g} gives {frames:.4g} frames for {t1 - t0:g} s at {args.fps:g} fps "
             f"(at most {MAX_FRAMES}); use --speed >= {need:.3g} or a shorter --from/--to",
         )
 

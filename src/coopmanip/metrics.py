@@ -227,13 +227,15 @@ def _team_flags(run: RunResult) -> int:
     return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
 
 
-def estimation_status(run: RunResult) -> tuple[bool, str]:
+def estimation_status(run: RunResult) -> tuple[bool | None, str]:
     """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
 
-    ``ok`` is True when every robot finished the schedule (phase 4) and no step failed.
-    Otherwise ``reason`` names the first step that failed, the quantity it measures, the
-    signal the team saw (the weakest robot's) and the signal it needed; or says that the
-    run ended before the schedule did.
+    ``ok`` is True when every robot finished the schedule (phase 4) and no step failed;
+    False when a step failed (``reason`` names the first one, the quantity it measures, the
+    signal the team saw, the weakest robot's, and the signal it needed) or an estimate is
+    missing; None when the run ended before the schedule did without any step failing
+    (``reason`` says so): the estimation did not fail, it was not finished, and no control
+    ran on it.
     """
     from coopmanip.estimation.layout import DIAG_STEP, DIAG_TEXT, INFO_TEXT
 
@@ -257,7 +259,7 @@ def estimation_status(run: RunResult) -> tuple[bool, str]:
         last = np.asarray(run.phase)[-1]
         if np.any(last < 4):
             step = int(last.min()) + 1
-            return False, (
+            return None, (
                 f"the run ended at t = {float(run.t[-1]):g} s, before the estimation schedule "
                 f"finished (the team was in Step {step})"
             )
