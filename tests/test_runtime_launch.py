@@ -59,10 +59,11 @@ def _launch(over, out, **kw):
 
 
 def test_lockstep_processes_equal_the_in_process_engine_with_the_estimator(tmp_path):
-    code = _launch(ESTIMATOR, tmp_path / "run")
+    code = _launch(ESTIMATOR, tmp_path / "run", formats=["mcap"])
     assert code == 0
     run = load_run(tmp_path / "run")
     assert run.metrics["completed"] is True
+    assert (tmp_path / "run" / "run.mcap").stat().st_size > 0  # launch --format mcap
     ref, _ = simulate(build_spec(load_scenario("paper-n4", ESTIMATOR)))
     got = np.load(tmp_path / "run" / "trajectory.npz")
     for k in ("p_C", "theta", "v_C", "omega", "forces", "torques", "v_meas", "m_hat",
@@ -155,3 +156,14 @@ def test_sigterm_to_the_launcher_writes_the_partial_run_and_stops_every_child(tm
     assert len(children) == 5 and not [c for c in children if _alive(c)]
     run = load_run(out)
     assert run.metrics["completed"] is False and run.K >= 2
+
+
+def test_launch_refuses_a_non_empty_run_directory_before_starting_anything(tmp_path, capsys):
+    from coopmanip.cli import main
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("a week of results")
+    assert main(["launch", "paper-n4", "--out", str(out), "-q"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]

@@ -69,7 +69,7 @@ def _fmt_s(x: object, spec: str = ".3g") -> str:
     return format(x, spec) if isinstance(x, int | float) else "n/a"
 
 
-def _run_summary(run, out: Path, plots: bool) -> list[str]:
+def run_summary(run, out: Path, plots: bool) -> list[str]:
     """The lines printed after a run: first whether it worked, then the details."""
     m = run.metrics or {}
     files = "trajectory.npz, scenario.toml, metrics.json" + (", figures" if plots else "")
@@ -154,7 +154,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for problem in est.get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
     if not args.quiet:
-        for line in _run_summary(run, Path(args.out), not args.no_plots):
+        for line in run_summary(run, Path(args.out), not args.no_plots):
             print(line)
     return 0
 

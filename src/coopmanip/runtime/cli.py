@@ -122,7 +122,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
             scenario, tr, Path(args.out), session=args.session, mode=args.mode,
             rate=args.rate, timeout=args.timeout, budget=args.budget,
             connect_timeout=args.connect_timeout, progress=update, plots=not args.no_plots,
-            log=log,
+            overwrite=args.overwrite, log=log,
         )  # fmt: skip
     finally:
         close()
@@ -132,15 +132,16 @@ def _cmd_world(args: argparse.Namespace) -> int:
     if res.run is not None:
         if res.status:
             print(f"partial results written to {args.out} (completed = false)", file=sys.stderr)
-        elif not args.quiet:
-            m = res.run.metrics or {}
-            ct = m.get("convergence_time")
-            ct_text = f"{ct:.3f} s" if isinstance(ct, float) else "not reached"
-            print(f"wrote {args.out}/ (trajectory.npz, metrics.json, figures)")
-            print(
-                f"convergence time (|e| < {m.get('threshold', 1e-3):g}): {ct_text}; "
-                f"steady-state max |e| = {m.get('ss_max_error', float('nan')):.3g}"
-            )
+        else:
+            if args.format:
+                from coopmanip.io.cli import export_run_dir
+
+                export_run_dir(args.out, args.format, quiet=args.quiet)
+            if not args.quiet:
+                from coopmanip.cli import run_summary
+
+                for line in run_summary(res.run, Path(args.out), not args.no_plots):
+                    print(line)
         if not args.quiet or res.status:
             print(summary(res.stats), flush=True)
     return _exit(args, res.status)
@@ -148,9 +149,11 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
 def _cmd_launch(args: argparse.Namespace) -> int:
     from coopmanip.cli import _progress_bar
+    from coopmanip.io.rundir import check_output_dir
     from coopmanip.runtime.launcher import launch
     from coopmanip.scenario.loader import load_scenario
 
+    check_output_dir(args.out, overwrite=args.overwrite)  # before starting any process
     scenario = load_scenario(args.scenario, args.set)  # fail early on a bad scenario
     n = int(scenario["team"]["n"])
     update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
@@ -158,7 +161,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         return launch(
             args.scenario, args.set, args.out, n=n, mode=args.mode, rate=args.rate,
             timeout=args.timeout, connect_timeout=args.connect_timeout, quiet=args.quiet,
-            plots=not args.no_plots, progress=update,
+            plots=not args.no_plots, overwrite=args.overwrite, formats=args.format,
+            progress=update,
         )  # fmt: skip
     finally:
         close()
@@ -227,3 +231,11 @@ def _world_options(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--overwrite", action="store_true",
+        help="replace a non-empty run directory (the old run stays until the new one is saved)",
+    )  # fmt: skip
+    p.add_argument(
+        "--format", action="append", choices=("mcap", "parquet"), default=[],
+        help="also write DIR/run.mcap (ROS 2) or DIR/run.parquet (repeatable)",
+    )  # fmt: skip

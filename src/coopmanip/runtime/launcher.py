@@ -91,6 +91,8 @@ def launch(
     connect_timeout: float = 60.0,
     quiet: bool = False,
     plots: bool = True,
+    overwrite: bool = False,
+    formats: Sequence[str] = (),
     progress: Callable[[int, int], None] | None = None,
     on_start: Callable[[Launch], None] | None = None,
     err: IO[str] | None = None,
@@ -99,6 +101,7 @@ def launch(
     robot processes on loopback; write the run directory ``out``; return the exit status
     (the world's: 0 done, 5 robot fault, 130 interrupted; 2 if a robot failed to start).
 
+    ``overwrite`` and ``formats`` are the world's ``--overwrite`` and ``--format``.
     ``on_start(launch)`` is called once every process is started (tests use it to find
     the pids). Every child is stopped before this returns.
     """
@@ -118,6 +121,10 @@ def launch(
         world_cmd.append("--quiet")
     if not plots:
         world_cmd.append("--no-plots")
+    if overwrite:
+        world_cmd.append("--overwrite")
+    for fmt in formats:
+        world_cmd += ["--format", fmt]
     procs = Launch()
     started = threading.Event()
     previous = signal.getsignal(signal.SIGTERM)

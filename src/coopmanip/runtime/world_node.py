@@ -368,16 +368,23 @@ def run_world(
     connect_timeout: float = 60.0,
     progress: Callable[[int, int], None] | None = None,
     plots: bool = True,
+    overwrite: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> WorldResult:
     """Connect the robots, run the scenario, write the run directory, stop the robots.
 
+    ``out_dir`` is checked before any robot connects (a non-empty directory is refused
+    unless ``overwrite``) and written through a staging sibling, as by ``coopmanip run``.
     A robot fault or an interrupt ends the run early: the partial results are written
     (``metrics["completed"] = False``; figures only for completed runs) and the status
     says why.
     """
     from coopmanip.runner import finish_run  # imported now: a fault must write fast
 
+    if out_dir is not None:
+        from coopmanip.io.rundir import check_output_dir
+
+        check_output_dir(out_dir, overwrite=overwrite)  # before anyone waits on us
     spec = build_spec(scenario)
     ident = identity(scenario, spec)
     warm_kernels(spec)
@@ -421,10 +428,19 @@ def run_world(
     stats = remote.stats()
     if message:
         stats["fault"] = message
-    run = finish_run(
-        scenario, driver.arrays(), completed, out_dir, plots=plots and completed,
-        extra_metrics={"runtime": stats},
-    )  # fmt: skip
+    if out_dir is None:
+        run = finish_run(
+            scenario, driver.arrays(), completed, None, extra_metrics={"runtime": stats}
+        )
+    else:  # staged and swapped in whole, as for `coopmanip run`
+        from coopmanip.io.rundir import staged_run_dir
+
+        with staged_run_dir(out_dir, overwrite) as tmp:
+            run = finish_run(
+                scenario, driver.arrays(), completed, tmp, plots=plots and completed,
+                extra_metrics={"runtime": stats},
+            )  # fmt: skip
+        run.directory = Path(out_dir).absolute()
     time.sleep(0.05)  # let the stop packet leave before the session closes
     return WorldResult(status, message, run, stats)
 
