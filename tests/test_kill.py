@@ -20,8 +20,8 @@ from coopmanip.cli import main
 
 #: a two-phase run with five figures (drawn by two forked workers): a few seconds
 RUN = [
-    "--set", "duration=40", "--set", "estimator.t1=8", "--set", "estimator.window=1",
-    "--set", "estimator.t2=13", "--set", "estimator.t3=18", "--set", "estimator.t4=25",
+    "--set", "duration=64", "--set", "estimator.t1=20", "--set", "estimator.window=1",
+    "--set", "estimator.t2=33", "--set", "estimator.t3=46", "--set", "estimator.t4=58",
 ]  # fmt: skip
 
 

@@ -14,9 +14,17 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Terminated", "interrupts_from_signals", "last_signal", "last_signal_name"]
+__all__ = [
+    "Terminated",
+    "interrupts_from_signals",
+    "last_signal",
+    "last_signal_name",
+    "pending",
+]
 
 _last: int | None = None
+#: a signal arrived while the handlers were active (cleared when they are removed)
+_pending = False
 
 
 class Terminated(KeyboardInterrupt):
@@ -28,15 +36,24 @@ class Terminated(KeyboardInterrupt):
 
 
 def _handler(signum: int, _frame) -> None:
-    global _last
+    global _last, _pending
     _last = signum
+    _pending = True
     raise Terminated(signum)
 
 
 def _sigint(signum: int, frame) -> None:
-    global _last
+    global _last, _pending
     _last = signum
+    _pending = True
     signal.default_int_handler(signum, frame)
+
+
+def pending() -> bool:
+    """True once a signal arrived under :func:`interrupts_from_signals` (until its handlers
+    are removed). Long loops poll it, because the interrupt raised by the handler is lost
+    when it lands inside a finalizer (``__del__``), e.g. while numba compiles."""
+    return _pending
 
 
 def last_signal() -> int | None:
@@ -54,11 +71,12 @@ def interrupts_from_signals() -> Iterator[None]:
     """While active (main thread only; elsewhere a no-op), SIGTERM and SIGHUP raise
     :class:`Terminated` and SIGINT raises :class:`KeyboardInterrupt`, each recorded for
     :func:`last_signal`. The previous handlers are restored on exit."""
-    global _last
+    global _last, _pending
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _last = None
+    _pending = False
     wanted = {signal.SIGINT: _sigint, signal.SIGTERM: _handler}
     if hasattr(signal, "SIGHUP"):
         wanted[signal.SIGHUP] = _handler
@@ -73,3 +91,4 @@ def interrupts_from_signals() -> Iterator[None]:
     finally:
         for sig, fn in old.items():
             signal.signal(sig, fn)
+        _pending = False

@@ -558,9 +558,12 @@ def run_in_chunks(
 ) -> bool:
     """Call ``advance(k1)`` until ``run.k == total`` in chunks sized to take about
     ``chunk_seconds`` each, reporting ``progress(done, total)`` after each; return False
-    if interrupted (``KeyboardInterrupt``), keeping what was computed, or if
+    if interrupted (``KeyboardInterrupt``, or a signal recorded by
+    :mod:`coopmanip.signals`), keeping what was computed, or if
     ``run.check_divergence()`` (when ``run`` has it) reports a non-finite state after a
     chunk. Shared by every physics backend."""
+    from coopmanip.signals import pending
+
     chunk = min(total, first)
     check = getattr(run, "check_divergence", None)
     try:
@@ -569,6 +572,10 @@ def run_in_chunks(
             t_start = time.perf_counter()
             advance(k1)
             if check is not None and check():
+                return False
+            if pending():
+                # a signal whose interrupt was swallowed (raised inside a finalizer, e.g.
+                # while numba compiles) still stops the run at the next chunk
                 return False
             elapsed = time.perf_counter() - t_start
             if progress is not None:
