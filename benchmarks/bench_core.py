@@ -1,5 +1,7 @@
-"""Core engine benchmarks (issue: core): paper-n10 with the partial controller, baselines,
-per-robot-step scaling and CLI cold start.
+"""Core engine benchmarks: paper-n10 with the partial controller and with the full
+pipeline (estimator + consensus + robust law), each against the *floor* (a minimal compiled
+loop doing only the load dynamics and the Prop. III.1 force of the same scenario), numpy and
+solve_ivp baselines, per-robot-step scaling on a ring and CLI cold start.
 
 Run: ``make bench`` (or ``.venv/bin/python benchmarks/bench_core.py``).
 """
@@ -18,9 +20,53 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from _util import median_time, save  # noqa: I001
+from coopmanip._jit import njit
+from coopmanip.control.partial import partial_force, tracking_input
+from coopmanip.model.load import load_step
+from coopmanip.robot import layout as L
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import simulate
+from coopmanip.sim.reference import eval_reference
+
+
+@njit
+def _floor_loop(
+    q, rb, z_b, zc_b, m, J, S, kv, kw, dt, n_steps, substeps, terms, tt, tx, task, u, wrench
+):  # fmt: skip
+    """The floor: per step the task ``x^d(t_k)``, every robot's eq. (3) force from the exact
+    load state (one attitude cos/sin per step), and the zero-order-hold load step; no
+    sensors, noise, messages, records or logs."""
+    n = rb.shape[0]
+    for k in range(n_steps):
+        eval_reference(terms, tt, tx, k * dt, task)
+        tracking_input(task, q[3], q[4], q[5], kv, kw, u)
+        c = np.cos(q[2])
+        s = np.sin(q[2])
+        zcx = c * zc_b[0] - s * zc_b[1]
+        zcy = s * zc_b[0] + c * zc_b[1]
+        for i in range(n):
+            zix = c * z_b[i, 0] - s * z_b[i, 1]
+            ziy = s * z_b[i, 0] + c * z_b[i, 1]
+            partial_force(n, m, J, S, zix, ziy, zcx, zcy, u, wrench[i])
+        load_step(q, rb, wrench, m, J, dt, substeps)
+    return q
+
+
+def floor_run(spec, n_steps: int | None = None) -> np.ndarray:
+    """Run the floor loop for ``spec`` (its load, gains, reference, dt); returns the final
+    load state. ``n_steps`` defaults to the spec's."""
+    ld = spec.load
+    rb = np.ascontiguousarray(ld.contacts_body, dtype=np.float64)
+    terms, tt, tx = spec.reference.to_arrays()
+    kv = float(spec.cfg[0, L.C_KV])
+    kw = float(spec.cfg[0, L.C_KW])
+    return _floor_loop(
+        np.array(spec.q0, dtype=np.float64), rb, np.ascontiguousarray(ld.z_body),
+        np.ascontiguousarray(ld.z_C_body), float(ld.mass), float(ld.inertia), float(ld.S),
+        kv, kw, float(spec.dt), int(spec.n_steps if n_steps is None else n_steps),
+        int(spec.substeps), terms, tt, tx, np.zeros(6), np.zeros(3), np.zeros((ld.n, 3)),
+    )  # fmt: skip
 
 
 def paper_spec(duration: float = 200.0, n: int | None = None, graph: str | None = None):

@@ -16,21 +16,31 @@ __all__ = ["partial_force", "tracking_input"]
 
 
 # Kernel convention: compiled helpers write into caller-provided arrays instead of
-# returning tuples (numba compiles tuple returns inside branches into slow code).
+# returning tuples (numba compiles tuple returns inside branches into slow code), at an
+# offset ``o`` into the array: the per-robot step passes its whole state record rather than
+# a slice of it (a compiled view costs a reference-count update, several times the work
+# of these formulas).
 
 
 @njit
 def tracking_input(
-    task: np.ndarray, vx: float, vy: float, w: float, kv: float, kw: float, u: np.ndarray
+    task: np.ndarray,
+    vx: float,
+    vy: float,
+    w: float,
+    kv: float,
+    kw: float,
+    u: np.ndarray,
+    o: int = 0,
 ) -> None:
-    """Eqs. (5)-(6) into ``u`` (3,): ``u_C = dv^d/dt + k_v (v^d - v_C)``,
+    """Eqs. (5)-(6) into ``u[o:o+3]``: ``u_C = dv^d/dt + k_v (v^d - v_C)``,
     ``u_w = dw^d/dt + k_w (w^d - w)``; m/s^2 and rad/s^2, world frame.
 
     ``task`` holds ``x^d`` (``task[0:3]``) and ``dx^d/dt`` (``task[3:6]``).
     """
-    u[0] = task[3] + kv * (task[0] - vx)
-    u[1] = task[4] + kv * (task[1] - vy)
-    u[2] = task[5] + kw * (task[2] - w)
+    u[o] = task[3] + kv * (task[0] - vx)
+    u[o + 1] = task[4] + kv * (task[1] - vy)
+    u[o + 2] = task[5] + kw * (task[2] - w)
 
 
 @njit
@@ -45,13 +55,14 @@ def partial_force(
     zcy: float,
     u: np.ndarray,
     wrench: np.ndarray,
+    o: int = 0,
 ) -> None:
     """Eq. (3): the force of one robot into ``wrench[0:2]``, world frame, N.
 
     ``f_i = (m/n) u_C + ((J u_w - m z_C^perp.u_C) / S) z_i^perp`` with ``z_i``, ``z_C``
-    world-frame (m), ``S = sum |z_i|^2`` (m^2), ``u = [u_Cx, u_Cy, u_w]`` (m/s^2, rad/s^2).
+    world-frame (m), ``S = sum |z_i|^2`` (m^2), ``u[o:o+3] = [u_Cx, u_Cy, u_w]`` (m/s^2, rad/s^2).
     """
     # z_C^perp . u_C = -zcy*ucx + zcx*ucy
-    coef = (J * u[2] - m * (-zcy * u[0] + zcx * u[1])) / S
-    wrench[0] = m / n * u[0] - coef * ziy
-    wrench[1] = m / n * u[1] + coef * zix
+    coef = (J * u[o + 2] - m * (-zcy * u[o] + zcx * u[o + 1])) / S
+    wrench[0] = m / n * u[o] - coef * ziy
+    wrench[1] = m / n * u[o + 1] + coef * zix

@@ -37,8 +37,9 @@ def robust_input(
     smooth: float,
     delta: float,
     u: np.ndarray,
+    o: int = 0,
 ) -> None:
-    """Eq. (12) into ``u`` (3,): ``u = dx^d/dt + rho(t) s(e_hat)``, ``e_hat = x^d - x_hat``.
+    """Eq. (12) into ``u[o:o+3]``: ``u = dx^d/dt + rho(t) s(e_hat)``, ``e_hat = x^d - x_hat``.
 
     ``task`` holds ``x^d`` and ``dx^d/dt``; ``(vx, vy, w)`` is the robot's ``x_hat``.
     """
@@ -54,9 +55,9 @@ def robust_input(
         k = rho * np.tanh(ne / delta) / ne if ne > 0.0 else rho / delta
     else:
         k = rho / ne if ne > 0.0 else 0.0
-    u[0] = task[3] + k * e0
-    u[1] = task[4] + k * e1
-    u[2] = task[5] + k * e2
+    u[o] = task[3] + k * e0
+    u[o + 1] = task[4] + k * e1
+    u[o + 2] = task[5] + k * e2
 
 
 @njit

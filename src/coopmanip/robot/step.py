@@ -30,6 +30,7 @@ def twist_from_sensors(
     c: float,
     s: float,
     out: np.ndarray,
+    o: int = 0,
 ) -> None:
     """Twist from this robot's and its neighbours' measured contact velocities.
 
@@ -40,7 +41,7 @@ def twist_from_sensors(
     (correction 2). Neighbours' velocities arrive one round late, so they are paired with
     this robot's own measurement of the previous round (``S_PREV_*``).
 
-    Writes ``out[0:3] = (v_Cx, v_Cy, omega)``, world frame, m/s and rad/s.
+    Writes ``out[o:o+3] = (v_Cx, v_Cy, omega)``, world frame, m/s and rad/s.
     """
     zbx = cfg[L.C_ZI]
     zby = cfg[L.C_ZI + 1]
@@ -64,9 +65,9 @@ def twist_from_sensors(
     rby = zby + cfg[L.C_ZC + 1]
     rx = c * rbx - s * rby
     ry = s * rbx + c * rby
-    out[0] = meas[L.M_VX] + w * ry
-    out[1] = meas[L.M_VY] - w * rx
-    out[2] = w
+    out[o] = meas[L.M_VX] + w * ry
+    out[o + 1] = meas[L.M_VY] - w * rx
+    out[o + 2] = w
 
 
 @njit
@@ -103,7 +104,9 @@ def robot_step(
     wrench[0] = 0.0
     wrench[1] = 0.0
     wrench[2] = 0.0  # eq. (4): no robot applies a torque (estimation may excite with one)
-    xhat = state[L.S_XHAT : L.S_XHAT + 3]
+    # state fields are indexed in place, never sliced: a compiled view of a record costs a
+    # reference-count update, several times the arithmetic of the control law
+    xh = L.S_XHAT
     if cfg[L.C_ESTIMATOR] > 0.0:
         # Fully decentralized: everything about the load comes from the robot's estimator.
         estimator_step(t, cfg, state, meas, inbox, n_in, wrench, msg)
@@ -115,19 +118,19 @@ def robot_step(
         ziy = state[L.S_ZI_HAT + 1]
         zcx = state[L.S_ZC_HAT]
         zcy = state[L.S_ZC_HAT + 1]
-        xhat[0] = state[L.S_VC_HAT]
-        xhat[1] = state[L.S_VC_HAT + 1]
-        xhat[2] = state[L.S_W_HAT]
+        state[xh] = state[L.S_VC_HAT]
+        state[xh + 1] = state[L.S_VC_HAT + 1]
+        state[xh + 2] = state[L.S_W_HAT]
     else:
         # Sec. III: load parameters from cfg, attitude (and twist) from the oracle fields.
         c = meas[L.M_OCOS]
         s = meas[L.M_OSIN]
         if cfg[L.C_TWIST_SOURCE] == L.TWIST_SENSORS:
-            twist_from_sensors(cfg, state, meas, inbox, n_in, c, s, xhat)
+            twist_from_sensors(cfg, state, meas, inbox, n_in, c, s, state, xh)
         else:
-            xhat[0] = meas[L.M_OVX]
-            xhat[1] = meas[L.M_OVY]
-            xhat[2] = meas[L.M_OW]
+            state[xh] = meas[L.M_OVX]
+            state[xh + 1] = meas[L.M_OVY]
+            state[xh + 2] = meas[L.M_OW]
         ready = True
         m = cfg[L.C_M]
         J = cfg[L.C_J]
@@ -140,25 +143,28 @@ def robot_step(
     ctrl = cfg[L.C_CONTROLLER]
     state[L.S_SAT] = 0.0
     if ctrl != L.CTRL_NONE and ready and t >= cfg[L.C_T_CONTROL]:
-        u = state[L.S_U : L.S_U + 3]
         if ctrl == L.CTRL_ROBUST:
-            xf = state[L.S_XF : L.S_XF + 3]
+            xf = L.S_XF
             tau = cfg[L.C_XHAT_TAU]
             if tau > 0.0 and state[L.S_XF_INIT] > 0.0:
                 a = cfg[L.C_DT] / (tau + cfg[L.C_DT])
                 for k in range(3):
-                    xf[k] += a * (xhat[k] - xf[k])
+                    state[xf + k] += a * (state[xh + k] - state[xf + k])
             else:
                 for k in range(3):
-                    xf[k] = xhat[k]
+                    state[xf + k] = state[xh + k]
                 state[L.S_XF_INIT] = 1.0
             robust_input(
-                task, xf[0], xf[1], xf[2], cfg[L.C_RHO], cfg[L.C_RHO_XD], cfg[L.C_SMOOTH],
-                cfg[L.C_DELTA], u,
+                task, state[xf], state[xf + 1], state[xf + 2], cfg[L.C_RHO], cfg[L.C_RHO_XD],
+                cfg[L.C_SMOOTH], cfg[L.C_DELTA], state, L.S_U,
             )  # fmt: skip
         else:
-            tracking_input(task, xhat[0], xhat[1], xhat[2], cfg[L.C_KV], cfg[L.C_KW], u)
-        partial_force(cfg[L.C_N], m, J, S, zix, ziy, zcx, zcy, u, wrench)  # eq. (3) / (9)
+            tracking_input(
+                task, state[xh], state[xh + 1], state[xh + 2], cfg[L.C_KV], cfg[L.C_KW], state,
+                L.S_U,
+            )  # fmt: skip
+        # eq. (3) / (9)
+        partial_force(cfg[L.C_N], m, J, S, zix, ziy, zcx, zcy, state, wrench, L.S_U)
         state[L.S_SAT] = saturate_force(wrench, cfg[L.C_FMAX])
 
     msg[L.MSG_VALID] = 1.0
