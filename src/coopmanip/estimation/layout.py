@@ -122,13 +122,16 @@ MSG_TPSI = _m + 4
 MSG_CX = _m + 5  #: sender's centroid iterate, 2 floats
 MSG_AVG = _m + 7  #: sender's running sums of consensus mass sent, 4 floats
 MSG_VF = _m + 11  #: sender's v_C estimate, 2 floats
-MSG_EDGES = _m + 13  #: per sender edge: neighbour id, z_ij^B (x, y) as the sender has it
-MSG_AVGWIN = MSG_EDGES + 3 * DMAX  #: id of the sender's static-consensus window
+MSG_AVGWIN = _m + 13  #: id of the sender's static-consensus window
 MSG_AVGZ = MSG_AVGWIN + 1  #: sender's running sum of consensus weight sent
 MSG_PSI_OK = MSG_AVGZ + 1  #: 1 once the sender's MSG_PSI / MSG_WLOC are defined
 MSG_DIAG = MSG_PSI_OK + 1  #: sender's team diagnosis (S_DIAGT), flooded
 MSG_PROBE = MSG_DIAG + 1  #: sender's Step 1 probe minimum (NaN until it has one)
-MSG_WIDTH_EST = MSG_PROBE + 1
+#: per sender edge: neighbour id, z_ij^B (x, y) as the sender has it; sent only until the
+#: edges are agreed (stages 0-1), so it comes last and the live length (``L.MSG_LEN``)
+#: ends before it afterwards
+MSG_EDGES = MSG_PROBE + 1
+MSG_WIDTH_EST = MSG_EDGES + 3 * DMAX
 
 # diagnosis flags: a step that fails sets its flag and the team stops there (the first
 # failure is the cause; later steps are not flagged). The numbers behind each flag are in

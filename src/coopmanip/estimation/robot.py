@@ -481,7 +481,9 @@ def estimator_step(
     else:
         msg[E.MSG_VF] = np.nan
         msg[E.MSG_VF + 1] = np.nan
-    for q in range(E.DMAX if stage <= 1 else 0):  # edges are agreed at the start of Step 2
+    # edges are agreed at the start of Step 2: afterwards the message ends before them
+    msg[L.MSG_LEN] = E.MSG_WIDTH_EST if stage <= 1 else E.MSG_EDGES
+    for q in range(E.DMAX if stage <= 1 else 0):
         mb = E.MSG_EDGES + 3 * q
         if q < n_in:
             b = E.S_EDGE + q * E.EW

@@ -9,6 +9,9 @@ slot that each neighbour keeps for it. Nothing else crosses between robots.
   probability ``p`` (seeded); a dropped message leaves the receiver with the last one it
   got from that neighbour.
 
+Only a message's live floats ``0 .. msg[MSG_LEN]-1`` are copied (the sender says how many
+are in use this round); the receiver's slot keeps its older values beyond them.
+
 Inbox slot ``k`` of robot ``i`` holds neighbour ``indices[indptr[i] + k]`` (CSR order, i.e.
 neighbours sorted by index). A robot identifies senders by the id field of the message.
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.robot import layout as L
 
 __all__ = ["deliver", "history_depth"]
 
@@ -56,12 +60,15 @@ def deliver(
         return
     src = hist[q % hist.shape[0]]
     n = inbox.shape[0]
-    w = inbox.shape[2]
+    width = inbox.shape[2]
     for i in range(n):
         start = indptr[i]
         for k in range(indptr[i + 1] - start):
             if loss > 0.0 and u[start + k] < loss:
                 continue
             j = indices[start + k]
+            w = int(src[j, L.MSG_LEN])
+            if w <= 0 or w > width:  # no live length given: the whole record
+                w = width
             for f in range(w):
                 inbox[i, k, f] = src[j, f]

@@ -104,7 +104,10 @@ MSG_VX = 2  #: sender's measured contact velocity of that round, m/s
 MSG_VY = 3
 MSG_ZBX = 4  #: sender's body-frame z_j (only when it knows it), m
 MSG_ZBY = 5
-MSG_WIDTH_CORE = 6
+#: live length: the message's floats ``0 .. MSG_LEN-1`` are in use this round (the rest
+#: hold nothing the receivers read now), so delivery copies only those
+MSG_LEN = 6
+MSG_WIDTH_CORE = 7
 
 
 def layout_hash() -> str:

@@ -167,6 +167,8 @@ def robot_step(
         partial_force(cfg[L.C_N], m, J, S, zix, ziy, zcx, zcy, state, wrench, L.S_U)
         state[L.S_SAT] = saturate_force(wrench, cfg[L.C_FMAX])
 
+    if cfg[L.C_ESTIMATOR] <= 0.0:
+        msg[L.MSG_LEN] = L.MSG_WIDTH_CORE  # (the estimator sets its own live length)
     msg[L.MSG_VALID] = 1.0
     msg[L.MSG_ID] = cfg[L.C_INDEX]
     msg[L.MSG_VX] = meas[L.M_VX]
