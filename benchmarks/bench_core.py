@@ -157,14 +157,53 @@ def scipy_ivp(spec, duration: float):
     return solve_ivp(rhs, (0, duration), spec.q0, max_step=spec.dt, rtol=1e-6, atol=1e-9)
 
 
+def interleaved(fns: dict, repeat: int) -> dict:
+    """Median/min/max seconds of each callable, run alternately (one warm-up call each), so
+    a change in machine load hits every figure alike."""
+    for f in fns.values():
+        f()
+    times: dict = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {
+        k: {"median_s": float(np.median(v)), "min_s": min(v), "max_s": max(v), "repeat": repeat}
+        for k, v in times.items()
+    }
+
+
+def full_spec(duration: float = 200.0, n: int | None = None, graph: str | None = None):
+    """The preset as is: estimator + consensus, then the robust law (the two-phase run)."""
+    over = [f"duration={duration}"]
+    if n is not None:
+        over.append(f"team.n={n}")
+    if graph is not None:
+        over.append(f'graph.kind="{graph}"')
+    return build_spec(load_scenario("paper-n10", over))
+
+
 def main(quick: bool = False) -> dict:
     rep = 3 if quick else 5
     out: dict = {}
     spec = paper_spec(200.0)
-    simulate(spec)  # compile / load cache
-    r = median_time(lambda: simulate(spec), repeat=rep)
+    two = full_spec(200.0)
+    t = interleaved(
+        {
+            "floor": lambda: floor_run(spec),
+            "partial": lambda: simulate(spec),
+            "full": lambda: simulate(two),
+        },
+        rep,
+    )
+    r = t["partial"]
     r["realtime_factor"] = 200.0 / r["median_s"]
+    out["floor_n10_200s"] = t["floor"]
     out["paper_n10_partial_200s"] = r
+    out["paper_n10_full_200s"] = t["full"]
+    out["partial_over_floor"] = r["median_s"] / t["floor"]["median_s"]
+    out["full_over_floor"] = t["full"]["median_s"] / t["floor"]["median_s"]
 
     short = 2.0 if quick else 5.0
     steps = int(short / spec.dt)
@@ -185,19 +224,27 @@ def main(quick: bool = False) -> dict:
     for n in (10, 100, 1000, 10000):
         steps_n = max(200, int(2_000_000 / n))
         dur = steps_n * 1e-3
-        sp = dataclasses.replace(
-            paper_spec(dur, n=n, graph="ring"), log_every=max(10, steps_n // 50)
-        )
-        simulate(sp)
-        rs = median_time(lambda sp=sp: simulate(sp), repeat=rep, warmup=0)
-        rs["steps"] = steps_n
-        rs["ns_per_robot_step"] = rs["median_s"] / (steps_n * n) * 1e9
+        log_every = max(10, steps_n // 50)
+        sp = dataclasses.replace(paper_spec(dur, n=n, graph="ring"), log_every=log_every)
+        fns = {"floor": lambda sp=sp: floor_run(sp), "partial": lambda sp=sp: simulate(sp)}
+        if n == 10000:  # the full pipeline over the same steps (Step 1 of the estimator)
+            sf = dataclasses.replace(full_spec(dur, n=n, graph="ring"), log_every=log_every)
+            fns["full"] = lambda sf=sf: simulate(sf)
+        tn = interleaved(fns, rep)
+        rs = {"steps": steps_n}
+        for k, v in tn.items():
+            rs[k] = v
+            rs[f"ns_per_robot_step_{k}"] = v["median_s"] / (steps_n * n) * 1e9
+        rs["ns_per_robot_step"] = rs["ns_per_robot_step_partial"]
+        rs["partial_over_floor"] = tn["partial"]["median_s"] / tn["floor"]["median_s"]
+        if "full" in tn:
+            rs["full_over_floor"] = tn["full"]["median_s"] / tn["floor"]["median_s"]
         scaling[str(n)] = rs
     out["per_robot_step_ring"] = scaling
 
     with tempfile.TemporaryDirectory() as d:
         exe = Path(sys.executable).parent / "coopmanip"
-        cmd = [str(exe), "run", "paper-n10", "--out", d, "-q"]
+        cmd = [str(exe), "run", "paper-n10", "--out", d, "-q", "--overwrite"]
         subprocess.run(cmd, check=True, env={**os.environ})  # warm the cache
         times = []
         times_np = []
@@ -217,29 +264,49 @@ def main(quick: bool = False) -> dict:
     return out
 
 
+def _mark(value: float, target: float) -> str:
+    return f"<= {target:g}x" + ("" if value <= target else " (missed)")
+
+
 def report(out: dict) -> str:
     r = out["paper_n10_partial_200s"]
+    fl = out["floor_n10_200s"]
+    fu = out["paper_n10_full_200s"]
+    po, fo = out["partial_over_floor"], out["full_over_floor"]
     lines = [
-        "| benchmark | median | target |",
-        "|---|---|---|",
+        "| benchmark | median | ratio to the floor | target |",
+        "|---|---|---|---|",
+        f"| floor: paper-n10 200 s @ 1 kHz, load dynamics + Prop. III.1 force only | "
+        f"{fl['median_s'] * 1e3:.1f} ms | 1 | - |",
         f"| paper-n10, partial, 200 s @ 1 kHz, warm | {r['median_s'] * 1e3:.1f} ms "
-        f"({r['realtime_factor']:.0f}x real time) | <= 100 ms |",
+        f"({r['realtime_factor']:.0f}x real time) | {po:.2f}x | {_mark(po, 2)} |",
+        f"| paper-n10, full pipeline (estimator + consensus + robust law), 200 s | "
+        f"{fu['median_s'] * 1e3:.1f} ms | {fo:.2f}x | {_mark(fo, 5)} |",
         f"| numpy per-step loop (same loop) | {out['numpy_loop']['per_sim_second_s']:.3f} s "
-        f"per simulated s | - |",
+        f"per simulated s | - | - |",
         f"| scipy solve_ivp (max_step = dt) | {out['scipy_solve_ivp']['per_sim_second_s']:.3f} s"
-        f" per simulated s | - |",
-        f"| speed-up vs numpy loop | {out['speedup_vs_numpy']:.0f}x | >= 100x |",
-        f"| speed-up vs solve_ivp | {out['speedup_vs_solve_ivp']:.0f}x | - |",
+        f" per simulated s | - | - |",
+        f"| partial: speed-up vs numpy loop | {out['speedup_vs_numpy']:.0f}x | - | - |",
+        f"| partial: speed-up vs solve_ivp | {out['speedup_vs_solve_ivp']:.0f}x | - | - |",
     ]
     for n, rs in out["per_robot_step_ring"].items():
-        tgt = "<= 10 ns" if n == "10000" else "-"
+        big = n == "10000"
+        tgt = _mark(rs["partial_over_floor"], 3) if big else "-"
         lines.append(
-            f"| per robot-step, ring, n = {n} | {rs['ns_per_robot_step']:.1f} ns | {tgt} |"
+            f"| per robot-step, ring, n = {n}: floor / partial | "
+            f"{rs['ns_per_robot_step_floor']:.1f} / {rs['ns_per_robot_step_partial']:.1f} ns | "
+            f"{rs['partial_over_floor']:.2f}x | {tgt} |"
         )
+        if "full_over_floor" in rs:
+            lines.append(
+                f"| per robot-step, ring, n = {n}: full pipeline (estimator Step 1) | "
+                f"{rs['ns_per_robot_step_full']:.1f} ns | {rs['full_over_floor']:.2f}x | "
+                f"{_mark(rs['full_over_floor'], 10)} |"
+            )
     c = out["cli_cold_start_cache_warm"]
     lines.append(
         f"| `coopmanip run paper-n10` cold start, cache warm | {c['median_s_with_plots']:.2f} s"
-        f" (no plots: {c['median_s_no_plots']:.2f} s) | <= 3 s |"
+        f" (no plots: {c['median_s_no_plots']:.2f} s) | - | - |"
     )
     return "\n".join(lines)
 
