@@ -18,8 +18,7 @@ __all__ = ["partial_force", "tracking_input"]
 # Kernel convention: compiled helpers write into caller-provided arrays instead of
 # returning tuples (numba compiles tuple returns inside branches into slow code), at an
 # offset ``o`` into the array: the per-robot step passes its whole state record rather than
-# a slice of it (a compiled view costs a reference-count update, several times the work
-# of these formulas).
+# a slice of it (building and passing a compiled view costs more than these formulas).
 
 
 @njit
