@@ -8,14 +8,16 @@ key                                 publisher       subscribers
 ==================================  ==============  =======================================
 ``robot/<i>/sensor``                world           robot i only
 ``robot/<i>/msg``                   robot i         robot i's neighbours only
-``robot/<i>/wrench``                robot i         world
+``robot/<i>/wrench``                robot i         world (one ``robot/*/wrench``)
 ``world/control``                   world           every robot
 ==================================  ==============  =======================================
 
 Constraint II.1 is structural: robot i declares subscribers on exactly its own sensor key,
 its neighbours' message keys and the control key (no wildcard), so a message published on
-a non-neighbour's key never reaches it. The handshake packets travel on the same keys
-(hello/ready on the wrench key, ack on the sensor key, probes on the message key), so the
+a non-neighbour's key never reaches it (the world, which hears every robot anyway,
+subscribes to all wrench keys with one wildcard). The handshake packets travel on the same keys
+(hello/ready on the wrench key, ack on the sensor key, probes on the message key; the
+stop goes on the control key and on every sensor key), so the
 handshake proves every path the run uses.
 """
 

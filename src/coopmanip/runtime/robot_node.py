@@ -114,6 +114,7 @@ class RobotNode:
         self.k_wrench = keys.wrench(self.session, i)
         self.k_control = keys.control(self.session)
         self.k_neigh = {keys.msg(self.session, j): j for j in self.neighbours}
+        self.k_slot = [keys.msg(self.session, j) for j in self.neighbours]
         self.steps = 0
 
     # -- set-up --------------------------------------------------------------------------
@@ -148,6 +149,8 @@ class RobotNode:
         if key == self.k_sensor:
             if p.kind == wire.K_SENSOR:
                 self.sensors[p.tick] = p.payload
+            elif p.kind == wire.K_STOP:
+                self.stop_code = int(p.payload[0]) if p.payload.size else 0
             elif p.kind == wire.K_ACK:
                 if p.flags == 1:
                     self.acked = True
@@ -169,13 +172,20 @@ class RobotNode:
         elif key == self.k_control and p.kind == wire.K_STOP:
             self.stop_code = int(p.payload[0]) if p.payload.size else 0
 
-    def _pump(self, deadline: float) -> bool:
-        """Handle one received packet; False if none came before ``deadline``."""
-        item = self.t.get(deadline)
+    def _pump(self, deadline: float, key: str | None = None) -> bool:
+        """Handle one received packet (on subscription ``key``; None: any); False if
+        none came before ``deadline``."""
+        item = self.t.get(deadline) if key is None else self.t.recv(key, deadline)
         if item is None:
             return False
         self._dispatch(*item)
         return True
+
+    def _drain(self, key: str) -> None:
+        """Handle every packet already received on subscription ``key``."""
+        poll = self.t.poll
+        while (item := poll(key)) is not None:
+            self._dispatch(*item)
 
     def handshake(self, timeout: float = 60.0) -> None:
         """Hello until acked, probe neighbours until the first sensor record; ready once
@@ -216,9 +226,11 @@ class RobotNode:
             if self.mode == "lockstep":
                 if k in self.sensors:
                     return k
-            elif self.sensors:
-                return max(self.sensors)
-            if not self._pump(deadline) and time.monotonic() >= deadline:
+            else:
+                self._drain(self.k_sensor)  # real time: the newest record received
+                if self.sensors:
+                    return max(self.sensors)
+            if not self._pump(deadline, self.k_sensor) and time.monotonic() >= deadline:
                 raise CoopmanipError(
                     f"robot {self.i}: no sensor record from the world for {self.timeout:g} s "
                     f"(waiting for tick {k})"
@@ -229,17 +241,25 @@ class RobotNode:
         q = r - self.latency
         if q < 0:
             return
+        if self.mode != "lockstep":
+            for key in self.k_slot:
+                self._drain(key)
         for s in range(self.deg):
             pend = self.pending[s]
             if flags[s] > 0.0:
                 if self.mode == "lockstep":
                     deadline = time.monotonic() + self.timeout
+                    key = self.k_slot[s]
                     while q not in pend:
-                        if not self._pump(deadline) and time.monotonic() >= deadline:
-                            raise CoopmanipError(
-                                f"robot {self.i}: no message of round {q} from robot "
-                                f"{self.neighbours[s]} within {self.timeout:g} s"
-                            )
+                        # in slices of 0.1 s, looking for the world's stop in between
+                        now = time.monotonic()
+                        if not self._pump(min(deadline, now + 0.1), key):
+                            self._drain(self.k_sensor)
+                            if time.monotonic() >= deadline:
+                                raise CoopmanipError(
+                                    f"robot {self.i}: no message of round {q} from robot "
+                                    f"{self.neighbours[s]} within {self.timeout:g} s"
+                                )
                         if self.stop_code is not None:
                             return
                     use = q

@@ -89,8 +89,8 @@ class RemoteTeamRun(EngineRun):
         self.k_sensor = [keys.sensor(session, i) for i in range(n)]
         self.k_wrench = {keys.wrench(session, i): i for i in range(n)}
         self.k_control = keys.control(session)
-        for key in self.k_wrench:
-            transport.subscribe(key)
+        # one subscription for every robot's wrench key: one channel to wait on
+        transport.subscribe(f"{keys.prefix(session)}/robot/*/wrench")
         for key in (*self.k_sensor, self.k_control):
             transport.publisher(key)
         deg = np.diff(self.indptr)
@@ -170,14 +170,14 @@ class RemoteTeamRun(EngineRun):
         self.last_seen[:] = time.monotonic()
 
     def stop(self, code: int) -> None:
-        """Tell every robot the run is over (``code``: the world's exit status)."""
-        self.tr.put(
-            self.k_control,
-            wire.encode(
-                wire.K_STOP, self.ident.layout_int, self.ident.scenario_int, -1, self.k,
-                np.array([float(code)]),
-            ),
+        """Tell every robot the run is over (``code``: the world's exit status), on the
+        control key and on each robot's sensor key (where a robot waits between ticks)."""
+        data = wire.encode(
+            wire.K_STOP, self.ident.layout_int, self.ident.scenario_int, -1, self.k,
+            np.array([float(code)]),
         )  # fmt: skip
+        for key in (self.k_control, *self.k_sensor):
+            self.tr.put(key, data)
 
     # -- one control step ----------------------------------------------------------------
 
