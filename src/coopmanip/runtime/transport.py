@@ -39,6 +39,8 @@ WAKE_EVERY = 0.1
 SHORT_WAIT = 0.03
 #: s slept between polls of a short wait
 POLL_SLEEP = 2e-4
+#: s slept between polls of :meth:`Transport.get` over several subscriptions (hand-shakes)
+GET_POLL_SLEEP = 2e-3
 #: samples a subscription's FIFO holds before Zenoh's receive thread waits for the node
 CHANNEL_CAPACITY = 4096
 
@@ -200,7 +202,7 @@ class Transport:
             now = time.monotonic()
             if now >= deadline:
                 return None
-            time.sleep(min(POLL_SLEEP, deadline - now))
+            time.sleep(min(GET_POLL_SLEEP, deadline - now))
 
     def _start_watchdog(self) -> None:
         if self._watchdog is None:
