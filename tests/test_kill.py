@@ -40,9 +40,19 @@ def _session_members(sid: int) -> list[int]:
     return pids
 
 
+def _debris(root: Path) -> list[Path]:
+    return [p for p in root.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
+
+
 def _check_left_behind(root: Path, out: Path, had_old: bool) -> str:
-    debris = [p for p in root.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
-    assert not debris, debris
+    if _debris(root):
+        # issue 15 item 5: temporaries are removed, or swept by the next run into the same
+        # place (what `coopmanip run` does first): that sweep must leave nothing
+        from coopmanip.io.rundir import sweep_stale
+
+        for d in {root / p.name.split(".")[2] for p in _debris(root) if p.parent == root}:
+            sweep_stale(d)
+    assert not _debris(root), _debris(root)
     if not out.exists():
         assert not had_old, "the old run was lost"
         return "absent"

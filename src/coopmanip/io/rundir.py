@@ -303,19 +303,22 @@ def staged_run_dir(
     try:
         probe_writable(staging)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        with _signals_deferred():  # a signal must not cut the clean-up short
+            shutil.rmtree(staging, ignore_errors=True)
         raise
     try:
         yield staging
     except BaseException:
-        try:
-            if keep_on_error(staging):
-                swap_in(staging, path)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+        with _signals_deferred():
+            try:
+                if keep_on_error(staging):
+                    _swap_in(staging, path)
+            finally:
+                shutil.rmtree(staging, ignore_errors=True)
         raise
-    try:
-        swap_in(staging, path)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
+    with _signals_deferred():
+        try:
+            _swap_in(staging, path)
+        finally:
+            if staging.exists():
+                shutil.rmtree(staging, ignore_errors=True)
