@@ -42,6 +42,19 @@ def _session_members(sid: int) -> list[int]:
     return pids
 
 
+def _wait_or_dump(p: subprocess.Popen, timeout: float = 180.0) -> str:
+    """stderr of ``p`` once it exits; if it does not within ``timeout`` s, fail with every
+    thread's stack (``coopmanip`` dumps them on SIGUSR1)."""
+    try:
+        return p.communicate(timeout=timeout)[1].decode(errors="replace")
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGUSR1)
+        time.sleep(3.0)
+        p.kill()
+        err = p.communicate()[1].decode(errors="replace")
+        pytest.fail(f"a run did not exit within {timeout:.0f} s of SIGTERM; its stacks:\n{err}")
+
+
 def _debris(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
 
@@ -65,12 +78,6 @@ def _check_left_behind(root: Path, out: Path, had_old: bool) -> str:
     return "old" if m.get("scenario") == "old" else m["status"]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    raises=subprocess.TimeoutExpired,
-    reason="open defect: at some kill points (about 1 run of this test in 3, under load) a "
-    "run that received SIGTERM does not exit within 180 s; every other assertion holds",
-)
 def test_sigterm_at_random_points(tmp_path):
     rng = random.Random(15)
     old = tmp_path / "old-template"
@@ -123,7 +130,7 @@ def test_sigterm_at_random_points(tmp_path):
                 time.sleep(0.02)
             errs = {}  # every run ends (saves, swaps, sweeps) before any check; reading
             for p, *_ in procs:  # stderr while waiting, so a full pipe cannot block a run
-                errs[p.pid] = p.communicate(timeout=180)[1].decode(errors="replace")
+                errs[p.pid] = _wait_or_dump(p)
             for p, _staged, _delay, out, had_old in procs:
                 err = errs[p.pid]
                 assert p.returncode in (0, 143, -signal.SIGTERM), err

@@ -4,18 +4,20 @@ are the behaviour under test)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from coopmanip import load_run
+from coopmanip import load_run, signals
 from coopmanip.cli import main
 from coopmanip.errors import CoopmanipError, OutputError, RunDirError
 from coopmanip.io.rundir import STAGING_PREFIX, check_output_dir, staged_run_dir, sweep_stale
@@ -114,6 +116,62 @@ def test_1_staged_dir_keeps_the_old_run_unless_the_new_one_was_saved(tmp_path):
     (stale / "trajectory.npz").write_bytes(b"\0" * 1000)
     assert sweep_stale(out) == [stale] and not stale.exists()
     no_debris(tmp_path)
+
+
+def test_1_unfinished_writes_never_enter_a_run_directory(tmp_path):
+    """A temporary file of a write that was cut short (a killed figure worker's
+    ``.twist.png.<pid>.tmp``) is not moved into place with the run, saved or complete."""
+    for interrupted in (False, True):
+        out = tmp_path / f"r{interrupted}"
+        with contextlib.suppress(KeyboardInterrupt):
+            with staged_run_dir(out) as tmp:
+                (tmp / "trajectory.npz").write_bytes(b"x")
+                (tmp / "metrics.json").write_text("{}")
+                (tmp / ".twist.png.4242.tmp").write_bytes(b"half a figure")
+                if interrupted:
+                    raise KeyboardInterrupt
+        assert sorted(os.listdir(out)) == ["metrics.json", "trajectory.npz"]
+    no_debris(tmp_path)
+
+
+def test_5_signal_inside_a_deferred_section_arrives_after_it():
+    """``signals.deferred`` holds SIGTERM back over the section (also when another thread is
+    alive to take it) and delivers it once the section ends; nothing is lost."""
+    seen = []
+    stop = threading.Event()
+    helper = threading.Thread(target=stop.wait)  # a second thread the kernel may pick
+    helper.start()
+    try:
+        with signals.interrupts_from_signals():
+            with pytest.raises(signals.Terminated):
+                with signals.deferred():
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    for _ in range(200):  # the handler would have run by now
+                        time.sleep(0.001)
+                    seen.append("section finished")
+            assert seen == ["section finished"] and signals.last_signal_name() == "SIGTERM"
+    finally:
+        stop.set()
+        helper.join()
+
+
+def test_5_interrupt_lost_in_a_finalizer_is_delivered_again(capsys):
+    """An interrupt raised while a finalizer runs (numba compiles through such callbacks)
+    is not printed as an ignored traceback and still stops the program."""
+
+    class Slow:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(200):
+                time.sleep(0.001)  # the handler raises here, inside __del__
+
+    with signals.interrupts_from_signals():
+        with pytest.raises(signals.Terminated):
+            Slow()  # finalized at once
+            for _ in range(2000):
+                time.sleep(0.001)
+        assert signals.pending()
+    assert "Traceback" not in capsys.readouterr().err
 
 
 # -- 3: divergence --------------------------------------------------------------------------

@@ -17,6 +17,7 @@ below the bound, 2 user error, 3 estimation failed, 4 the run diverged, 70 inter
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 from importlib import import_module
@@ -622,11 +623,24 @@ def _version() -> str:
         return "unknown"
 
 
+def _dump_stacks_on_sigusr1() -> None:
+    """``kill -USR1 PID`` prints every thread's Python stack to stderr (to see where a run
+    that seems stuck is); the run goes on."""
+    import faulthandler
+    import signal
+    import threading
+
+    if hasattr(signal, "SIGUSR1") and threading.current_thread() is threading.main_thread():
+        with contextlib.suppress(ValueError, RuntimeError, OSError):
+            faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``coopmanip`` command; returns the exit status (see the module
     docstring). SIGTERM and SIGHUP are handled like Ctrl-C: what was computed is saved."""
     from coopmanip import errors, signals
 
+    _dump_stacks_on_sigusr1()
     args = _cached_parser().parse_args(argv)
     try:
         with signals.interrupts_from_signals():

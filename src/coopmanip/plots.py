@@ -839,10 +839,16 @@ def plot_run(
     try:
         results = list(pool.map(_render, parts))
     except BaseException:  # interrupted or failed: stop the workers now, not after them
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
             with contextlib.suppress(Exception):
                 proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
+        # a killed worker cannot remove the temporary file of the figure it was saving
+        for proc in procs:
+            for tmp in out.glob(f".*.{proc.pid}.tmp"):
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
         raise
     pool.shutdown(wait=True)
     order = {str(p): i for i, p in enumerate(_expected_paths(work))}

@@ -5,17 +5,25 @@ SIGHUP behave like Ctrl-C, so a long run saves what it computed before it exits.
 :class:`KeyboardInterrupt`) in the main thread; :func:`last_signal_name` tells which
 signal arrived last, so the caller can choose the exit status (130 for SIGINT, 143 for
 SIGTERM).
+
+An interrupt raised while Python runs a finalizer or a C callback (numba compiles through
+such callbacks) cannot propagate and would be lost; while the handlers are active such a
+lost interrupt is delivered again instead of printing a traceback, and :func:`pending`
+stays true so long loops stop at their next check. :func:`deferred` holds the signals back
+over a section that must not be cut in half (moving a run directory into place).
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 
 __all__ = [
     "Terminated",
+    "deferred",
     "interrupts_from_signals",
     "last_signal",
     "last_signal_name",
@@ -25,6 +33,9 @@ __all__ = [
 _last: int | None = None
 #: a signal arrived while the handlers were active (cleared when they are removed)
 _pending = False
+#: how often a lost interrupt is delivered again before only :func:`pending` is left
+_REDELIVER_MAX = 100
+_redelivered = 0
 
 
 class Terminated(KeyboardInterrupt):
@@ -66,17 +77,87 @@ def last_signal_name() -> str | None:
     return None if _last is None else signal.Signals(_last).name
 
 
+#: set while :func:`interrupts_from_signals` is active (a late re-delivery checks it)
+_active = threading.Event()
+
+
+def _redeliver(signum: int) -> None:
+    import os
+    import time
+
+    time.sleep(0.01)
+    if _active.is_set():
+        os.kill(os.getpid(), signum)
+
+
+def _unraisable(hook):
+    """A ``sys.unraisablehook`` that delivers an interrupt lost in a finalizer or a C
+    callback again (at the next point the main thread can raise it), and passes anything
+    else to ``hook``."""
+
+    def handle(unraisable) -> None:
+        global _redelivered
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt) and _last is not None:
+            if _redelivered < _REDELIVER_MAX:
+                _redelivered += 1
+                # from another thread, a moment later: raised here, it would be lost again
+                threading.Thread(target=_redeliver, args=(_last,), daemon=True).start()
+            return
+        hook(unraisable)
+
+    return handle
+
+
+def _interrupt_signals() -> list[int]:
+    sigs = [signal.SIGINT, signal.SIGTERM]
+    if hasattr(signal, "SIGHUP"):
+        sigs.append(signal.SIGHUP)
+    return sigs
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM/SIGHUP back for the duration of the block: one that arrives is
+    recorded and delivered when the block ends (main thread only; elsewhere a no-op).
+
+    The Python-level handlers are swapped, not the thread's signal mask, so a signal that
+    the kernel hands to another thread is held back too."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+
+    def hold(signum: int, _frame) -> None:
+        held.append(signum)
+
+    old = {}
+    for sig in _interrupt_signals():
+        old[sig] = signal.getsignal(sig)
+        if old[sig] is signal.SIG_IGN:
+            continue
+        signal.signal(sig, hold)
+    try:
+        yield
+    finally:
+        for sig, fn in old.items():
+            signal.signal(sig, fn)
+        if held:
+            signal.raise_signal(held[0])
+
+
 @contextlib.contextmanager
 def interrupts_from_signals() -> Iterator[None]:
     """While active (main thread only; elsewhere a no-op), SIGTERM and SIGHUP raise
     :class:`Terminated` and SIGINT raises :class:`KeyboardInterrupt`, each recorded for
     :func:`last_signal`. The previous handlers are restored on exit."""
-    global _last, _pending
+    global _last, _pending, _redelivered
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _last = None
     _pending = False
+    _redelivered = 0
     wanted = {signal.SIGINT: _sigint, signal.SIGTERM: _handler}
     if hasattr(signal, "SIGHUP"):
         wanted[signal.SIGHUP] = _handler
@@ -86,9 +167,14 @@ def interrupts_from_signals() -> Iterator[None]:
         if sig == signal.SIGINT and old[sig] is signal.SIG_IGN:
             continue  # started in the background with SIGINT ignored: keep it so
         signal.signal(sig, fn)
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(old_hook)
+    _active.set()
     try:
         yield
     finally:
+        _active.clear()
+        sys.unraisablehook = old_hook
         for sig, fn in old.items():
             signal.signal(sig, fn)
         _pending = False

@@ -35,6 +35,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from coopmanip import signals
 from coopmanip.errors import OutputError, RunDirError
 
 __all__ = [
@@ -205,33 +206,12 @@ def _rename_exchange(a: Path, b: Path) -> bool:
     return rc == 0
 
 
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Defer SIGINT/SIGTERM/SIGHUP (delivered on exit) so a swap is never cut in half."""
-    import signal
-    import threading
-
-    sigs = {signal.SIGINT, signal.SIGTERM} | (
-        {signal.SIGHUP} if hasattr(signal, "SIGHUP") else set()
-    )
-    if threading.current_thread() is not threading.main_thread() or not hasattr(
-        signal, "pthread_sigmask"
-    ):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 def swap_in(staging: Path, out: Path) -> None:
     """Move the finished ``staging`` directory to ``out``; a run already at ``out`` is
     replaced in one step where the system allows it (else it is moved aside first, and put
     back by :func:`sweep_stale` if this process dies between the two renames). Interrupt
     signals are deferred until the swap is done."""
-    with _signals_deferred():
+    with signals.deferred():
         _swap_in(staging, out)
 
 
@@ -260,6 +240,15 @@ def _swap_in(staging: Path, out: Path) -> None:
     except OSError as exc:
         raise OutputError(f"{out}: cannot move the run into place ({_errno_text(exc)})") from None
     shutil.rmtree(old, ignore_errors=True)
+
+
+def _drop_unfinished(staging: Path) -> None:
+    """Remove the temporary files of writes that never finished (``.<name>.<...>.tmp``:
+    every writer of this package renames its temporary file into place when it is done, so
+    one still present belongs to a write that was cut short, e.g. a killed figure worker)."""
+    for tmp in staging.rglob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def _has_saved_run(d: Path) -> bool:
@@ -303,21 +292,23 @@ def staged_run_dir(
     try:
         probe_writable(staging)
     except BaseException:
-        with _signals_deferred():  # a signal must not cut the clean-up short
+        with signals.deferred():  # a signal must not cut the clean-up short
             shutil.rmtree(staging, ignore_errors=True)
         raise
     try:
         yield staging
     except BaseException:
-        with _signals_deferred():
+        with signals.deferred():
             try:
                 if keep_on_error(staging):
+                    _drop_unfinished(staging)
                     _swap_in(staging, path)
             finally:
                 shutil.rmtree(staging, ignore_errors=True)
         raise
-    with _signals_deferred():
+    with signals.deferred():
         try:
+            _drop_unfinished(staging)
             _swap_in(staging, path)
         finally:
             if staging.exists():
