@@ -8,21 +8,25 @@ OUT    ?= results
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q --disable-pip-version-check -e .
 	touch $@
 
-$(VENV)/.installed-test: $(VENV)/.installed pyproject.toml
-	$(PY) -m pip install -q -e '.[test]'
-	touch $@
+# one pip run for the package and the test extras (a fresh clone needs no second pass)
+$(VENV)/.installed-test: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	touch $@ $(VENV)/.installed
 
 venv: $(VENV)/.installed
 
 run: $(VENV)/.installed
 	$(VENV)/bin/coopmanip reproduce --out $(OUT)
 
+# the kernels are compiled once into the numba cache before the test workers start, so
+# the workers (and the coopmanip processes tests start) load them instead of each compiling
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"
 	$(PY) -m pytest -q -n auto
 
 bench: $(VENV)/.installed-test
