@@ -23,9 +23,11 @@ import time
 from pathlib import Path
 
 from _util import save  # noqa: I001
-from coopmanip.animate import FrameRenderer, animate_run, default_speed, frame_times
 from coopmanip.results import load_run
+from coopmanip.viz.animate import animate_run, default_speed
 from coopmanip.viz.follow import FollowRenderer
+from coopmanip.viz.frames import frame_times
+from coopmanip.viz.whole import FrameRenderer
 
 CLI = [sys.executable, "-m", "coopmanip.cli"]
 TARGETS = {"figures_ratio": 1.5, "follow_fps": 60.0, "video_s": 60.0}

@@ -13,18 +13,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from coopmanip import animate, video
-from coopmanip.animate import (
-    AnimationError,
-    FrameRenderer,
-    animate_run,
-    frame_times,
-    phase_label,
-    render_frame,
-)
 from coopmanip.cli import main
+from coopmanip.errors import AnimationError
 from coopmanip.results import TRAJECTORY_FILE, RunFormatError, RunResult, save_run
-from coopmanip.viz import follow
+from coopmanip.viz import follow, video
+from coopmanip.viz.animate import animate_run
+from coopmanip.viz.frames import frame_times, phase_label
+from coopmanip.viz.whole import FrameRenderer, render_frame
 
 SMALL = (320, 200)  # frame size used by the fast tests
 
@@ -191,7 +186,7 @@ def test_gif_memory_does_not_grow_with_frames(run_dir, tmp_path):
 
 
 def test_gif_delays_keep_the_frame_rate():
-    delays = animate._gif_delays(30, 30.0)  # 3.33 cs per frame
+    delays = video.gif_delays(30, 30.0)  # 3.33 cs per frame
     assert set(delays) <= {3, 4}
     assert sum(delays) == 100
 
@@ -204,7 +199,7 @@ def test_gif_stream_roundtrip_exact():
     b[5:12, 20:33] = rng.integers(0, 255, (7, 13))
     frames = [a, b, b, a]
     buf = io.BytesIO()
-    gif = animate._GifStream(buf, (60, 40), palette.tobytes())
+    gif = video.GifStream(buf, (60, 40), palette.tobytes())
     for f in frames:
         gif.add(f, 4)
     gif.close()

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from PIL import Image, ImageDraw
 
-from coopmanip.animate import MAX_DEFAULT_VIDEO_S, animate_run, default_speed
 from coopmanip.results import RunResult, load_run
 from coopmanip.runner import run_scenario
 from coopmanip.scenario.loader import load_scenario
+from coopmanip.viz.animate import MAX_DEFAULT_VIDEO_S, animate_run, default_speed
 from coopmanip.viz.follow import LOAD_EDGE, LOAD_FILL, TRACE_COLOR, FollowRenderer
 
 

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from coopmanip import plots
 from coopmanip.results import RunResult
+from coopmanip.viz import figures, plots, style, topview
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -126,8 +126,8 @@ def test_topview_frames_rotated_load(tmp_path):
     k = 200
     run.theta = run.theta - run.theta[k] + np.pi / 2  # at k: 90 degrees, long side along y
     run.contacts = run.p_C[:, None] + np.einsum("kab,nb->kna", _rot(run.theta), run.contacts_body)
-    _check_files(plots.plot_topview(run, tmp_path / "top", k=k), tmp_path / "top")
-    fig = plots.topview_figure(run, k=k)
+    _check_files(topview.plot_topview(run, tmp_path / "top", k=k), tmp_path / "top")
+    fig = topview.topview_figure(run, k=k)
     fig.savefig(io.BytesIO(), format="png")  # draw: final limits
     ax = fig.axes[0]
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
@@ -149,23 +149,23 @@ def test_topview_from_geometry_mapping(tmp_path):
         "p_C": [5.0, -3.0],
         "theta": 1.0,
     }
-    fig = plots.topview_figure(geometry)
+    fig = topview.topview_figure(geometry)
     fig.savefig(io.BytesIO(), format="png")
     ax = fig.axes[0]
     contacts = np.array([5.0, -3.0]) + run.contacts_body @ _rot(1.0).T
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert np.all((contacts[:, 0] > x0) & (contacts[:, 0] < x1))
     assert np.all((contacts[:, 1] > y0) & (contacts[:, 1] < y1))
-    _check_files(plots.plot_topview(geometry, tmp_path / "geo"), tmp_path / "geo")
+    _check_files(topview.plot_topview(geometry, tmp_path / "geo"), tmp_path / "geo")
     with pytest.raises(ValueError, match="outline_body"):
-        plots.topview_figure({"edges": run.edges})
+        topview.topview_figure({"edges": run.edges})
     with pytest.raises(IndexError):
-        plots.topview_figure(run, k=run.K)
+        topview.topview_figure(run, k=run.K)
 
 
 def test_plot_run_writes_every_figure(tmp_path):
     out = tmp_path / "full"
-    paths = plots.plot_run(make_run(estimates=True), out)
+    paths = figures.plot_run(make_run(estimates=True), out)
     names = [p.name for p in paths]
     # the paper-layout figures in PNG and PDF, the diagnostics in PNG
     for stem in ("twist", "topview", "whole_run"):
@@ -178,7 +178,7 @@ def test_plot_run_from_directory(tmp_path):
     from coopmanip.results import save_run
 
     save_run(tmp_path, make_run(t_control=None))  # no control start, no phases
-    paths = plots.plot_run(tmp_path, tmp_path / "figs")
+    paths = figures.plot_run(tmp_path, tmp_path / "figs")
     assert sorted(p.name for p in paths) == sorted(
         f"{s}.{ext}" for s in ("twist", "topview") for ext in ("png", "pdf")
     )
@@ -189,7 +189,7 @@ def test_decimation_keeps_extremes():
     y = np.sin(40 * t)
     y[54_321] = 7.0
     y[12_345] = -5.0
-    td, yd = plots._decimate(t, y, max_points=1000)
+    td, yd = style.decimate(t, y, max_points=1000)
     assert len(td) <= 1002 and np.all(np.diff(td) > 0)
     assert yd.max() == 7.0 and yd.min() == -5.0
     assert td[0] == 0.0 and td[-1] == 1.0
@@ -197,7 +197,7 @@ def test_decimation_keeps_extremes():
 
 def test_import_does_not_load_pyplot():
     code = (
-        "import sys, coopmanip.plots as p\n"
+        "import sys, coopmanip.viz.figures, coopmanip.viz.animate, coopmanip.viz.topview as p\n"
         "assert 'matplotlib' not in sys.modules, 'matplotlib imported at import time'\n"
         "p.topview_figure({'outline_body': [[0, 0], [1, 0], [0, 1]],"
         " 'contacts_body': [[0, 0], [1, 0]]})\n"

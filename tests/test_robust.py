@@ -420,7 +420,7 @@ def test_g_hat_of_an_estimator_run(est_run):
 
 
 def test_plot_g_hat(est_run, tmp_path):
-    from coopmanip.plots import plot_g_hat
+    from coopmanip.viz.plots import plot_g_hat
 
     paths = plot_g_hat(est_run, tmp_path / "g_hat")
     assert [p.name for p in paths] == ["g_hat.png", "g_hat.pdf"]

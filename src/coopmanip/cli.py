@@ -234,8 +234,8 @@ def _cmd_export_mjcf(args: argparse.Namespace) -> int:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from coopmanip.errors import OutputError
     from coopmanip.io.rundir import probe_writable
-    from coopmanip.plots import plot_run
     from coopmanip.results import load_run
+    from coopmanip.viz.figures import plot_run
 
     out = Path(args.dir) if args.out is None else _output_dir(args.out, "--out")
     run = load_run(args.dir)
@@ -254,8 +254,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
-    from coopmanip.animate import animate_run
     from coopmanip.results import load_run
+    from coopmanip.viz.animate import animate_run
 
     run = load_run(args.dir)
     default = Path(args.dir) / "animation.mp4"
@@ -432,8 +432,8 @@ def _check_frames(run, args: argparse.Namespace) -> None:
     """Refuse an animation of more than :data:`MAX_FRAMES` frames, giving the count."""
     import math
 
-    from coopmanip.animate import default_speed
     from coopmanip.errors import OptionError
+    from coopmanip.viz.animate import default_speed
 
     t0 = float(run.t[0]) if args.t_from is None else max(float(args.t_from), float(run.t[0]))
     t1 = float(run.t[-1]) if args.t_to is None else min(float(args.t_to), float(run.t[-1]))

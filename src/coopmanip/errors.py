@@ -25,6 +25,7 @@ __all__ = [
     "OutputError",
     "RunDirError",
     "DivergedError",
+    "AnimationError",
 ]
 
 #: success
@@ -86,3 +87,8 @@ class RunDirError(OutputError):
 
 class DivergedError(CoopmanipError):
     """A run diverged before anything could be saved (exit :data:`EXIT_DIVERGED`)."""
+
+
+class AnimationError(CoopmanipError):
+    """A bad animation option (fps, speed, window, output) or a failed video writer.
+    The message names the option and the allowed range."""

@@ -423,7 +423,7 @@ def _add_bounds(claims: list[Claim], scenario: dict[str, Any]) -> None:
 
 
 def _figures(out: Path, runs0: dict[str, RunResult]) -> None:
-    from coopmanip.plots import plot_paper_figure, plot_whole_run
+    from coopmanip.viz.plots import plot_paper_figure, plot_whole_run
 
     if "n10-sinusoid" in runs0:
         plot_whole_run(runs0["n10-sinusoid"], out / "fig3_n10")

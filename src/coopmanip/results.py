@@ -6,7 +6,7 @@ A run directory ``DIR`` holds
   :func:`numpy.savez` (uncompressed, no pickles);
 - ``DIR/scenario.toml``: the resolved scenario, as text written by the caller;
 - ``DIR/metrics.json``: the output of :func:`coopmanip.metrics.compute_metrics`;
-- figures (``twist.png``/``.pdf``, ...; see :mod:`coopmanip.plots`).
+- figures (``twist.png``/``.pdf``, ...; see :mod:`coopmanip.viz`).
 
 :func:`save_run` writes it (every file atomically: a temporary file in the same directory,
 then :func:`os.replace`), :func:`load_run` reads it back into a :class:`RunResult`. Anything

@@ -84,7 +84,7 @@ def run_scenario(
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
     The run directory holds ``scenario.toml`` (resolved), ``trajectory.npz``,
-    ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.plots.FIRST_LOOK`;
+    ``metrics.json`` and the first-look figures (PNG, :data:`coopmanip.viz.figures.FIRST_LOOK`;
     ``coopmanip plot DIR`` draws every figure, PNG and PDF). It is written into a staging
     sibling and moved into place when done (:func:`coopmanip.io.rundir.staged_run_dir`);
     a non-empty ``out_dir`` is refused unless ``overwrite``, in which case the old run
@@ -110,7 +110,7 @@ def run_scenario(
     if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
         import threading
 
-        from coopmanip.plots import preload as _preload
+        from coopmanip.viz.figures import preload as _preload
 
         preload = threading.Thread(target=_preload, daemon=True)
         preload.start()
@@ -197,7 +197,7 @@ def finish_run(
         save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
         run.directory = out.absolute()
         if plots and run.K > 1:
-            from coopmanip.plots import plot_run
+            from coopmanip.viz.figures import plot_run
 
             plot_run(run, out, quick=True)  # the first-look figures; the rest: plot DIR
     return run

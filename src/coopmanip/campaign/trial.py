@@ -142,7 +142,7 @@ def _write_run(task, tmp: Path) -> Any:
 
     run = run_scenario(task.scenario, tmp, plots=task.figures)
     if task.animation:
-        from coopmanip.animate import animate_run
+        from coopmanip.viz.animate import animate_run
 
         animate_run(tmp, tmp / "animation.mp4", fps=20, speed=10.0)
     ident = {"trial_id": task.trial_id, "campaign": task.campaign, "point": task.point,

@@ -26,41 +26,31 @@ milliseconds. Layout of a frame (pixels; ``W x H``):
   background); per frame only the cursor is drawn.
 
 Frame times, interpolation and :meth:`state` are those of
-:class:`coopmanip.animate.FrameRenderer` (the ``--view whole`` renderer, which this class
-extends).
+:class:`coopmanip.viz.frames.RunFrames`, which this class and the ``--view whole``
+renderer (:class:`coopmanip.viz.whole.FrameRenderer`) extend; the side panels are
+:func:`coopmanip.viz.frames.draw_side_panels`, shared with that renderer.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from coopmanip.animate import (
-    DESIGN_WIDTH_IN,
-    AnimationError,
-    FrameRenderer,
-    _as_run,
-    _check_positive,
-    _nice_value,
-    _phase_name,
-    _window,
-    frame_times,
-)
-from coopmanip.plots import (
-    LOG_FLOOR,
-    _decimate,
-    _log_axis,
-    _mark_control,
-    _robot_colors,
-    _rot,
-    _shade_phases,
-    _style,
-)
+from coopmanip.errors import AnimationError
+from coopmanip.model.geometry import rot
 from coopmanip.results import RunResult
+from coopmanip.viz.frames import (
+    DEFAULT_FPS,
+    DESIGN_WIDTH_IN,
+    RunFrames,
+    draw_side_panels,
+    nice_value,
+)
+from coopmanip.viz.raster import arrow, canvas, font, outward_normals, rgb
+from coopmanip.viz.style import LOG_FLOOR, paper_style, robot_colors
 
 __all__ = ["FollowRenderer", "FOLLOW_SIZE", "LOAD_FILL", "LOAD_EDGE", "TRACE_COLOR"]
 
@@ -86,70 +76,9 @@ _FORCE_ARROW_FRACTION = 0.3  # largest force in the window, x load extent
 _TRACE_MAX_POINTS = 4000
 
 
-@lru_cache(maxsize=16)
-def _font(size_px: int, bold: bool = False):
-    """DejaVu Sans (shipped with matplotlib) at ``size_px`` pixels."""
-    import matplotlib
-    from PIL import ImageFont
-
-    name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
-    path = os.path.join(matplotlib.get_data_path(), "fonts", "ttf", name)
-    return ImageFont.truetype(path, max(int(size_px), 6))
-
-
-def _rgb(color: Any) -> tuple[int, int, int]:
-    return tuple(int(round(255 * float(c))) for c in color[:3])  # type: ignore[return-value]
-
-
-def _outward_normals(outline: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each point (on or near the polygon ``outline``, body frame): the outward unit
-    normal of the nearest edge (bisector at a vertex) and ``1 / cos`` of the angle between
-    that direction and the edges' normals (>= 1; how much farther to go along it to be
-    as far from both edges)."""
-    V = outline.shape[0]
-    a = outline
-    b = np.roll(outline, -1, axis=0)
-    d = b - a
-    length = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
-    # outward normal: the polygon's orientation decides the side
-    area2 = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
-    nrm = np.column_stack([d[:, 1], -d[:, 0]]) / length[:, None]
-    if area2 < 0:
-        nrm = -nrm
-    out = np.zeros_like(points, dtype=float)
-    stretch = np.ones(points.shape[0])
-    for j, p in enumerate(points):
-        u = np.clip(np.einsum("ij,ij->i", p - a, d) / length**2, 0.0, 1.0)
-        dist = np.linalg.norm(a + u[:, None] * d - p, axis=1)
-        e = int(np.argmin(dist))
-        near = [e]
-        if u[e] < 1e-6:
-            near.append((e - 1) % V)
-        elif u[e] > 1 - 1e-6:
-            near.append((e + 1) % V)
-        # also any other edge within a hair (a contact exactly at a vertex)
-        near += [k for k in np.flatnonzero(dist < dist[e] + 1e-9) if k not in near]
-        v = nrm[near].sum(axis=0)
-        v /= max(float(np.linalg.norm(v)), 1e-12)
-        out[j] = v
-        cos = min(float(np.min(nrm[near] @ v)), 1.0)
-        stretch[j] = 1.0 / max(cos, 0.2)
-    return out, stretch
-
-
-def _canvas(width: int, height: int) -> tuple[np.ndarray, Any]:
-    """An ``(height, width, 4)`` uint8 array and a PIL RGBA image drawing into it."""
-    from PIL import Image
-
-    arr = np.zeros((height, width, 4), dtype=np.uint8)
-    img = Image.frombuffer("RGBA", (width, height), arr, "raw", "RGBA", 0, 1)
-    img.readonly = 0  # draw into ``arr`` itself (frombuffer maps it read-only)
-    return arr, img
-
-
-class FollowRenderer(FrameRenderer):
+class FollowRenderer(RunFrames):
     """Frames of the load-following view (see the module docstring); same interface as
-    :class:`coopmanip.animate.FrameRenderer` (:attr:`times`, :meth:`render`,
+    :class:`coopmanip.viz.whole.FrameRenderer` (:attr:`times`, :meth:`render`,
     :meth:`render_sample`, :meth:`render_time`, :meth:`state`, :attr:`size`).
 
     Pixel geometry: :attr:`main_box` and :attr:`inset_box` are ``(x0, y0, x1, y1)``
@@ -163,17 +92,13 @@ class FollowRenderer(FrameRenderer):
         self,
         run: RunResult | str | os.PathLike,
         *,
-        fps: float = 25.0,
+        fps: float = DEFAULT_FPS,
         speed: float = 1.0,
         t_from: float | None = None,
         t_to: float | None = None,
         size: tuple[int, int] = FOLLOW_SIZE,
     ) -> None:
-        self.run = _as_run(run)
-        self.fps = _check_positive("--fps", fps)
-        self.speed = _check_positive("--speed", speed)
-        self.t_from, self.t_to = _window(self.run, t_from, t_to)
-        self.times = frame_times(self.t_from, self.t_to, self.fps, self.speed)
+        super().__init__(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to)
         width, height = (int(s) for s in size)
         if width < 320 or height < 180:
             raise AnimationError(
@@ -183,7 +108,7 @@ class FollowRenderer(FrameRenderer):
         self.dpi = width / DESIGN_WIDTH_IN
         self._init_data()
         self._geometry()
-        with _style():
+        with paper_style():
             self._build_static()
         self._last_state: dict[str, Any] | None = None
 
@@ -217,13 +142,7 @@ class FollowRenderer(FrameRenderer):
         iw = int(round(0.24 * mw))
         ih = int(round(0.24 * mh))
         self.inset_box = (mx1 - iw - 6, my0 + 6, mx1 - 6, my0 + 6 + ih)
-        i0, i1 = self._i0, self._i1
-        stride = max(1, -(-(i1 - i0 + 1) // 5000))
-        idx = np.unique(np.r_[np.arange(i0, i1 + 1, stride), i1])
-        c, s = np.cos(self._theta[idx]), np.sin(self._theta[idx])
-        rots = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        outlines = self._p_C[idx, None, :] + np.einsum("kab,vb->kva", rots, ob)
-        pts = outlines.reshape(-1, 2)
+        pts = self.window_outlines(self.window_samples()).reshape(-1, 2)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         span = np.maximum(hi - lo, 1e-3)
         pad = 8
@@ -231,21 +150,25 @@ class FollowRenderer(FrameRenderer):
         self._inset_scale = k
         self._inset_centre = 0.5 * (lo + hi)
         # robots' label directions (body frame)
-        self._label_dir_body, self._label_stretch = _outward_normals(ob, self._contacts_body())
-        # forces
+        self._label_dir_body, self._label_stretch = outward_normals(ob, self._contacts_body())
+        self._setup_forces_and_text(mw)
+
+    def _setup_forces_and_text(self, mw: int) -> None:
+        i0, i1 = self._i0, self._i1
+        px = self._px
         fnorm = np.linalg.norm(self._forces[i0 : i1 + 1], axis=-1)
         fmax = float(np.nanmax(fnorm)) if fnorm.size and np.isfinite(fnorm).any() else 0.0
         fmax = fmax if math.isfinite(fmax) and fmax > 0 else 1.0
         #: pixels per newton of the force arrows
         self.force_px_per_n = _FORCE_ARROW_FRACTION * self._extent * self.scale / fmax
-        self.force_key = _nice_value(fmax)  #: N, length of the key arrow
+        self.force_key = nice_value(fmax)  #: N, length of the key arrow
         self.force_scale = fmax / (_FORCE_ARROW_FRACTION * self._extent)  #: N per metre
-        self._grid_step = _nice_value(mw / self.scale / 5.0)
-        self._font = _font(int(round(7.5 * px)))
-        self._font_small = _font(int(round(6.5 * px)))
-        self._font_title = _font(int(round(9 * px)))
-        colors = _robot_colors(self.n)
-        self._colors = [_rgb(c) for c in colors]
+        self._grid_step = nice_value(mw / self.scale / 5.0)
+        self._font = font(int(round(7.5 * px)))
+        self._font_small = font(int(round(6.5 * px)))
+        self._font_title = font(int(round(9 * px)))
+        colors = robot_colors(self.n)
+        self._colors = [rgb(c) for c in colors]
         self._labels = [str(i + 1) for i in range(self.n)]
         self._label_half = []
         for text in self._labels:
@@ -260,7 +183,7 @@ class FollowRenderer(FrameRenderer):
     def camera(self, s: dict[str, Any]) -> np.ndarray:
         """World point (m) at the centre of the main view for state ``s``: the centre of
         the load's body-frame bounding box."""
-        return s["p_C"] + _rot(s["theta"]) @ self._centre_body
+        return s["p_C"] + rot(s["theta"], self._centre_body)
 
     def world_to_pixel(self, xy: Any, state: dict[str, Any] | None = None) -> np.ndarray:
         """Image coordinates of world points ``xy`` (``(..., 2)``, m) in the main view with
@@ -290,7 +213,7 @@ class FollowRenderer(FrameRenderer):
 
     def _label_geometry(self, s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         c_px = self.world_to_pixel(s["contacts"], s)
-        d = self._label_dir_body @ _rot(s["theta"]).T  # world frame
+        d = rot(s["theta"], self._label_dir_body)  # world frame
         d_px = np.column_stack([d[:, 0], -d[:, 1]])
         half = np.asarray(self._label_half)
         r = 4.0 * self._px  # contact marker radius
@@ -307,75 +230,20 @@ class FollowRenderer(FrameRenderer):
     def _build_static(self) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
-        from matplotlib.lines import Line2D
-        from matplotlib.patches import Polygon
-        from PIL import Image, ImageDraw
 
         W, H = self.size
-        run = self.run
         fig = Figure(figsize=((W + 0.01) / self.dpi, (H + 0.01) / self.dpi), dpi=self.dpi)
-        canvas = FigureCanvasAgg(fig)
+        agg = FigureCanvasAgg(fig)
         left = 0.685
         ax_e = fig.add_axes((left, 0.60, 0.295, 0.33))
         ax_p = fig.add_axes((left, 0.24, 0.295, 0.33), sharex=ax_e)
         self.ax_e, self.ax_phase = ax_e, ax_p
-        i0, i1 = self._i0, self._i1
-        sl = slice(i0, i1 + 1)
-        tw = self._t[sl]
-        phase = None if run.phase is None else np.asarray(run.phase)[sl]
-        _shade_phases(ax_e, tw, phase)
-        e = _log_axis(ax_e, self._e_norm[sl])
-        td, ed = _decimate(tw, e, 600)
-        ax_e.plot(td, ed, color="0.1", label=r"$\|\mathbf{e}\|$")
-        threshold = (run.metrics or {}).get("threshold")
-        if isinstance(threshold, int | float) and threshold > 0:
-            ax_e.axhline(threshold, color="C3", linestyle=":", linewidth=0.8, label="threshold")
-        _mark_control(ax_e, run, label=True)
-        ax_e.set_ylabel(r"$\|\mathbf{e}\|$ [SI]")
-        ax_e.legend(loc="upper right")
-        ax_e.tick_params(labelbottom=False)
-        if phase is not None and phase.size:
-            lo_p, hi_p = phase.min(axis=1), phase.max(axis=1)
-            change = np.flatnonzero((np.diff(lo_p) != 0) | (np.diff(hi_p) != 0)) + 1
-            keep = np.unique(np.r_[0, change, tw.shape[0] - 1])
-            ax_p.plot(
-                tw[keep], lo_p[keep], drawstyle="steps-post", color="C0", label="min over robots"
-            )
-            if np.any(lo_p != hi_p):
-                ax_p.plot(
-                    tw[keep],
-                    hi_p[keep],
-                    drawstyle="steps-post",
-                    color="C1",
-                    linestyle="--",
-                    label="max over robots",
-                )
-            values = np.unique(phase)
-            ax_p.set_ylim(float(values.min()) - 0.5, float(values.max()) + 0.5)
-            if values.size <= 12:
-                ax_p.set_yticks(values, [_phase_name(int(v)) for v in values])
-            ax_p.legend(loc="lower right")
-        else:
-            tc = run.control_start
-            text = "control only" if tc is None else f"control from t = {tc:g} s"
-            ax_p.text(0.5, 0.55, text, transform=ax_p.transAxes, ha="center", va="center")
-            ax_p.set_yticks([])
-        _mark_control(ax_p, run)
-        ax_p.set_ylabel("estimation phase")
-        ax_p.set_xlabel(r"$t$ [s]")
-        ax_p.set_xlim(self.t_from, self.t_to)
-        handles = [
-            Polygon([[0, 0]], facecolor=np.array(LOAD_FILL) / 255, edgecolor="0.1", label="load"),
-            Line2D([], [], color=np.array(TRACE_COLOR) / 255, label="trace of C"),
-            Line2D([], [], color="C0", linestyle="--", label="comm. link"),
-            Line2D([], [], marker="o", ls="none", color="0.5", mec="k", label="robot i"),
-            Line2D([], [], marker=r"$\rightarrow$", ls="none", color="0.3", ms=9, label="force"),
-            Line2D([], [], marker="+", ms=9, mew=1.2, color="k", ls="none", label="C (CoM)"),
-            Line2D([], [], marker="x", ms=6, color="C3", ls="none", label="G (centroid)"),
-        ]
-        fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(left - 0.04, 0.0), ncol=3)
-        canvas.draw()
-        bg = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        draw_side_panels(ax_e, ax_p, self, 600)
+        fig.legend(
+            handles=_legend_handles(), loc="lower left", bbox_to_anchor=(left - 0.04, 0.0), ncol=3
+        )
+        agg.draw()
+        bg = np.asarray(agg.buffer_rgba())[..., :3].copy()
         # time -> pixel x of the panels, and (t, e) -> pixel of the e panel
         self._tx = [self._affine_x(ax) for ax in (ax_e, ax_p)]
         self._ax_rows = []
@@ -385,12 +253,19 @@ class FollowRenderer(FrameRenderer):
         self._e_trans = ax_e.transData
         # frame and main-view buffers (RGBA numpy arrays drawn into through PIL views)
         self._bg = np.concatenate([bg, np.full((H, W, 1), 255, np.uint8)], axis=2)
-        self._frame, self._frame_img = _canvas(W, H)
+        self._frame, self._frame_img = canvas(W, H)
         self._frame[:] = self._bg
         mx0, my0, mx1, my1 = self.main_box
-        self._main, self._main_img = _canvas(mx1 - mx0, my1 - my0)
+        self._main, self._main_img = canvas(mx1 - mx0, my1 - my0)
         self._dirty: list[tuple[int, int, int, int]] = []
-        # the inset: frame, whole trace of C over the window
+        self._inset_image = self._build_inset()
+        self._text_cache: dict[tuple, tuple[Any, int, int]] = {}
+
+    def _build_inset(self) -> Any:
+        """The inset's static part: frame and the whole trace of C over the window."""
+        from PIL import Image, ImageDraw
+
+        i0, i1 = self._i0, self._i1
         x0, y0, x1, y1 = self.inset_box
         inset = Image.new("RGBA", (x1 - x0, y1 - y0), _INSET_BG)
         d = ImageDraw.Draw(inset)
@@ -400,19 +275,18 @@ class FollowRenderer(FrameRenderer):
         d.line([tuple(p) for p in ptr], fill=TRACE_COLOR, width=max(1, int(self._px)))
         d.rectangle((0, 0, x1 - x0 - 1, y1 - y0 - 1), outline=(120, 120, 120))
         d.text((4, 2), "overview", fill=_GRID_TEXT, font=self._font_small)
-        self._inset_image = inset
-        self._text_cache: dict[tuple, tuple[Any, int, int]] = {}
+        return inset
 
-    def _text(self, d: Any, xy: Any, text: str, font: Any, anchor: str, fill: tuple) -> None:
+    def _text(self, d: Any, xy: Any, text: str, face: Any, anchor: str, fill: tuple) -> None:
         """Draw ``text`` (cached as a mask bitmap: rendering glyphs is the slow part)."""
-        key = (text, id(font), anchor)
+        key = (text, id(face), anchor)
         hit = self._text_cache.get(key)
         if hit is None:
             from PIL import Image, ImageDraw
 
-            x0, y0, x1, y1 = font.getbbox(text, anchor=anchor)
+            x0, y0, x1, y1 = face.getbbox(text, anchor=anchor)
             mask = Image.new("L", (max(x1 - x0, 1), max(y1 - y0, 1)), 0)
-            ImageDraw.Draw(mask).text((-x0, -y0), text, fill=255, font=font, anchor=anchor)
+            ImageDraw.Draw(mask).text((-x0, -y0), text, fill=255, font=face, anchor=anchor)
             hit = (mask, int(x0), int(y0))
             if len(self._text_cache) < 4096:
                 self._text_cache[key] = hit
@@ -424,9 +298,6 @@ class FollowRenderer(FrameRenderer):
         p0 = ax.transData.transform((0.0, 1.0))[0]
         p1 = ax.transData.transform((1.0, 1.0))[0]
         return float(p0), float(p1 - p0)
-
-    def _ensure_background(self) -> None:  # the background is built in __init__
-        return None
 
     # -- per frame ---------------------------------------------------------------------------
 
@@ -445,27 +316,29 @@ class FollowRenderer(FrameRenderer):
         from PIL import ImageDraw
 
         self._last_state = s
-        W, H = self.size
         frame, bg = self._frame, self._bg
         for x0, y0, x1, y1 in self._dirty:  # restore what the last frame drew outside main
             frame[y0:y1, x0:x1] = bg[y0:y1, x0:x1]
         self._dirty = []
-        main = self._main
-        main[:] = 255
+        self._main[:] = 255
         dm = ImageDraw.Draw(self._main_img)
         mx0, my0, mx1, my1 = self.main_box
-        mw, mh = mx1 - mx0, my1 - my0
         off = np.array([mx0, my0], dtype=float)
-        px = self._px
-        lw = max(1, int(round(1.2 * px)))
+        lw = max(1, int(round(1.2 * self._px)))
         cam = self.camera(s)
-        sc = self.scale
+        gx, gy = self._draw_grid(dm, cam)
+        self._draw_scene(dm, s, off, lw)
+        self._draw_keys(dm, lw)
+        self._draw_inset(dm, s, cam, off)
+        frame[my0:my1, mx0:mx1] = self._main
+        self._draw_outside(ImageDraw.Draw(self._frame_img), s, gx, gy, lw)
+        return frame
 
-        def to_main(xy: np.ndarray) -> np.ndarray:
-            return self.world_to_pixel(xy, s) - off
-
-        # grid
-        g = self._grid_step
+    def _draw_grid(self, dm: Any, cam: np.ndarray) -> tuple[list, list]:
+        """The world grid of the main view; returns its lines ``(value m, pixel)`` in x, y."""
+        mx0, my0, mx1, my1 = self.main_box
+        mw, mh = mx1 - mx0, my1 - my0
+        sc, g = self.scale, self._grid_step
         half_w, half_h = 0.5 * mw / sc, 0.5 * mh / sc
         xs = np.arange(math.ceil((cam[0] - half_w) / g), math.floor((cam[0] + half_w) / g) + 1)
         ys = np.arange(math.ceil((cam[1] - half_h) / g), math.floor((cam[1] + half_h) / g) + 1)
@@ -475,30 +348,26 @@ class FollowRenderer(FrameRenderer):
             dm.line((x, 0, x, mh), fill=_GRID, width=1)
         for _, y in gy:
             dm.line((0, y, mw, y), fill=_GRID, width=1)
+        return gx, gy
 
-        # load
+    def _draw_scene(self, dm: Any, s: dict[str, Any], off: np.ndarray, lw: int) -> None:
+        """Load, trace of C, edges, body axis, forces, robots with labels, C and G."""
+        px, sc = self._px, self.scale
+
+        def to_main(xy: np.ndarray) -> np.ndarray:
+            return self.world_to_pixel(xy, s) - off
+
         outline = to_main(s["outline"])
         dm.polygon(outline.ravel().tolist(), fill=LOAD_FILL, outline=LOAD_EDGE, width=lw + 1)
         # trace of C up to t (over the load, like the whole view)
-        i = s["i"]
         lo = self._i0
-        stop = max(min(i, self._i1), lo)
+        stop = max(min(s["i"], self._i1), lo)
         tr = np.vstack([self._p_C[lo : stop + 1 : self._trace_stride], s["p_C"][None]])
         ptr = to_main(tr)
         if ptr.shape[0] >= 2:
             dm.line(ptr.ravel().tolist(), fill=TRACE_COLOR, width=lw)
-
         c = to_main(s["contacts"])
-        # communication edges, dashed
-        dash = 6.0 * px
-        for a, b in self._edges:
-            p, q = c[a], c[b]
-            L = float(np.hypot(*(q - p)))
-            m = max(int(L // (2 * dash)), 1)
-            u = np.arange(2 * m) / (2 * m)
-            pts = p + u[:, None] * (q - p)
-            for j in range(0, 2 * m, 2):
-                dm.line((*pts[j], *pts[j + 1]), fill=_EDGE_COLOR, width=lw)
+        self._draw_edges(dm, c, lw)
         # body x-axis
         pc = to_main(s["p_C"])
         th = s["theta"]
@@ -507,7 +376,7 @@ class FollowRenderer(FrameRenderer):
         # forces
         f = np.nan_to_num(s["forces"]) * self.force_px_per_n
         for k in range(self.n):
-            self._arrow(dm, c[k], c[k] + [f[k, 0], -f[k, 1]], self._colors[k], lw + 1)
+            arrow(dm, c[k], c[k] + [f[k, 0], -f[k, 1]], self._colors[k], lw + 1)
         # robots and labels
         r = 4.0 * px
         centres, _ = self._label_geometry(s)
@@ -524,21 +393,44 @@ class FollowRenderer(FrameRenderer):
         m = 3.5 * px
         dm.line((gp[0] - m, gp[1] - m, gp[0] + m, gp[1] + m), fill=(214, 39, 40), width=lw)
         dm.line((gp[0] - m, gp[1] + m, gp[0] + m, gp[1] - m), fill=(214, 39, 40), width=lw)
-        # force key (lower left) and metre bar (lower right)
+
+    def _draw_edges(self, dm: Any, c: np.ndarray, lw: int) -> None:
+        """Communication edges between the contacts ``c`` (pixels), dashed."""
+        dash = 6.0 * self._px
+        for a, b in self._edges:
+            p, q = c[a], c[b]
+            L = float(np.hypot(*(q - p)))
+            m = max(int(L // (2 * dash)), 1)
+            u = np.arange(2 * m) / (2 * m)
+            pts = p + u[:, None] * (q - p)
+            for j in range(0, 2 * m, 2):
+                dm.line((*pts[j], *pts[j + 1]), fill=_EDGE_COLOR, width=lw)
+
+    def _draw_keys(self, dm: Any, lw: int) -> None:
+        """Force key (lower left) and metre bar (lower right) of the main view."""
+        mx0, my0, mx1, my1 = self.main_box
+        mw, mh = mx1 - mx0, my1 - my0
+        px, sc = self._px, self.scale
         kx, ky = 10 * px, mh - 10 * px
         key_len = self.force_key * self.force_px_per_n
-        self._arrow(dm, np.array([kx, ky]), np.array([kx + key_len, ky]), (50, 50, 50), lw + 1)
+        arrow(dm, np.array([kx, ky]), np.array([kx + key_len, ky]), (50, 50, 50), lw + 1)
         self._text(
             dm, (kx + key_len + 4 * px, ky), f"{self.force_key:g} N", self._font, "lm", _TEXT
         )
-        bar_m = _nice_value(0.2 * mw / sc)
+        bar_m = nice_value(0.2 * mw / sc)
         bar = bar_m * sc
         bx1 = mw - 10 * px
         dm.line((bx1 - bar, ky, bx1, ky), fill=(50, 50, 50), width=lw + 1)
         for x in (bx1 - bar, bx1):
             dm.line((x, ky - 3 * px, x, ky + 3 * px), fill=(50, 50, 50), width=lw)
         self._text(dm, (bx1 - 0.5 * bar, ky - 4 * px), f"{bar_m:g} m", self._font, "md", _TEXT)
-        # inset: whole trace (static), the load now and the main view's rectangle
+
+    def _draw_inset(self, dm: Any, s: dict[str, Any], cam: np.ndarray, off: np.ndarray) -> None:
+        """Inset: the whole trace (static), the load now and the main view's rectangle;
+        then the main view's frame."""
+        mx0, my0, mx1, my1 = self.main_box
+        mw, mh = mx1 - mx0, my1 - my0
+        half_w, half_h = 0.5 * mw / self.scale, 0.5 * mh / self.scale
         ix0, iy0, ix1, iy1 = self.inset_box
         self._main_img.paste(self._inset_image, (ix0 - mx0, iy0 - my0))
         io = self.inset_world_to_pixel(s["outline"]) - off
@@ -547,13 +439,17 @@ class FollowRenderer(FrameRenderer):
         vb = self.inset_world_to_pixel(corners) - off
         vb = np.clip(vb, [ix0 - mx0, iy0 - my0], [ix1 - mx0 - 1, iy1 - my0 - 1])
         dm.rectangle(
-            (vb[0, 0], vb[1, 1], vb[1, 0], vb[0, 1]), outline=_VIEW_BOX, width=max(1, int(px))
+            (vb[0, 0], vb[1, 1], vb[1, 0], vb[0, 1]), outline=_VIEW_BOX, width=max(1, int(self._px))
         )
         dm.rectangle((0, 0, mw - 1, mh - 1), outline=(60, 60, 60), width=1)
-        frame[my0:my1, mx0:mx1] = main
 
-        # grid coordinates, title, cursors (outside the main view: restored next frame)
-        d = ImageDraw.Draw(self._frame_img)
+    def _draw_outside(self, d: Any, s: dict[str, Any], gx: list, gy: list, lw: int) -> None:
+        """Grid coordinates, title and time cursors (outside the main view: the regions
+        drawn are recorded in ``_dirty`` and restored from the background next frame)."""
+        W, H = self.size
+        mx0, my0, mx1, my1 = self.main_box
+        mw, mh = mx1 - mx0, my1 - my0
+        px = self._px
         fs = self._font_small
         for v, x in gx:
             if 12 * px < x < mw - 12 * px:
@@ -565,7 +461,7 @@ class FollowRenderer(FrameRenderer):
         self._dirty += [(0, my1, mx1 + 1, H), (0, my0, mx0, my1)]
         d.text(
             (0.5 * W, 0.5 * self._title_h),
-            self._title(s["t"], i),
+            self._title(s["t"], s["i"]),
             fill=_TEXT,
             font=self._font_title,
             anchor="mm",
@@ -584,17 +480,18 @@ class FollowRenderer(FrameRenderer):
         self._dirty.append(
             (max(int(ex - rr) - 2, 0), max(int(ey - rr) - 2, 0), int(ex + rr) + 3, int(ey + rr) + 3)
         )
-        return frame
 
-    @staticmethod
-    def _arrow(d: Any, p: np.ndarray, q: np.ndarray, color: tuple, width: int) -> None:
-        v = q - p
-        L = float(np.hypot(*v))
-        if L < 1.0:
-            return
-        u = v / L
-        head = min(max(3.0 * width, 6.0), 0.6 * L)
-        base = q - head * u
-        nrm = np.array([-u[1], u[0]]) * 0.45 * head
-        d.line((*p, *base), fill=color, width=width)
-        d.polygon([tuple(q), tuple(base + nrm), tuple(base - nrm)], fill=color)
+
+def _legend_handles() -> list[Any]:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Polygon
+
+    return [
+        Polygon([[0, 0]], facecolor=np.array(LOAD_FILL) / 255, edgecolor="0.1", label="load"),
+        Line2D([], [], color=np.array(TRACE_COLOR) / 255, label="trace of C"),
+        Line2D([], [], color="C0", linestyle="--", label="comm. link"),
+        Line2D([], [], marker="o", ls="none", color="0.5", mec="k", label="robot i"),
+        Line2D([], [], marker=r"$\rightarrow$", ls="none", color="0.3", ms=9, label="force"),
+        Line2D([], [], marker="+", ms=9, mew=1.2, color="k", ls="none", label="C (CoM)"),
+        Line2D([], [], marker="x", ms=6, color="C3", ls="none", label="G (centroid)"),
+    ]

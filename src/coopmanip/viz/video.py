@@ -1,6 +1,7 @@
-"""Video writers of :mod:`coopmanip.animate`: a streaming GIF89a writer and an MP4
-(H.264) writer piping raw RGB frames to ``ffmpeg``. Both take a
-:class:`coopmanip.animate.FrameRenderer` and render its frames one after the other.
+"""Video writers of :mod:`coopmanip.viz.animate`: a streaming GIF89a writer and an MP4
+(H.264) writer piping raw RGB frames to ``ffmpeg``. Both take a :class:`Renderer` (any
+object with ``n_frames``, ``fps``, ``size``, ``prepare()`` and ``render(k)``, such as the
+two views of :mod:`coopmanip.viz`) and render its frames one after the other.
 
 MP4 (H.264) by piping raw RGB frames to the ``ffmpeg`` binary that the ``imageio-ffmpeg``
 wheel ships (:func:`find_ffmpeg`; ``IMAGEIO_FFMPEG_EXE`` names another one), so no system
@@ -19,14 +20,37 @@ import os
 import subprocess
 import tempfile
 import uuid
+from collections.abc import Callable
 from io import BytesIO
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from coopmanip.animate import FrameRenderer
+from coopmanip.errors import AnimationError
+
+__all__ = ["GifStream", "Renderer", "find_ffmpeg", "gif_delays", "write_gif", "write_mp4"]
+
+
+class Renderer(Protocol):
+    """What the writers need of a frame renderer."""
+
+    fps: float  #: frames per second of video
+    size: tuple[int, int]  #: (width, height) in pixels, fixed once :meth:`prepare` ran
+
+    @property
+    def n_frames(self) -> int: ...
+
+    def prepare(self) -> None:
+        """Draw what does not move (idempotent); fixes :attr:`size`."""
+
+    def render(self, k: int) -> np.ndarray:
+        """Frame ``k`` as an ``(H, W, 3)`` uint8 RGB image."""
+        ...
+
+
+#: ``progress(done, total)`` after each frame
+Progress = Callable[[int, int], None] | None
 
 
 def find_ffmpeg() -> tuple[str, str]:
@@ -34,9 +58,7 @@ def find_ffmpeg() -> tuple[str, str]:
 
     ``IMAGEIO_FFMPEG_EXE`` if set, else the binary bundled in the ``imageio-ffmpeg`` wheel
     (which also falls back to an ``ffmpeg`` on ``PATH``). Raises
-    :class:`coopmanip.animate.AnimationError` when there is none."""
-    from coopmanip.animate import AnimationError
-
+    :class:`coopmanip.errors.AnimationError` when there is none."""
     try:
         import imageio_ffmpeg
     except ImportError:  # pragma: no cover - a declared dependency
@@ -93,7 +115,7 @@ def _gif_image_data(p_img: Any) -> tuple[int, bytes]:
     raise RuntimeError("pillow wrote an unexpected GIF structure")  # pragma: no cover
 
 
-class _GifStream:
+class GifStream:
     """Streaming GIF89a writer: one global palette, frames written as they come. A frame
     stores only the rectangle that changed since the previous one, with the unchanged
     pixels in it set to the transparent index (disposal "keep"), which LZW compresses well.
@@ -199,7 +221,7 @@ class _Quantizer:
         return idx
 
 
-def _gif_delays(n: int, fps: float) -> list[int]:
+def gif_delays(n: int, fps: float) -> list[int]:
     """Per-frame delays in 1/100 s whose running sum tracks ``k * 100 / fps``."""
     edges = np.round(np.arange(n + 1) * (100.0 / fps)).astype(int)
     return np.diff(edges).tolist()
@@ -209,15 +231,16 @@ def _temp_sibling(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
 
 
-def _write_gif(renderer: FrameRenderer, path: Path, progress) -> None:
+def write_gif(renderer: Renderer, path: Path, progress: Progress = None) -> None:
+    """Write ``renderer``'s frames to the GIF ``path`` (through a temporary sibling)."""
     N = renderer.n_frames
     picks = sorted({0, N // 2, N - 1})
     quantize = _Quantizer([renderer.render(k) for k in picks])
-    delays = _gif_delays(N, renderer.fps)
+    delays = gif_delays(N, renderer.fps)
     tmp = _temp_sibling(path)
     try:
         with open(tmp, "wb") as fh:
-            gif = _GifStream(fh, renderer.size, quantize.palette_bytes)
+            gif = GifStream(fh, renderer.size, quantize.palette_bytes)
             for k in range(N):
                 gif.add(quantize(renderer.render(k)), delays[k])
                 if progress is not None:
@@ -229,11 +252,11 @@ def _write_gif(renderer: FrameRenderer, path: Path, progress) -> None:
         raise
 
 
-def _write_mp4(renderer: FrameRenderer, path: Path, ffmpeg: str, progress) -> None:
-    from coopmanip.animate import AnimationError  # animate.py imports this module
-
+def write_mp4(renderer: Renderer, path: Path, ffmpeg: str, progress: Progress = None) -> None:
+    """Pipe ``renderer``'s frames to ``ffmpeg`` (H.264, MP4 at ``path``, through a temporary
+    sibling); a failing ffmpeg is an :class:`AnimationError` with its message."""
     N = renderer.n_frames
-    renderer._ensure_background()
+    renderer.prepare()
     w, h = renderer.size
     # a renderer with its own RGBA buffer hands it over without a copy
     rgba = getattr(renderer, "render_rgba", None)
