@@ -1,8 +1,7 @@
-"""Tests for coopmanip.network.graph: structure, spectrum, consensus weights, errors."""
+"""Tests for coopmanip.network.graph: structure, distances, networkx, errors."""
 
 from __future__ import annotations
 
-import math
 import re
 
 import networkx as nx
@@ -12,13 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from coopmanip.network.graph import (
-    DENSE_EIG_MAX_N,
     GRAPH_KINDS,
-    WEIGHT_KINDS,
     CommGraph,
     GraphError,
-    _lambda2_sparse,
-    _lambda_max_sparse,
     build_graph,
     connected_components,
 )
@@ -61,75 +56,28 @@ def check_structure(g: CommGraph) -> None:
     assert g.max_degree == int(g.degrees.max())
 
 
-def check_laplacian(g: CommGraph) -> None:
-    lap = g.laplacian()
-    assert lap.shape == (g.n, g.n) and lap.dtype == np.float64
-    np.testing.assert_array_equal(lap, lap.T)
-    np.testing.assert_allclose(lap.sum(axis=1), 0.0, atol=1e-12)
-    w = np.linalg.eigvalsh(lap)
-    assert w[0] > -1e-9
-    assert abs(w[0]) < 1e-9
-    assert w[1] > 1e-9  # connected
-    assert math.isclose(g.lambda2(), w[1], rel_tol=1e-9, abs_tol=1e-12)
-    assert math.isclose(g.lambda_max(), w[-1], rel_tol=1e-9)
-    assert g.lambda_max() <= 2 * g.max_degree + 1e-9
-    np.testing.assert_allclose(g.laplacian_sparse().toarray(), lap)
-
-
-def check_weights(g: CommGraph, kind: str) -> None:
-    w_self, w_nbr = g.weights(kind)
-    assert w_self.shape == (g.n,) and w_nbr.shape == (2 * g.num_edges,)
-    for a in (w_self, w_nbr):
-        assert a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
-    w = g.weight_matrix(kind)
-    np.testing.assert_allclose(w, w.T, atol=1e-15)
-    np.testing.assert_allclose(w.sum(axis=0), 1.0, atol=1e-12)
-    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-12)
-    # sparsity pattern: only edges and the diagonal
-    adj = np.zeros((g.n, g.n), dtype=bool)
-    adj[g.edges[:, 0], g.edges[:, 1]] = True
-    adj |= adj.T
-    off = ~adj & ~np.eye(g.n, dtype=bool)
-    assert np.all(w[off] == 0.0)
-    if kind != "best_constant":
-        assert np.all(w >= 0.0)
-        assert np.all(w_self > 0.0)
-    rho = g.convergence_factor(kind)
-    assert rho < 1.0 - 1e-12
-    # CSR update equals the dense product
-    x = np.sin(np.arange(g.n) + 1.0)
-    y = w_self * x
-    for i in range(g.n):
-        sl = slice(g.indptr[i], g.indptr[i + 1])
-        y[i] += w_nbr[sl] @ x[g.indices[sl]]
-    np.testing.assert_allclose(y, w @ x, atol=1e-12)
-
-
 def check_all(g: CommGraph) -> None:
     check_structure(g)
-    check_laplacian(g)
-    for kind in WEIGHT_KINDS:
-        check_weights(g, kind)
+    assert nx.is_connected(g.to_networkx())
 
 
 # --------------------------------------------------------------------------------------
-# analytic spectra
+# the named graphs
 # --------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 7, 10, 25])
-def test_line_lambda2(n: int) -> None:
+def test_line(n: int) -> None:
     g = CommGraph.line(n)
-    assert math.isclose(g.lambda2(), 2 * (1 - math.cos(math.pi / n)), rel_tol=1e-10)
-    assert math.isclose(g.lambda_max(), 2 * (1 + math.cos(math.pi / n)), rel_tol=1e-10)
+    assert g.num_edges == n - 1 and g.diameter() == n - 1
     check_all(g)
 
 
 @pytest.mark.parametrize("n", [3, 4, 5, 8, 13])
-def test_ring_lambda2(n: int) -> None:
+def test_ring(n: int) -> None:
     g = CommGraph.ring(n)
     assert g.num_edges == n
-    assert math.isclose(g.lambda2(), 2 * (1 - math.cos(2 * math.pi / n)), rel_tol=1e-10)
+    assert np.all(g.degrees == 2) and g.diameter() == n // 2
     check_all(g)
 
 
@@ -138,37 +86,24 @@ def test_ring_of_two_is_line() -> None:
 
 
 @pytest.mark.parametrize("n", [2, 3, 6, 12])
-def test_complete_lambda2(n: int) -> None:
+def test_complete(n: int) -> None:
     g = CommGraph.complete(n)
-    assert math.isclose(g.lambda2(), n, rel_tol=1e-10)
-    assert math.isclose(g.lambda_max(), n, rel_tol=1e-10)
+    assert g.num_edges == n * (n - 1) // 2 and np.all(g.degrees == n - 1)
     assert g.diameter() == 1
-    # eps* = 1/n gives exact averaging in one round
-    np.testing.assert_allclose(g.weight_matrix("best_constant"), np.full((n, n), 1.0 / n))
-    assert g.convergence_factor("best_constant") < 1e-12
     check_all(g)
 
 
 @pytest.mark.parametrize(("n", "center"), [(3, 0), (5, 2), (9, 8)])
-def test_star_lambda2(n: int, center: int) -> None:
+def test_star(n: int, center: int) -> None:
     g = CommGraph.star(n, center=center)
-    assert math.isclose(g.lambda2(), 1.0, rel_tol=1e-10)
-    assert math.isclose(g.lambda_max(), n, rel_tol=1e-10)
     assert g.degrees[center] == n - 1
     assert g.diameter() == 2
     check_all(g)
 
 
-def test_star_best_constant_self_weight_can_be_negative() -> None:
-    w_self, _ = CommGraph.star(6).best_constant_weights()
-    assert w_self[0] < 0.0
-
-
 def test_grid() -> None:
     g = CommGraph.grid(3, 4)
     assert g.n == 12 and g.num_edges == 3 * 3 + 2 * 4
-    lam2 = 2 * (1 - math.cos(math.pi / 4))  # min over the two path factors
-    assert math.isclose(g.lambda2(), lam2, rel_tol=1e-10)
     assert g.diameter() == 2 + 3
     assert list(g.neighbors(5)) == [1, 4, 6, 9]
     check_all(g)
@@ -176,59 +111,7 @@ def test_grid() -> None:
 
 
 # --------------------------------------------------------------------------------------
-# best-constant contraction (docs/paper-notes.md, "Consensus": 0.707 for n = 4, 0.951 for n = 10)
-# --------------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(("n", "expected"), [(4, 0.707), (10, 0.951)])
-def test_best_constant_line_contraction(n: int, expected: float) -> None:
-    g = CommGraph.line(n)
-    eps = g.best_constant_eps()
-    lam2, lamn = g.lambda2(), g.lambda_max()
-    assert math.isclose(eps, 2 / (lam2 + lamn))
-    rho = g.convergence_factor("best_constant")
-    assert math.isclose(rho, max(abs(1 - eps * lam2), abs(1 - eps * lamn)), rel_tol=1e-10)
-    assert math.isclose(rho, (lamn - lam2) / (lamn + lam2), rel_tol=1e-10)
-    assert round(rho, 3) == expected
-    # rounds per factor 1000 quoted in docs/paper-notes.md, "Consensus": about 20 and 140
-    rounds = math.log(1e-3) / math.log(rho)
-    assert abs(rounds - {4: 20, 10: 140}[n]) < 0.1 * {4: 20, 10: 140}[n]
-
-
-def test_best_constant_is_best_constant_step() -> None:
-    g = CommGraph.grid(3, 3)
-    rho_star = g.convergence_factor("best_constant")
-    for eps in np.linspace(0.01, 1 / g.max_degree - 1e-6, 25):
-        assert g.convergence_factor("max_degree", eps=float(eps)) >= rho_star - 1e-12
-
-
-def test_max_degree_default_and_eps_range() -> None:
-    g = CommGraph.line(5)
-    w_self, w_nbr = g.max_degree_weights()
-    np.testing.assert_allclose(w_nbr, 1 / 3)
-    np.testing.assert_allclose(w_self, [2 / 3, 1 / 3, 1 / 3, 1 / 3, 2 / 3])
-    w_self, w_nbr = g.max_degree_weights(0.25)
-    np.testing.assert_allclose(w_nbr, 0.25)
-    for bad in (0.0, -0.1, 0.5, 0.7, float("nan"), float("inf")):
-        with pytest.raises(GraphError, match="eps"):
-            g.max_degree_weights(bad)
-    with pytest.raises(GraphError, match=r"\(0, 0\.5\)"):
-        g.max_degree_weights(0.5)
-    with pytest.raises(GraphError, match="eps"):
-        g.weights("metropolis", eps=0.1)
-    with pytest.raises(GraphError, match="max_degree, metropolis, best_constant"):
-        g.weights("uniform")
-
-
-def test_metropolis_values() -> None:
-    g = CommGraph.star(4)  # center degree 3, leaves degree 1
-    w = g.weight_matrix("metropolis")
-    np.testing.assert_allclose(w[0, 1:], 0.25)
-    np.testing.assert_allclose(np.diag(w), [0.25, 0.75, 0.75, 0.75])
-
-
-# --------------------------------------------------------------------------------------
-# distances, networkx, numba
+# distances, networkx
 # --------------------------------------------------------------------------------------
 
 
@@ -277,28 +160,6 @@ def test_from_networkx_relabels_sorted() -> None:
         CommGraph.from_networkx(nx.Graph([(0, "a"), ("a", (1, 2))]))
 
 
-def test_numba_kernel_accepts_arrays() -> None:
-    numba = pytest.importorskip("numba")
-
-    @numba.njit(cache=False)
-    def step(indptr, indices, w_self, w_nbr, x):
-        out = np.empty_like(x)
-        for i in range(x.shape[0]):
-            acc = w_self[i] * x[i]
-            for k in range(indptr[i], indptr[i + 1]):
-                acc += w_nbr[k] * x[indices[k]]
-            out[i] = acc
-        return out
-
-    g = CommGraph.grid(3, 3)
-    x = np.arange(9, dtype=np.float64)
-    for kind in WEIGHT_KINDS:
-        w_self, w_nbr = g.weights(kind)
-        y = step(g.indptr, g.indices, w_self, w_nbr, x)
-        np.testing.assert_allclose(y, g.weight_matrix(kind) @ x)
-        assert math.isclose(y.sum(), x.sum())
-
-
 def test_arrays_are_read_only_and_cached() -> None:
     g = CommGraph.line(4)
     assert g.indptr is g.indptr and g.indices is g.indices
@@ -306,9 +167,6 @@ def test_arrays_are_read_only_and_cached() -> None:
         assert not a.flags.writeable
     with pytest.raises(AttributeError):
         g.n = 5  # type: ignore[misc]
-    lap = g.laplacian()
-    lap[0, 0] = 99.0
-    assert g.laplacian()[0, 0] == 1.0
 
 
 # --------------------------------------------------------------------------------------
@@ -454,22 +312,6 @@ def test_random_connected_reproducible_and_fallback() -> None:
     assert CommGraph.random_connected(6, 1.0, seed=0) == CommGraph.complete(6)
 
 
-def test_large_graph_uses_sparse_spectrum() -> None:
-    n = DENSE_EIG_MAX_N + 500
-    g = CommGraph.line(n)
-    assert math.isclose(g.lambda2(), 2 * (1 - math.cos(math.pi / n)), rel_tol=1e-8)
-    assert math.isclose(g.lambda_max(), 2 * (1 + math.cos(math.pi / n)), rel_tol=1e-8)
-
-
-@pytest.mark.parametrize("make", [lambda: CommGraph.ring(300), lambda: CommGraph.grid(12, 15)])
-def test_sparse_spectrum_helpers_match_dense(make) -> None:
-    g = make()
-    w = np.linalg.eigvalsh(g.laplacian())
-    lap = g.laplacian_sparse()
-    assert math.isclose(_lambda2_sparse(lap), w[1], rel_tol=1e-9)
-    assert math.isclose(_lambda_max_sparse(lap), w[-1], rel_tol=1e-9)
-
-
 # --------------------------------------------------------------------------------------
 # build_graph
 # --------------------------------------------------------------------------------------
@@ -550,8 +392,8 @@ def test_random_connected_graph_invariants(data: tuple[int, list[tuple[int, int]
     check_all(g)
     ref = nx.Graph(edges)
     assert g.num_edges == ref.number_of_edges()
-    lap_ref = nx.laplacian_matrix(ref, nodelist=range(n)).toarray().astype(float)
-    np.testing.assert_array_equal(g.laplacian(), lap_ref)
+    assert {tuple(e) for e in g.edges.tolist()} == {tuple(sorted(e)) for e in ref.edges}
+    assert list(g.degrees) == [ref.degree[i] for i in range(n)]
     assert g.diameter() == nx.diameter(ref)
     assert CommGraph.from_networkx(g.to_networkx()) == g
 

@@ -1,8 +1,10 @@
-"""Communication graphs between robots and the consensus weights they induce.
+"""Communication graphs between robots.
 
 A :class:`CommGraph` is an undirected, connected, simple graph on robots ``0 .. n-1``.
 Communication is bidirectional (robot ``i`` hears ``j`` iff ``j`` hears ``i``), as assumed
-by the average-consensus steps of the paper (docs/paper-notes.md, "Consensus").
+by the average-consensus steps of the paper (docs/paper-notes.md, "Consensus"). The
+consensus weights are not computed here: each robot computes its own from its degree and
+its neighbours' (Metropolis weights, :func:`coopmanip.estimation.common.metropolis`).
 
 Storage
 -------
@@ -15,26 +17,7 @@ so both directions of an edge share one id.
 All arrays returned by properties (``edges``, ``indptr``, ``indices``, ``csr_edge_ids``,
 ``degrees``, ``distances()``) are C-contiguous int64 and **read-only** (they are cached
 and shared); numba kernels accept them as they are. Use ``np.array(a)`` for a writable
-copy. Consensus weights are returned as fresh, writable, C-contiguous float64 arrays.
-
-Consensus weights
------------------
-Every weight scheme is returned CSR-aligned as ``(w_self, w_nbr)`` with shapes ``(n,)`` and
-``(2E,)`` for the synchronous update::
-
-    x_i <- w_self[i] * x_i + sum(w_nbr[k] * x[indices[k]] for k in indptr[i]:indptr[i+1])
-
-i.e. ``x <- W x`` with ``W`` symmetric and doubly stochastic. Schemes (Olfati-Saber, Fax,
-Murray 2007; Xiao & Boyd 2004):
-
-- ``"max_degree"``: ``W = I - eps L`` with ``0 < eps < 1/max_degree`` (default
-  ``eps = 1/(max_degree + 1)``); nonnegative.
-- ``"metropolis"``: ``w_ij = 1/(1 + max(d_i, d_j))`` on edges, ``w_ii = 1 - sum_j w_ij``;
-  nonnegative, computable from neighbours' degrees only.
-- ``"best_constant"``: ``W = I - eps* L`` with ``eps* = 2/(lambda_2 + lambda_n)``, which
-  minimises the spectral radius of ``W - 11^T/n`` over constant steps, giving the
-  per-round contraction ``(lambda_n - lambda_2)/(lambda_n + lambda_2)``. Self weights can
-  be **negative** (e.g. the centre of a star with ``n > 3``); it needs the global spectrum.
+copy.
 """
 
 from __future__ import annotations
@@ -51,16 +34,12 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
-from scipy.linalg import eigvalsh_tridiagonal
 from scipy.spatial import cKDTree
 
 from coopmanip.errors import CoopmanipError
 
 __all__ = [
-    "DENSE_EIG_MAX_N",
     "GRAPH_KINDS",
-    "WEIGHT_KINDS",
     "CommGraph",
     "GraphError",
     "build_graph",
@@ -70,14 +49,8 @@ __all__ = [
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
 
-#: Largest ``n`` for which the Laplacian spectrum is computed densely (``eigvalsh``).
-DENSE_EIG_MAX_N = 2000
-
 #: Kinds accepted by :func:`build_graph`.
 GRAPH_KINDS = ("line", "ring", "star", "complete", "grid", "disk", "edges", "random")
-
-#: Kinds accepted by :meth:`CommGraph.weights` and :meth:`CommGraph.weight_matrix`.
-WEIGHT_KINDS = ("max_degree", "metropolis", "best_constant")
 
 _MAX_LISTED_COMPONENTS = 5
 _MAX_LISTED_MEMBERS = 8
@@ -243,79 +216,6 @@ def _emst_longest_edge(points: FloatArray) -> float:
 
 
 # --------------------------------------------------------------------------------------
-# spectrum helpers
-# --------------------------------------------------------------------------------------
-
-
-def _lambda2_sparse(lap: sp.csr_array) -> float:
-    """Algebraic connectivity of a connected graph from its sparse Laplacian.
-
-    Uses the pseudo-inverse ``L^+`` on ``1^perp`` through the grounded Laplacian (node 0
-    removed, nonsingular for a connected graph, factorised once): its largest eigenvalue
-    is ``1/lambda_2`` and is well separated even when ``lambda_2`` is tiny.
-    """
-    n = lap.shape[0]
-    lu = spla.splu(sp.csc_array(lap[1:, 1:]))
-
-    def matvec(x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, dtype=np.float64).ravel()
-        b = x - x.mean()
-        y = np.zeros(n)
-        y[1:] = lu.solve(b[1:])
-        return y - y.mean()
-
-    op = spla.LinearOperator((n, n), matvec=matvec, dtype=np.float64)
-    v0 = np.random.default_rng(0).standard_normal(n)
-    v0 -= v0.mean()
-    mu = spla.eigsh(op, k=1, which="LA", v0=v0, return_eigenvectors=False)
-    return float(1.0 / mu[0])
-
-
-def _lambda_max_sparse(lap: sp.csr_array, max_steps: int = 3000) -> float:
-    """Largest Laplacian eigenvalue from the sparse Laplacian (plain Lanczos, value only).
-
-    ARPACK converges slowly on the tightly clustered top of the spectrum of large paths and
-    cycles because it also resolves the eigenvector. Only the value is needed here: the top
-    Ritz value of a Lanczos run without reorthogonalisation (loss of orthogonality only
-    creates ghost copies, not spurious extreme values) increases monotonically to
-    ``lambda_n``; it is stopped when it stagnates or after ``max_steps`` steps (relative
-    error ~1e-7 for a 20000-robot line, far better for typical graphs).
-    """
-    n = lap.shape[0]
-    rng = np.random.default_rng(0)
-    q = rng.standard_normal(n)
-    q /= np.linalg.norm(q)
-    q_prev = np.zeros(n)
-    beta = 0.0
-    alphas: list[float] = []
-    betas: list[float] = []
-    theta, theta_old = -np.inf, -np.inf
-    steps = min(n, max_steps)
-    for k in range(steps):
-        w = lap @ q - beta * q_prev
-        alpha = float(q @ w)
-        w -= alpha * q
-        alphas.append(alpha)
-        beta = float(np.linalg.norm(w))
-        done = beta <= 1e-12 * max(1.0, abs(alpha)) or k + 1 == steps
-        if done or (k + 1) % 25 == 0:
-            if k == 0:
-                theta = alpha
-            else:
-                theta = float(
-                    eigvalsh_tridiagonal(
-                        np.asarray(alphas), np.asarray(betas), select="i", select_range=(k, k)
-                    )[0]
-                )
-            if done or abs(theta - theta_old) <= 1e-13 * abs(theta):
-                break
-            theta_old = theta
-        betas.append(beta)
-        q_prev, q = q, w / beta
-    return float(theta)
-
-
-# --------------------------------------------------------------------------------------
 # the graph
 # --------------------------------------------------------------------------------------
 
@@ -438,52 +338,11 @@ class CommGraph:
         """
         return connected_components(n, edges)
 
-    # ---- matrices and spectrum ---------------------------------------------------------
+    # ---- adjacency and distances ------------------------------------------------------
 
     def adjacency_sparse(self) -> sp.csr_array:
         """Sparse symmetric adjacency matrix, ``(n, n)`` float64."""
         return _adjacency(self.n, self.edges)
-
-    def laplacian_sparse(self) -> sp.csr_array:
-        """Sparse graph Laplacian ``L = D - A``, ``(n, n)`` float64."""
-        a = self.adjacency_sparse()
-        return sp.csr_array(sp.diags_array(self.degrees.astype(np.float64)) - a)
-
-    def laplacian(self) -> FloatArray:
-        """Dense graph Laplacian ``L = D - A``, shape ``(n, n)``, float64 (a fresh copy).
-
-        Rows sum to zero; ``L`` is symmetric positive semidefinite.
-        """
-        lap = np.zeros((self.n, self.n), dtype=np.float64)
-        i, j = self.edges[:, 0], self.edges[:, 1]
-        lap[i, j] = -1.0
-        lap[j, i] = -1.0
-        lap[np.arange(self.n), np.arange(self.n)] = self.degrees
-        return lap
-
-    @cached_property
-    def _extreme_eigs(self) -> tuple[float, float]:
-        if self.n <= DENSE_EIG_MAX_N:
-            w = np.linalg.eigvalsh(self.laplacian())
-            return float(w[1]), float(w[-1])
-        lap = self.laplacian_sparse()
-        return _lambda2_sparse(lap), _lambda_max_sparse(lap)
-
-    def laplacian_eigenvalues(self) -> FloatArray:
-        """All Laplacian eigenvalues, ascending, shape ``(n,)`` (dense; for analysis)."""
-        return np.linalg.eigvalsh(self.laplacian())
-
-    def lambda2(self) -> float:
-        """Algebraic connectivity ``lambda_2(L) > 0``.
-
-        Dense ``eigvalsh`` for ``n <= DENSE_EIG_MAX_N``, otherwise sparse Lanczos on the
-        pseudo-inverse (shift-free, robust to tiny ``lambda_2``).
-        """
-        return self._extreme_eigs[0]
-
-    def lambda_max(self) -> float:
-        """Largest Laplacian eigenvalue ``lambda_n(L)`` (``<= 2 max_degree``)."""
-        return self._extreme_eigs[1]
 
     @cached_property
     def _distances(self) -> IntArray:
@@ -499,109 +358,6 @@ class CommGraph:
     def diameter(self) -> int:
         """Largest hop distance between two robots."""
         return int(self._distances.max())
-
-    # ---- consensus weights -------------------------------------------------------------
-
-    def _constant_step_weights(self, eps: float) -> tuple[FloatArray, FloatArray]:
-        w_self = np.ascontiguousarray(1.0 - eps * self.degrees, dtype=np.float64)
-        w_nbr = np.full(self.indices.shape[0], eps, dtype=np.float64)
-        return w_self, w_nbr
-
-    def max_degree_weights(self, eps: float | None = None) -> tuple[FloatArray, FloatArray]:
-        """Constant-step weights ``W = I - eps L``, CSR-aligned.
-
-        Parameters
-        ----------
-        eps : float, optional
-            Step, ``0 < eps < 1/max_degree``; default ``1/(max_degree + 1)``.
-
-        Returns
-        -------
-        w_self : ndarray, shape (n,)
-            ``1 - eps d_i`` (positive).
-        w_nbr : ndarray, shape (2E,)
-            ``eps`` for every CSR entry.
-
-        Raises
-        ------
-        GraphError
-            If ``eps`` is outside ``(0, 1/max_degree)``.
-        """
-        delta = self.max_degree
-        if eps is None:
-            eps = 1.0 / (delta + 1)
-        else:
-            eps = _check_real(eps, "eps")
-            if not 0.0 < eps < 1.0 / delta:
-                raise GraphError(
-                    f"eps must lie in the open interval (0, 1/max_degree) = (0, {1.0 / delta:.6g})"
-                    f" with max_degree = {delta}; got eps={eps!r}"
-                )
-        return self._constant_step_weights(eps)
-
-    def metropolis_weights(self) -> tuple[FloatArray, FloatArray]:
-        """Metropolis-Hastings weights ``w_ij = 1/(1 + max(d_i, d_j))``, CSR-aligned.
-
-        Returns
-        -------
-        w_self : ndarray, shape (n,)
-            ``1 - sum_j w_ij`` (positive).
-        w_nbr : ndarray, shape (2E,)
-            ``w_{i, indices[k]}``.
-        """
-        d = self.degrees
-        rows = np.repeat(np.arange(self.n, dtype=np.int64), d)
-        w_nbr = np.ascontiguousarray(
-            1.0 / (1.0 + np.maximum(d[rows], d[self.indices])), dtype=np.float64
-        )
-        sums = np.zeros(self.n, dtype=np.float64)
-        np.add.at(sums, rows, w_nbr)
-        w_self = np.ascontiguousarray(1.0 - sums, dtype=np.float64)
-        return w_self, w_nbr
-
-    def best_constant_eps(self) -> float:
-        """The optimal constant step ``eps* = 2/(lambda_2 + lambda_n)``."""
-        return 2.0 / (self.lambda2() + self.lambda_max())
-
-    def best_constant_weights(self) -> tuple[FloatArray, FloatArray]:
-        """Best constant-step weights ``W = I - eps* L``, ``eps* = 2/(lambda_2 + lambda_n)``.
-
-        Self weights ``1 - eps* d_i`` may be negative; ``W`` is still symmetric and doubly
-        stochastic and contracts disagreement by ``(lambda_n - lambda_2)/(lambda_n + lambda_2)``
-        per round.
-        """
-        return self._constant_step_weights(self.best_constant_eps())
-
-    def weights(self, kind: str, eps: float | None = None) -> tuple[FloatArray, FloatArray]:
-        """CSR-aligned weights of ``kind`` in :data:`WEIGHT_KINDS`.
-
-        ``eps`` is only accepted for ``"max_degree"``.
-        """
-        if kind not in WEIGHT_KINDS:
-            raise GraphError(
-                f"weight kind must be one of {', '.join(WEIGHT_KINDS)}; got kind={kind!r}"
-            )
-        if kind == "max_degree":
-            return self.max_degree_weights(eps)
-        if eps is not None:
-            raise GraphError(f"eps is only used by kind='max_degree'; got kind={kind!r}")
-        if kind == "metropolis":
-            return self.metropolis_weights()
-        return self.best_constant_weights()
-
-    def weight_matrix(self, kind: str = "max_degree", eps: float | None = None) -> FloatArray:
-        """Dense ``(n, n)`` consensus matrix ``W`` of ``kind`` (for tests and analysis)."""
-        w_self, w_nbr = self.weights(kind, eps)
-        w = np.zeros((self.n, self.n), dtype=np.float64)
-        rows = np.repeat(np.arange(self.n), self.degrees)
-        w[rows, self.indices] = w_nbr
-        w[np.arange(self.n), np.arange(self.n)] = w_self
-        return w
-
-    def convergence_factor(self, kind: str = "max_degree", eps: float | None = None) -> float:
-        """Per-round contraction: spectral radius of ``W - 11^T/n`` (dense; < 1 here)."""
-        w = self.weight_matrix(kind, eps) - 1.0 / self.n
-        return float(np.max(np.abs(np.linalg.eigvalsh(w))))
 
     # ---- constructors ------------------------------------------------------------------
 
