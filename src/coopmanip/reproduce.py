@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from coopmanip.errors import CoopmanipError
+from coopmanip.model.geometry import rot
 from coopmanip.results import RunResult, load_run
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.scenario.schema import validate
@@ -89,8 +90,7 @@ def perturb_reference(scenario: dict[str, Any], trial: int) -> dict[str, Any]:
         elif ref["type"] == "constant":
             ang = rng.uniform(-np.pi, np.pi)
             v = np.asarray(ref["value"][:2])
-            c, s = np.cos(ang), np.sin(ang)
-            v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]]) * rng.uniform(0.7, 1.3)
+            v = rot(ang, v) * rng.uniform(0.7, 1.3)
             ref["value"] = [float(v[0]), float(v[1]), ref["value"][2] * rng.uniform(0.7, 1.3)]
     return {**scenario, "reference": ref}
 

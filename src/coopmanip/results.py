@@ -32,6 +32,7 @@ from typing import IO, Any
 import numpy as np
 
 from coopmanip.errors import InputFileError
+from coopmanip.model.geometry import rot
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -233,11 +234,6 @@ SCHEMA_DOC: str = _schema_doc()
 # ----------------------------------------------------------------------------------------
 
 
-def _rot(theta: np.ndarray) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 @dataclass(eq=False)
 class RunResult:
     """Everything logged by one run; field names and shapes follow :data:`SCHEMA_DOC`.
@@ -436,8 +432,8 @@ class RunResult:
 
     def outline_world(self, k: int = 0) -> np.ndarray:
         """Load outline in the world frame at sample ``k``, shape (V, 2)."""
-        rot = _rot(np.asarray(self.theta)[k])
-        return np.asarray(self.p_C)[k] + np.asarray(self.outline_body) @ rot.T
+        theta = float(np.asarray(self.theta)[k])
+        return np.asarray(self.p_C)[k] + rot(theta, np.asarray(self.outline_body))
 
     # -- validation --------------------------------------------------------------------------
 

@@ -51,6 +51,7 @@ from coopmanip.control.ghat import (
     g_stats,
 )
 from coopmanip.errors import CoopmanipError
+from coopmanip.model.geometry import rot
 
 __all__ = [
     "GStats",
@@ -373,11 +374,6 @@ def g_bar_monte_carlo(
 # ----------------------------------------------------------------------------------------
 
 
-def _rot2(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
 def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     """Truth and the robots' nominal estimates of a resolved scenario, at its initial attitude.
 
@@ -391,9 +387,9 @@ def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     built = build_load(s)
     rb = np.asarray(built.model.contacts_body, dtype=np.float64)
     g0 = rb.mean(axis=0)
-    R = _rot2(float(s["load"]["initial"]["theta"]))
-    z_i = (rb - g0) @ R.T
-    z_C = R @ g0
+    theta0 = float(s["load"]["initial"]["theta"])
+    z_i = rot(theta0, rb - g0)
+    z_C = rot(theta0, g0)
     m, J = float(built.model.mass), float(built.model.inertia)
     if s["estimator"]["enabled"]:
         return Geometry(m, J, z_i, z_C, source="estimator (expected values: the truth)")
@@ -404,7 +400,8 @@ def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     return Geometry(
         m, J, z_i, z_C,
         m_hat=float(cfg[0, L.C_M]), J_hat=float(cfg[0, L.C_J]), S_hat=float(cfg[0, L.C_S]),
-        z_i_hat=cfg[:, L.C_ZI : L.C_ZI + 2] @ R.T, z_C_hat=R @ cfg[0, L.C_ZC : L.C_ZC + 2],
+        z_i_hat=rot(theta0, cfg[:, L.C_ZI : L.C_ZI + 2]),
+        z_C_hat=rot(theta0, cfg[0, L.C_ZC : L.C_ZC + 2]),
         source=source,
     )  # fmt: skip
 

@@ -2,16 +2,18 @@
 
 Conventions (``docs/architecture.md``): ``a^perp = [-a_y, a_x]`` (rotation by +90 deg), so
 the planar cross product is ``r x f = (r^perp)^T f`` and the velocity of a body point P is
-``v_P = v_C + omega (p_P - p_C)^perp``. Angles in rad, lengths in m.
+``v_P = v_C + omega (p_P - p_C)^perp``. ``R(theta)`` rotates counter-clockwise by
+``theta``: body-frame vectors become world-frame vectors as ``R(theta) a``. Angles in rad,
+lengths in m. :func:`rot` is the rotation every module outside the compiled kernels uses;
+the numba kernels (``sim/sensors.py``, ``sim/mujoco_backend.py``, ``sim/engine.py``'s log,
+``estimation/``, ``robot/``) write the same two lines inline on scalars.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
-
-__all__ = ["cross2", "gamma", "perp", "rot", "rotate_into"]
+__all__ = ["gamma", "perp", "rot"]
 
 
 def perp(a: np.ndarray) -> np.ndarray:
@@ -24,26 +26,17 @@ def perp(a: np.ndarray) -> np.ndarray:
 
 
 def rot(theta: float | np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Rotate planar vector(s) ``a`` (..., 2) by ``theta`` (rad), counter-clockwise."""
+    """Rotate planar vector(s) ``a`` (..., 2) by ``theta`` (rad), counter-clockwise.
+
+    ``theta`` may be an array; it broadcasts against ``a[..., 0]`` (e.g. ``theta[:, None]``
+    with ``a[None]`` rotates one outline ``(V, 2)`` by every angle: ``(K, V, 2)``).
+    """
     a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(theta), np.sin(theta)
     out = np.empty(np.broadcast_shapes(np.shape(c) + (2,), a.shape))
     out[..., 0] = c * a[..., 0] - s * a[..., 1]
     out[..., 1] = s * a[..., 0] + c * a[..., 1]
     return out
-
-
-@njit
-def cross2(ax: float, ay: float, bx: float, by: float) -> float:
-    """Planar cross product ``a x b = a_x b_y - a_y b_x = (a^perp)^T b``."""
-    return ax * by - ay * bx
-
-
-@njit
-def rotate_into(c: float, s: float, vx: float, vy: float, out: np.ndarray, k: int) -> None:
-    """Write ``R v`` (with ``R`` given by ``c = cos``, ``s = sin``) into ``out[k:k+2]``."""
-    out[k] = c * vx - s * vy
-    out[k + 1] = s * vx + c * vy
 
 
 def gamma(p1_then: np.ndarray, p2_then: np.ndarray, p1_now: np.ndarray) -> np.ndarray:
