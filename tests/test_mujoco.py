@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from coopmanip.errors import ScenarioError
+from coopmanip.runner import mujoco_options, scenario_mjcf
 from coopmanip.scenario.build import build_load, build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.scenario.schema import SCHEMA
-from coopmanip.sim.mjcf import MujocoOptions, load_mjcf, options_from_scenario, scenario_mjcf
+from coopmanip.sim.mjcf import MujocoOptions, load_mjcf
 
 #: the presets run the estimator then the robust law; these tests drive the partial law
 PARTIAL = 'controller.type="partial"'
@@ -82,7 +83,7 @@ def test_schema_defaults_and_engine_choice():
     }
     assert mj["payload_change"] == {}
     assert load_scenario("paper-n4", [PARTIAL, *MJ])["physics"]["engine"] == "mujoco"
-    assert options_from_scenario(s) == MujocoOptions()
+    assert mujoco_options(s) == MujocoOptions()
 
 
 @pytest.mark.parametrize(
@@ -131,7 +132,7 @@ def test_mujoco_options_validated(overrides, field):
     assert exc.value.field == field
 
 
-def test_options_from_scenario_per_robot_lag_and_payload():
+def test_mujoco_options_per_robot_lag_and_payload():
     s = load_scenario(
         "paper-n4",
         MJ
@@ -142,7 +143,7 @@ def test_options_from_scenario_per_robot_lag_and_payload():
             "physics.mujoco.friction.coulomb=2",
         ],
     )
-    o = options_from_scenario(s)
+    o = mujoco_options(s)
     np.testing.assert_array_equal(o.lag(4), [0.1, 0.0, 0.2, 0.05])
     assert o.payload_time == 3.0 and o.payload_inertia == 100.0 and o.payload_mass is None
     assert o.coulomb == 2.0 and o.has_payload_change
@@ -207,7 +208,7 @@ def test_export_other_shapes_compile(tmp_path, shape):
     from coopmanip.scenario.schema import validate
 
     s = validate(apply_overrides(raw, over))
-    p = export_mjcf(s, tmp_path / f"{shape}.xml")
+    p = export_mjcf(scenario_mjcf(s), tmp_path / f"{shape}.xml")
     m = mujoco.MjModel.from_xml_path(str(p))
     assert m.body_mass[m.body("load").id] == pytest.approx(10.0)
     assert m.nu == 12 and m.na == 12  # 3 lagged actuators per robot

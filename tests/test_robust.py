@@ -19,6 +19,7 @@ from coopmanip.cli import main
 from coopmanip.control import tuning as T
 from coopmanip.control.partial import partial_force
 from coopmanip.results import RunResult
+from coopmanip.runner import tune_problem
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import simulate
@@ -267,9 +268,13 @@ def test_monte_carlo_statistics():
 
 def test_tune_with_the_estimator_scales_the_paper_sigmas():
     base = ["estimator.enabled=true", 'controller.type="robust"', "duration=200"]
-    full = T.tune(load_scenario("paper-n4", [*base, "sensors.sigma=0.2"]), samples=400)
-    half = T.tune(load_scenario("paper-n4", [*base, "sensors.sigma=0.1"]), samples=400)
-    none = T.tune(load_scenario("paper-n4", [*base, "sensors.sigma=0"]), samples=400)
+    full = T.tune(
+        tune_problem(load_scenario("paper-n4", [*base, "sensors.sigma=0.2"])), samples=400
+    )
+    half = T.tune(
+        tune_problem(load_scenario("paper-n4", [*base, "sensors.sigma=0.1"])), samples=400
+    )
+    none = T.tune(tune_problem(load_scenario("paper-n4", [*base, "sensors.sigma=0"])), samples=400)
     assert full.samples == half.samples == 400 and none.samples == 1
     assert full.g_min < 1.0 < full.g_bar
     assert half.i_minus_g == pytest.approx(full.i_minus_g / 2, rel=0.1)
@@ -302,7 +307,7 @@ def _e_true(a):
 
 def test_exact_estimates_reach_e_hat_0_within_t_C():
     s = load_scenario("paper-n10", [*EXACT, "controller.rho=0.5", "duration=0.6", "log.every=1"])
-    rep = T.tune(s)
+    rep = T.tune(tune_problem(s))
     assert rep.ok and rep.rho_required < 1e-12  # G = I exactly: any rho > 0 is enough
     a, _ = simulate(build_spec(s))
     eh = _e_hat(a)
@@ -321,7 +326,7 @@ def test_exact_estimates_reach_e_hat_0_within_t_C():
 def test_tune_flags_rho_below_the_bound_and_the_run_agrees():
     base = [*EXACT, "controller.knowledge.mass=35.0", "duration=10", "log.every=10"]
     low = load_scenario("paper-n10", [*base, "controller.rho=0.05"])
-    rep = T.tune(low)
+    rep = T.tune(tune_problem(low))
     # m_hat = 0.7 m: G = diag(0.7, 0.7, 1), |G| = 1 so the printed (13) asks for rho > 0
     assert rep.g_bar == pytest.approx(1.0) and rep.g_min == pytest.approx(0.7)
     assert rep.i_minus_g == pytest.approx(0.3) and rep.rho_bound_printed == pytest.approx(0.0)
@@ -331,7 +336,7 @@ def test_tune_flags_rho_below_the_bound_and_the_run_agrees():
     assert f"{rep.rho_bound:.4g}" in rep.message, rep.message
     assert rep.to_overrides() == [f"controller.rho={rep.rho!r}"] and rep.rho > rep.rho_bound
     high = load_scenario("paper-n10", [*base, "controller.rho=0.15"])
-    rep_hi = T.tune(high)
+    rep_hi = T.tune(tune_problem(high))
     assert rep_hi.ok and "above the bound" in rep_hi.message
     # the closed loop: below the bound e_hat loses the sliding mode whenever
     # 0.3 |dv^d/dt| > 0.7 rho; above it e_hat stays in the sampled band (~ rho dt)

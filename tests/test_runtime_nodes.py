@@ -149,7 +149,7 @@ def test_partial_law_lockstep_over_zenoh_equals_in_process(net, tmp_path):
 
 def test_mujoco_world_lockstep_equals_the_in_process_mujoco_run(net, tmp_path):
     pytest.importorskip("mujoco")
-    from coopmanip.sim.mjcf import options_from_scenario
+    from coopmanip.runner import mujoco_options
     from coopmanip.sim.mujoco_backend import simulate_mujoco
 
     router, client, session = net
@@ -158,7 +158,7 @@ def test_mujoco_world_lockstep_equals_the_in_process_mujoco_run(net, tmp_path):
     warm_kernels(build_spec(sc))
     res = _team_in_threads(sc, client, router, session, tmp_path / "run")
     assert res.status == 0
-    ref, _ = simulate_mujoco(build_spec(sc), options_from_scenario(sc))
+    ref, _ = simulate_mujoco(build_spec(sc), mujoco_options(sc))
     got = np.load(tmp_path / "run" / "trajectory.npz")
     for k in ("p_C", "theta", "v_C", "omega", "forces"):
         np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-9, err_msg=k)

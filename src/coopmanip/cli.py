@@ -189,6 +189,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     """Sec. IV-C: print the rho bound for a scenario; exit 0 if its controller.rho satisfies
     it, 1 if not; ``--write FILE``: the resolved scenario with the tuned rho."""
     from coopmanip.control.tuning import tune
+    from coopmanip.runner import tune_problem
     from coopmanip.scenario.loader import dumps, load_scenario
 
     _check_number("--samples", args.samples, lo=1, integer=True)
@@ -199,7 +200,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     write = _output_file(args.write, "--write") if args.write is not None else None
     scenario = load_scenario(args.scenario, args.set)
     report = tune(
-        scenario,
+        tune_problem(scenario),
         samples=args.samples,
         seed=args.seed,
         epsilon=args.epsilon,
@@ -218,13 +219,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 def _cmd_export_mjcf(args: argparse.Namespace) -> int:
     from coopmanip.errors import OutputError
+    from coopmanip.runner import scenario_mjcf
     from coopmanip.scenario.loader import load_scenario
     from coopmanip.sim.mjcf import export_mjcf
 
     out = _output_file(args.out, "--out")
     scenario = load_scenario(args.scenario, args.set)
     try:
-        path = export_mjcf(scenario, out)
+        path = export_mjcf(scenario_mjcf(scenario), out)
     except OSError as exc:
         raise OutputError(f"{out}: cannot be written ({exc.strerror or exc})") from None
     print(f"wrote {path} (MuJoCo MJCF: body 'load', joints load_x/load_y/load_theta)")

@@ -13,6 +13,10 @@ location (:mod:`coopmanip.io.rundir`, which also keeps an older run until the ne
 exists). ``metrics.json`` records how the run ended: ``completed`` (bool), ``status``
 (``"ok"``, ``"interrupted"`` or ``"diverged"``) and, for a run that stopped early,
 ``stop_reason`` (one line).
+
+The lower layers take plain values: :func:`mujoco_options`, :func:`scenario_mjcf` and
+:func:`tune_problem` read what the MuJoCo backend and the tuning of rho need from a
+resolved scenario.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import datetime
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from coopmanip.errors import DivergedError
 from coopmanip.metrics import compute_metrics
@@ -33,8 +37,15 @@ from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
 from coopmanip.sim.engine import SimSpec, simulate
 
+if TYPE_CHECKING:
+    from coopmanip.control.tuning import TuneProblem
+    from coopmanip.sim.mjcf import MujocoOptions
+
 __all__ = [
     "check_run",
+    "mujoco_options",
+    "scenario_mjcf",
+    "tune_problem",
     "finish_run",
     "run_scenario",
     "STATUS_OK",
@@ -59,10 +70,9 @@ def check_run(scenario: dict[str, Any]) -> SimSpec:
 def _simulate(scenario: dict[str, Any], progress: Callable[[int, int], None] | None):
     spec = build_spec(scenario)
     if scenario.get("physics", {}).get("engine") == "mujoco":
-        from coopmanip.sim.mjcf import options_from_scenario
         from coopmanip.sim.mujoco_backend import simulate_mujoco
 
-        return simulate_mujoco(spec, options_from_scenario(scenario), progress=progress)
+        return simulate_mujoco(spec, mujoco_options(scenario), progress=progress)
     return simulate(spec, progress=progress)
 
 
@@ -207,3 +217,109 @@ def _staged(out_dir: str | Path, overwrite: bool, need_bytes: int):
     from coopmanip.io.rundir import staged_run_dir
 
     return staged_run_dir(out_dir, overwrite, need_bytes=need_bytes)
+
+
+# ----------------------------------------------------------------------------------------
+# what the lower layers need of a scenario
+# ----------------------------------------------------------------------------------------
+
+
+def mujoco_options(s: dict[str, Any]) -> MujocoOptions:
+    """The :class:`coopmanip.sim.mjcf.MujocoOptions` of a resolved scenario
+    (``physics.mujoco``)."""
+    from coopmanip.sim.mjcf import MujocoOptions
+
+    mj = s["physics"]["mujoco"]
+    fr = mj["friction"]
+    pc = mj["payload_change"]
+    lag = mj["actuator_lag"]
+    return MujocoOptions(
+        integrator=mj["integrator"],
+        apply=mj["apply"],
+        coulomb=fr["coulomb"],
+        coulomb_rot=fr["coulomb_rot"],
+        viscous=fr["viscous"],
+        viscous_rot=fr["viscous_rot"],
+        friction_model=fr["model"],
+        actuator_lag=tuple(lag) if isinstance(lag, list) else float(lag),
+        payload_time=pc.get("time"),
+        payload_mass=pc.get("mass"),
+        payload_inertia=pc.get("inertia"),
+    )
+
+
+def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> str:
+    """The MJCF text (:func:`coopmanip.sim.mjcf.load_mjcf`) of a resolved scenario's load,
+    with its ``physics.mujoco`` options unless ``options`` are given."""
+    import numpy as np
+
+    from coopmanip.scenario.build import build_load
+    from coopmanip.sim.mjcf import load_mjcf
+
+    built = build_load(s)
+    ini = s["load"]["initial"]
+    q0 = np.array([*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]])
+    disk = None
+    if built.shape.kind == "disk":
+        disk = (-np.asarray(built.com_shape, dtype=np.float64), float(built.shape.radius))
+    return load_mjcf(
+        built.model,
+        q0,
+        s["dt"],
+        options or mujoco_options(s),
+        substeps=s["physics"]["substeps"],
+        disk=disk,
+        name=s.get("name") or "coopmanip_load",
+    )
+
+
+def tune_problem(s: dict[str, Any]) -> TuneProblem:
+    """The :class:`coopmanip.control.tuning.TuneProblem` of a resolved scenario: its load
+    at the initial attitude, the robots' nominal knowledge (estimator off: the records
+    :func:`coopmanip.scenario.build.build_robot_cfg` writes), the reference over
+    ``[t_control, duration]``, the controller and the sensors."""
+    import numpy as np
+
+    from coopmanip.control.tuning import TuneProblem, geometry_from_load
+    from coopmanip.scenario.build import (
+        build_graph_for,
+        build_load,
+        build_robot_cfg,
+        control_start,
+    )
+    from coopmanip.sim.reference import reference_from_dict
+
+    built = build_load(s)
+    ini = s["load"]["initial"]
+    c = s["controller"]
+    estimator = bool(s["estimator"]["enabled"])
+    cfg = None
+    if not estimator:
+        cfg = build_robot_cfg(s, built, build_graph_for(s, built.contacts_shape))
+    knowledge = tuple(k for k in ("mass", "inertia", "com") if k in c.get("knowledge", {}))
+    geometry = geometry_from_load(
+        built.model.contacts_body,
+        built.model.mass,
+        built.model.inertia,
+        float(ini["theta"]),
+        robot_cfg=cfg,
+        knowledge=knowledge,
+    )
+    t0 = control_start(s)
+    return TuneProblem(
+        name=str(s.get("name", "")),
+        geometry=geometry,
+        reference=reference_from_dict(s["reference"]),
+        window=(t0, max(t0, float(s["duration"]))),
+        x0=np.array([*ini["velocity"], ini["omega"]], dtype=np.float64),
+        dt=float(s["dt"]),
+        controller_type=str(c["type"]),
+        rho=float(c["rho"]),
+        rho_xd=float(c["rho_xd"]),
+        force_limit=float(c["force_limit"]),
+        twist_source=str(c["twist_source"]),
+        xhat_tau=float(c["xhat_tau"]),
+        estimator=estimator,
+        sensor_sigma=float(s["sensors"]["sigma"]),
+        sensor_period_steps=int(s["sensors"]["period_steps"]),
+    )

@@ -59,6 +59,7 @@ __all__ = [
     "PAPER_SENSOR_SIGMA",
     "PAPER_SIGMAS",
     "Sigmas",
+    "TuneProblem",
     "TuneReport",
     "force_matrices",
     "g_bar_monte_carlo",
@@ -68,7 +69,7 @@ __all__ = [
     "g_hat_from_run",
     "default_sigmas",
     "g_stats",
-    "geometry_from_scenario",
+    "geometry_from_load",
     "lyapunov_rate",
     "reaching_time",
     "rho_bound",
@@ -229,17 +230,18 @@ PAPER_SIGMAS = Sigmas()
 PAPER_SENSOR_SIGMA = 0.2
 
 
-def default_sigmas(s: dict[str, Any]) -> Sigmas:
-    """The estimates' spread assumed for a resolved scenario.
+def default_sigmas(estimator: bool, sensor_sigma: float) -> Sigmas:
+    """The estimates' spread assumed for a team with or without the ``estimator`` and
+    sensor noise ``sensor_sigma`` (m/s, the scenario's ``sensors.sigma``).
 
-    Estimator on: :data:`PAPER_SIGMAS` scaled by ``sensors.sigma / 0.2`` (Sec. V's intervals
+    Estimator on: :data:`PAPER_SIGMAS` scaled by ``sensor_sigma / 0.2`` (Sec. V's intervals
     come from sigma = 0.2 m/s; least-squares errors scale linearly with the noise, and the
     estimator is exact without noise). Estimator off: none (the robots' knowledge is fixed:
     exact, or ``controller.knowledge``).
     """
-    if not s["estimator"]["enabled"]:
+    if not estimator:
         return Sigmas.zero()
-    return PAPER_SIGMAS.scaled(float(s["sensors"]["sigma"]) / PAPER_SENSOR_SIGMA)
+    return PAPER_SIGMAS.scaled(float(sensor_sigma) / PAPER_SENSOR_SIGMA)
 
 
 @dataclass(frozen=True)
@@ -374,28 +376,36 @@ def g_bar_monte_carlo(
 # ----------------------------------------------------------------------------------------
 
 
-def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
-    """Truth and the robots' nominal estimates of a resolved scenario, at its initial attitude.
+def geometry_from_load(
+    contacts_body: np.ndarray,
+    mass: float,
+    inertia: float,
+    theta0: float,
+    *,
+    robot_cfg: np.ndarray | None = None,
+    knowledge: tuple[str, ...] = (),
+) -> Geometry:
+    """Truth and the robots' nominal estimates at the initial attitude ``theta0`` (rad).
 
-    Estimator off: the nominal estimates are what the robots are given (the truth, or
-    ``controller.knowledge``; exactly the records ``scenario.build`` writes). Estimator on:
-    the truth (the estimates' expected values; :class:`Sigmas` gives their spread).
+    ``contacts_body`` (n, 2): contact points in the body frame (m, origin at the CoM);
+    ``mass`` (kg) and ``inertia`` (kg m^2) the truth. ``robot_cfg`` (n, NCFG): the robots'
+    configuration records (:mod:`coopmanip.robot.layout`) when the estimator is off; their
+    ``m_hat``, ``J_hat``, ``S_hat``, ``z_i_hat``, ``z_C_hat`` are what the robots are given
+    (the truth, or the ``controller.knowledge`` named in ``knowledge``). ``robot_cfg=None``
+    (estimator on): the truth (the estimates' expected values; :class:`Sigmas` gives their
+    spread).
     """
-    from coopmanip.robot import layout as L
-    from coopmanip.scenario.build import build_graph_for, build_load, build_robot_cfg
-
-    built = build_load(s)
-    rb = np.asarray(built.model.contacts_body, dtype=np.float64)
+    rb = np.asarray(contacts_body, dtype=np.float64)
     g0 = rb.mean(axis=0)
-    theta0 = float(s["load"]["initial"]["theta"])
     z_i = rot(theta0, rb - g0)
     z_C = rot(theta0, g0)
-    m, J = float(built.model.mass), float(built.model.inertia)
-    if s["estimator"]["enabled"]:
+    m, J = float(mass), float(inertia)
+    if robot_cfg is None:
         return Geometry(m, J, z_i, z_C, source="estimator (expected values: the truth)")
-    cfg = build_robot_cfg(s, built, build_graph_for(s, built.contacts_shape))
-    kn = s["controller"].get("knowledge", {})
-    given = [k for k in ("mass", "inertia", "com") if k in kn]
+    from coopmanip.robot import layout as L
+
+    cfg = robot_cfg
+    given = list(knowledge)
     source = "controller.knowledge (" + ", ".join(given) + ")" if given else "exact knowledge"
     return Geometry(
         m, J, z_i, z_C,
@@ -406,16 +416,39 @@ def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     )  # fmt: skip
 
 
-def _window(s: dict[str, Any]) -> tuple[float, float]:
-    from coopmanip.scenario.build import control_start
+@dataclass(frozen=True)
+class TuneProblem:
+    """What tuning needs of a scenario, as plain values (SI; the caller reads the scenario,
+    e.g. :func:`coopmanip.runner.tune_problem`).
 
-    t0 = control_start(s)
-    return t0, max(t0, float(s["duration"]))
+    ``geometry``: truth and nominal estimates (:func:`geometry_from_load`); ``reference``:
+    the desired twist (a :mod:`coopmanip.sim.reference` reference, ``evaluate(t)`` ->
+    ``(x^d, xdot^d)``); ``window``: ``(t_control, duration)`` s, where rho acts; ``x0``: the
+    load's initial twist ``[v_Cx, v_Cy, omega]``; ``dt``: control step, s. Controller:
+    ``controller_type``, ``rho``, ``rho_xd``, ``force_limit`` (N, 0 = none),
+    ``twist_source`` (``"sensors"`` or ``"exact"``), ``xhat_tau`` (s). ``estimator``: the
+    estimator runs; ``sensor_sigma`` (m/s) and ``sensor_period_steps``: the velocity sensors.
+    """
+
+    name: str
+    geometry: Geometry
+    reference: Any
+    window: tuple[float, float]
+    x0: np.ndarray
+    dt: float
+    controller_type: str
+    rho: float
+    rho_xd: float
+    force_limit: float
+    twist_source: str
+    xhat_tau: float
+    estimator: bool
+    sensor_sigma: float
+    sensor_period_steps: int
 
 
 def zeta_bar_estimate(
-    s: dict[str, Any],
-    geometry: Geometry | None = None,
+    p: TuneProblem,
     sigmas: Sigmas | None = None,
     *,
     factor: float = 1.0,
@@ -425,13 +458,13 @@ def zeta_bar_estimate(
 
     Two contributions, added:
 
-    - **noise** (``sensors.sigma > 0`` and the twist comes from sensors: estimator on or
-      ``controller.twist_source = "sensors"``): the team's twist error is taken as that of
+    - **noise** (``sensor_sigma > 0`` and the twist comes from sensors: estimator on or
+      ``twist_source = "sensors"``): the team's twist error is taken as that of
       the least-squares twist from all n measured contact velocities, per component std
       ``s_v = sigma sqrt(1/n + |z_C|^2/S)`` for ``v_C`` and ``s_w = sigma/sqrt(S)`` for
       omega (the team average of the robots' own estimates, as in docs/paper-notes.md,
       "Twist noise model"). After the
-      law's low-pass (``controller.xhat_tau = tau``, sampled every ``T = period_steps dt``;
+      law's low-pass (``xhat_tau = tau``, sampled every ``T = sensor_period_steps dt``;
       ``a = T/(tau + T)``) the error is AR(1) with rms increment
       ``a s sqrt(2/(2 - a))`` per sample, so ``|zeta_dot|_rms = factor a s sqrt(2/(2-a)) / T``
       with ``s = |(s_v, s_v, s_w)|``. White noise has no finite pointwise bound on its
@@ -443,17 +476,14 @@ def zeta_bar_estimate(
 
     With the oracle twist (``twist_source = "exact"``, estimator off) zeta = 0.
     """
-    from coopmanip.sim.reference import reference_from_dict
-
-    if geometry is None:
-        geometry = geometry_from_scenario(s)
-    est = bool(s["estimator"]["enabled"])
+    geometry = p.geometry
+    est = p.estimator
     if sigmas is None:
-        sigmas = default_sigmas(s)
-    sensors_twist = est or s["controller"]["twist_source"] == "sensors"
+        sigmas = default_sigmas(est, p.sensor_sigma)
+    sensors_twist = est or p.twist_source == "sensors"
     if not sensors_twist:
         return 0.0, "0 (oracle twist: x_hat = x)"
-    sigma = float(s["sensors"]["sigma"])
+    sigma = float(p.sensor_sigma)
     nom = geometry.nominal()
     parts: list[str] = []
     noise = 0.0
@@ -464,8 +494,8 @@ def zeta_bar_estimate(
         s_v = sigma * math.sqrt(1.0 / n + zc2 / S)
         s_w = sigma / math.sqrt(S)
         s_x = math.sqrt(2 * s_v**2 + s_w**2)
-        T = int(s["sensors"]["period_steps"]) * float(s["dt"])
-        tau = float(s["controller"]["xhat_tau"])
+        T = int(p.sensor_period_steps) * float(p.dt)
+        tau = float(p.xhat_tau)
         a = T / (tau + T)
         noise = factor * a * s_x * math.sqrt(2.0 / (2.0 - a)) / T
         parts.append(
@@ -477,10 +507,9 @@ def zeta_bar_estimate(
         dz += float(np.linalg.norm(sigmas.z_C))
     geom = 0.0
     if dz > 0.0:
-        t0, t1 = _window(s)
-        ref = reference_from_dict(s["reference"])
-        tt = np.linspace(t0, t1, max(2, min(200_001, int((t1 - t0) / float(s["dt"])) + 1)))
-        x, xd = ref.evaluate(tt)
+        t0, t1 = p.window
+        tt = np.linspace(t0, t1, max(2, min(200_001, int((t1 - t0) / float(p.dt)) + 1)))
+        x, xd = p.reference.evaluate(tt)
         geom = dz * (float(np.max(np.abs(xd[:, 2]))) + float(np.max(x[:, 2] ** 2)))
         parts.append(f"z_C error {geom:.3g} (|dz_C| = {dz:.3g} m)")
     total = noise + geom
@@ -611,7 +640,7 @@ class TuneReport:
 
 
 def tune(
-    scenario: dict[str, Any],
+    problem: TuneProblem,
     *,
     samples: int = 2000,
     seed: int = 0,
@@ -620,34 +649,34 @@ def tune(
     sigmas: Sigmas | None = None,
     quantile: float = 1.0,
 ) -> TuneReport:
-    """Tune rho for a resolved scenario (Sec. IV-C) and check its ``controller.rho``.
+    """Tune rho for a scenario's :class:`TuneProblem` (Sec. IV-C) and check its ``rho``.
 
     ``sigmas``: the estimates' spread for the Monte Carlo (default :func:`default_sigmas`:
-    Sec. V's intervals scaled by ``sensors.sigma / 0.2`` when the estimator runs; none when
+    Sec. V's intervals scaled by ``sensor_sigma / 0.2`` when the estimator runs; none when
     it does not, since the robots' knowledge is then fixed: exact, or
     ``controller.knowledge``). ``zeta_bar``: a bound on ``|zeta_dot|``
     (default :func:`zeta_bar_estimate`). ``xd_bar``: :func:`coopmanip.sim.reference.
-    bound_xdot` over ``[t_control, duration]``. ``e_0 = x^d(t_control) - x(0)`` (the load's
+    bound_xdot` over ``problem.window``. ``e_0 = x^d(t_control) - x(0)`` (the load's
     initial twist; with the estimator the twist at ``t_control`` is not known in advance).
     """
-    from coopmanip.sim.reference import bound_xdot, reference_from_dict
+    from coopmanip.sim.reference import bound_xdot
 
     if epsilon < 0.0:
         raise ValueError(f"epsilon must be >= 0, got {epsilon!r}")
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples!r}")
-    geometry = geometry_from_scenario(scenario)
+    geometry = problem.geometry
     if sigmas is None:
-        sigmas = default_sigmas(scenario)
+        sigmas = default_sigmas(problem.estimator, problem.sensor_sigma)
     stats = g_bar_monte_carlo(geometry, sigmas, samples, seed, quantile)
     if zeta_bar is None:
-        zb, zsrc = zeta_bar_estimate(scenario, geometry, sigmas)
+        zb, zsrc = zeta_bar_estimate(problem, sigmas)
     else:
         if zeta_bar < 0.0:
             raise ValueError(f"zeta_bar must be >= 0, got {zeta_bar!r}")
         zb, zsrc = float(zeta_bar), "given"
-    t0, t1 = _window(scenario)
-    ref = reference_from_dict(scenario["reference"])
+    t0, t1 = problem.window
+    ref = problem.reference
     xd_bar = bound_xdot(ref, t0, t1)
     g_bar, g_min, imn = stats.g_bar, stats.g_min, stats.i_minus_g
 
@@ -658,8 +687,7 @@ def tune(
     c0, c1 = rho_time_varying(g_bar, zb, epsilon, g_min=g_min, i_minus_g=imn)
     c0, c1 = _ceil(c0), _ceil(c1)
 
-    c = scenario["controller"]
-    rho_cur, rho_xd = float(c["rho"]), float(c["rho_xd"])
+    rho_cur, rho_xd = float(problem.rho), float(problem.rho_xd)
     # least controller.rho with rho(t) = rho + rho_xd |xd_dot| above the bound for all
     # |xd_dot| in [0, xd_bar] (linear in |xd_dot|: check both ends)
     if g_min > 0.0:
@@ -668,7 +696,7 @@ def tune(
         required = math.inf
     ok = bool(rho_cur > required)
 
-    x0 = np.array([*scenario["load"]["initial"]["velocity"], scenario["load"]["initial"]["omega"]])
+    x0 = np.asarray(problem.x0, dtype=np.float64)
     xref, _ = ref.evaluate(t0)
     e0 = float(np.linalg.norm(xref - x0))
     eta = g_min * rho - imn * xd_bar - zb
@@ -680,7 +708,7 @@ def tune(
     A = force_matrices(geometry.n, nom["m_hat"], nom["J_hat"], nom["S_hat"], nom["z_i_hat"],
                        nom["z_C_hat"])[0]  # fmt: skip
     f_peak = float(np.max(np.linalg.norm(A, 2, axis=(1, 2)))) * (xd_bar + rho)
-    fmax = float(c["force_limit"])
+    fmax = float(problem.force_limit)
 
     rho_text = f"controller.rho = {rho_cur:g}"
     if rho_xd != 0.0:
@@ -702,16 +730,18 @@ def tune(
             f"the robust law may not reach e_hat = 0; use controller.rho = {_fmt(rho)} "
             f"(--set controller.rho={rho!r})"
         )
-    if c["type"] != "robust":
-        msg += f" [note: controller.type = {c['type']!r}; rho acts only with 'robust']"
+    if problem.controller_type != "robust":
+        msg += (
+            f" [note: controller.type = {problem.controller_type!r}; rho acts only with 'robust']"
+        )
     if fmax > 0.0 and f_peak > fmax:
         msg += (
             f" [note: up to {f_peak:.3g} N per robot may be needed, controller.force_limit = "
             f"{fmax:g} N saturates it and voids the bound]"
         )
     return TuneReport(
-        scenario=str(scenario.get("name", "")),
-        controller_type=str(c["type"]),
+        scenario=str(problem.name),
+        controller_type=str(problem.controller_type),
         n=geometry.n,
         estimates=geometry.source + ("" if sigmas.is_zero else " +- Monte Carlo sigmas"),
         samples=stats.samples,

@@ -393,10 +393,10 @@ def run_world(
         budget=budget,
     )  # fmt: skip
     if scenario.get("physics", {}).get("engine") == "mujoco":
-        from coopmanip.sim.mjcf import options_from_scenario
+        from coopmanip.runner import mujoco_options
         from coopmanip.sim.mujoco_backend import MujocoRun
 
-        driver: Any = MujocoRun(spec, options_from_scenario(scenario))
+        driver: Any = MujocoRun(spec, mujoco_options(scenario))
         driver.run = remote  # MuJoCo integrates, the remote team controls
         first, bounds = 500, (50, 1_000_000)
     else:

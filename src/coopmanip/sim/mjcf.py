@@ -37,7 +37,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -51,9 +50,7 @@ __all__ = [
     "compile_model",
     "export_mjcf",
     "load_mjcf",
-    "options_from_scenario",
     "require_mujoco",
-    "scenario_mjcf",
 ]
 
 #: Scenario names of MuJoCo's integrators (``physics.mujoco.integrator``) -> MJCF names.
@@ -107,27 +104,6 @@ class MujocoOptions:
     @property
     def has_payload_change(self) -> bool:
         return self.payload_time is not None
-
-
-def options_from_scenario(s: dict[str, Any]) -> MujocoOptions:
-    """The :class:`MujocoOptions` of a resolved scenario (``physics.mujoco``)."""
-    mj = s["physics"]["mujoco"]
-    fr = mj["friction"]
-    pc = mj["payload_change"]
-    lag = mj["actuator_lag"]
-    return MujocoOptions(
-        integrator=mj["integrator"],
-        apply=mj["apply"],
-        coulomb=fr["coulomb"],
-        coulomb_rot=fr["coulomb_rot"],
-        viscous=fr["viscous"],
-        viscous_rot=fr["viscous_rot"],
-        friction_model=fr["model"],
-        actuator_lag=tuple(lag) if isinstance(lag, list) else float(lag),
-        payload_time=pc.get("time"),
-        payload_mass=pc.get("mass"),
-        payload_inertia=pc.get("inertia"),
-    )
 
 
 def require_mujoco():
@@ -351,38 +327,17 @@ def load_mjcf(
     return "\n".join(lines) + "\n"
 
 
-def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> str:
-    """The MJCF text of a resolved scenario's load (with its ``physics.mujoco`` options)."""
-    from coopmanip.scenario.build import build_load
-
-    built = build_load(s)
-    ini = s["load"]["initial"]
-    q0 = np.array([*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]])
-    disk = None
-    if built.shape.kind == "disk":
-        disk = (-np.asarray(built.com_shape, dtype=np.float64), float(built.shape.radius))
-    return load_mjcf(
-        built.model,
-        q0,
-        s["dt"],
-        options or options_from_scenario(s),
-        substeps=s["physics"]["substeps"],
-        disk=disk,
-        name=s.get("name") or "coopmanip_load",
-    )
-
-
 def compile_model(xml: str):
     """``mujoco.MjModel`` from MJCF text (imports mujoco)."""
     mujoco = require_mujoco()
     return mujoco.MjModel.from_xml_string(xml)
 
 
-def export_mjcf(s: dict[str, Any], path: str | Path, *, check: bool = True) -> Path:
-    """Write the scenario's MJCF to ``path``; if ``check`` and mujoco is installed, load it
-    back with ``mujoco.MjModel.from_xml_path`` to make sure it compiles."""
+def export_mjcf(xml: str, path: str | Path, *, check: bool = True) -> Path:
+    """Write the MJCF text ``xml`` (e.g. :func:`coopmanip.runner.scenario_mjcf`) to
+    ``path``; if ``check`` and mujoco is installed, load it back with
+    ``mujoco.MjModel.from_xml_path`` to make sure it compiles."""
     p = Path(path)
-    xml = scenario_mjcf(s)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(xml, encoding="utf-8")
     if check:
