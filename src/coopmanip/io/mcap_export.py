@@ -46,8 +46,9 @@ from typing import Any
 import numpy as np
 
 from coopmanip.errors import CoopmanipError
+from coopmanip.io.common import atomic_output, export_target
 from coopmanip.io.ros2_msgs import DEFINITIONS
-from coopmanip.results import RunResult, load_run
+from coopmanip.results import RunResult
 
 __all__ = ["export_mcap", "WORLD_FRAME", "LOAD_FRAME", "contact_frame", "stamp_ns"]
 
@@ -164,147 +165,157 @@ def export_mcap(
     from mcap.writer import CompressionType
     from mcap_ros2.writer import Writer
 
-    run = run_or_dir if isinstance(run_or_dir, RunResult) else load_run(run_or_dir)
-    out = Path(out)
-    if out.suffix.lower() != ".mcap":
-        raise CoopmanipError(f"-o must end with .mcap for an MCAP export, got {str(out)!r}")
-    if out.parent and not out.parent.is_dir():
-        out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
-    K, n = run.K, run.n
+    run, path = export_target(run_or_dir, out, ".mcap", "an MCAP export")
     ns = stamp_ns(run.t)
-    p_C = np.asarray(run.p_C, dtype=float).tolist()
-    theta = np.asarray(run.theta, dtype=float).tolist()
-    v_C = np.asarray(run.v_C, dtype=float).tolist()
-    omega = np.asarray(run.omega, dtype=float).tolist()
-    v_ref = np.asarray(run.v_C_ref, dtype=float).tolist()
-    w_ref = np.asarray(run.omega_ref, dtype=float).tolist()
-    e = run.e.tolist()
-    forces = np.asarray(run.forces, dtype=float).tolist()
-    torques = np.asarray(run.torques, dtype=float).tolist()
-    v_meas = None if run.v_meas is None else np.asarray(run.v_meas, dtype=float).tolist()
-    est = _estimates(run)
-    phase = None if run.phase is None else np.asarray(run.phase)
-    team_phase = None if phase is None else phase.min(axis=1).tolist()
-    phase_l = None if phase is None else phase.tolist()
+    samples = _Samples(run)
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        sch = {name: w.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
+        _write_preamble(w, sch, run, int(ns[0]))
+        K = run.K
+        for k in range(K):
+            tk = int(ns[k])
+            samples.write_load(w, sch, k, tk)
+            samples.write_robots(w, sch, k, tk)
+            if progress is not None and (k % 500 == 0 or k == K - 1):
+                progress(k + 1, K)
+        w.finish()
+    return path
+
+
+def _write_preamble(w: Any, sch: dict[str, Any], run: RunResult, t0: int) -> None:
+    """Metadata, the scenario as an attachment, the static contact frames and the
+    markers, all at the first sample's time ``t0`` (ns)."""
+    for key, value in _metadata(run).items():
+        w.add_metadata(f"coopmanip/{key}", {"value": value})
+    if run.scenario_text:
+        w.add_attachment(
+            0,
+            t0,
+            "scenario.toml",
+            "application/toml",
+            run.scenario_text.encode("utf-8"),
+        )
     cb = np.asarray(run.contacts_body, dtype=float)
-    try:
-        with open(tmp, "wb") as fh:
-            w = Writer(fh, compression=CompressionType.ZSTD)
-            sch = {name: w.register_msgdef(name, text) for name, text in DEFINITIONS.items()}
-            for key, value in _metadata(run).items():
-                w.add_metadata(f"coopmanip/{key}", {"value": value})
-            if run.scenario_text:
-                w.add_attachment(
-                    0,
-                    int(ns[0]),
-                    "scenario.toml",
-                    "application/toml",
-                    run.scenario_text.encode("utf-8"),
-                )
-            t0 = int(ns[0])
-            static = {
+    static = {
+        "transforms": [
+            {
+                "header": _header(t0, LOAD_FRAME),
+                "child_frame_id": contact_frame(i),
+                "transform": {
+                    "translation": _vec(float(cb[i, 0]), float(cb[i, 1])),
+                    "rotation": _quat_z(0.0),
+                },
+            }
+            for i in range(run.n)
+        ]
+    }
+    w.write_message("/tf_static", sch["tf2_msgs/msg/TFMessage"], static, t0, t0)
+    w.write_message(
+        "/markers", sch["visualization_msgs/msg/MarkerArray"], _markers(run, t0), t0, t0
+    )
+
+
+class _Samples:
+    """The run's arrays as Python lists (fast to index per message) and the messages of
+    one sample."""
+
+    def __init__(self, run: RunResult) -> None:
+        self.p_C = np.asarray(run.p_C, dtype=float).tolist()
+        self.theta = np.asarray(run.theta, dtype=float).tolist()
+        self.v_C = np.asarray(run.v_C, dtype=float).tolist()
+        self.omega = np.asarray(run.omega, dtype=float).tolist()
+        self.v_ref = np.asarray(run.v_C_ref, dtype=float).tolist()
+        self.w_ref = np.asarray(run.omega_ref, dtype=float).tolist()
+        self.e = run.e.tolist()
+        self.forces = np.asarray(run.forces, dtype=float).tolist()
+        self.torques = np.asarray(run.torques, dtype=float).tolist()
+        self.v_meas = None if run.v_meas is None else np.asarray(run.v_meas, dtype=float).tolist()
+        self.est = _estimates(run)
+        phase = None if run.phase is None else np.asarray(run.phase)
+        self.team_phase = None if phase is None else phase.min(axis=1).tolist()
+        self.phase = None if phase is None else phase.tolist()
+        self.robot_topics = [
+            (
+                f"/robot_{i + 1}/wrench",
+                f"/robot_{i + 1}/contact_velocity",
+                f"/robot_{i + 1}/estimate",
+            )
+            for i in range(run.n)
+        ]
+
+    def write_load(self, w: Any, sch: dict[str, Any], k: int, tk: int) -> None:
+        """Sample ``k`` at ``tk`` ns: the load's pose and transform, twist, reference
+        twist, tracking error and the team's phase."""
+        hw = _header(tk, WORLD_FRAME)
+        x, y = self.p_C[k]
+        q = _quat_z(self.theta[k])
+        w.write_message(
+            "/load/pose",
+            sch["geometry_msgs/msg/PoseStamped"],
+            {"header": hw, "pose": {"position": _vec(x, y), "orientation": q}},
+            tk,
+            tk,
+            k,
+        )
+        w.write_message(
+            "/tf",
+            sch["tf2_msgs/msg/TFMessage"],
+            {
                 "transforms": [
                     {
-                        "header": _header(t0, LOAD_FRAME),
-                        "child_frame_id": contact_frame(i),
-                        "transform": {
-                            "translation": _vec(float(cb[i, 0]), float(cb[i, 1])),
-                            "rotation": _quat_z(0.0),
-                        },
+                        "header": hw,
+                        "child_frame_id": LOAD_FRAME,
+                        "transform": {"translation": _vec(x, y), "rotation": q},
                     }
-                    for i in range(n)
                 ]
+            },
+            tk,
+            tk,
+            k,
+        )
+        s_twist = sch["geometry_msgs/msg/TwistStamped"]
+        e = self.e
+        for topic, v, wz in (
+            ("/load/twist", self.v_C[k], self.omega[k]),
+            ("/load/twist_reference", self.v_ref[k], self.w_ref[k]),
+            ("/tracking_error", e[k][:2], e[k][2]),
+        ):
+            msg = {
+                "header": hw,
+                "twist": {"linear": _vec(v[0], v[1]), "angular": _vec(0.0, 0.0, wz)},
             }
-            w.write_message("/tf_static", sch["tf2_msgs/msg/TFMessage"], static, t0, t0)
+            w.write_message(topic, s_twist, msg, tk, tk, k)
+        if self.team_phase is not None:
             w.write_message(
-                "/markers", sch["visualization_msgs/msg/MarkerArray"], _markers(run, t0), t0, t0
+                "/phase", sch["std_msgs/msg/Int32"], {"data": int(self.team_phase[k])}, tk, tk, k
             )
-            s_pose = sch["geometry_msgs/msg/PoseStamped"]
-            s_twist = sch["geometry_msgs/msg/TwistStamped"]
-            s_tf = sch["tf2_msgs/msg/TFMessage"]
-            s_int = sch["std_msgs/msg/Int32"]
-            s_wrench = sch["geometry_msgs/msg/WrenchStamped"]
-            s_vec = sch["geometry_msgs/msg/Vector3Stamped"]
-            s_est = sch["coopmanip_msgs/msg/RobotEstimate"]
-            robot_topics = [
-                (
-                    f"/robot_{i + 1}/wrench",
-                    f"/robot_{i + 1}/contact_velocity",
-                    f"/robot_{i + 1}/estimate",
-                )
-                for i in range(n)
-            ]
-            for k in range(K):
-                tk = int(ns[k])
-                hw = _header(tk, WORLD_FRAME)
-                x, y = p_C[k]
-                q = _quat_z(theta[k])
-                w.write_message(
-                    "/load/pose",
-                    s_pose,
-                    {"header": hw, "pose": {"position": _vec(x, y), "orientation": q}},
-                    tk,
-                    tk,
-                    k,
-                )
-                w.write_message(
-                    "/tf",
-                    s_tf,
-                    {
-                        "transforms": [
-                            {
-                                "header": hw,
-                                "child_frame_id": LOAD_FRAME,
-                                "transform": {"translation": _vec(x, y), "rotation": q},
-                            }
-                        ]
-                    },
-                    tk,
-                    tk,
-                    k,
-                )
-                for topic, v, wz in (
-                    ("/load/twist", v_C[k], omega[k]),
-                    ("/load/twist_reference", v_ref[k], w_ref[k]),
-                    ("/tracking_error", e[k][:2], e[k][2]),
-                ):
-                    msg = {
-                        "header": hw,
-                        "twist": {"linear": _vec(v[0], v[1]), "angular": _vec(0.0, 0.0, wz)},
-                    }
-                    w.write_message(topic, s_twist, msg, tk, tk, k)
-                if team_phase is not None:
-                    w.write_message("/phase", s_int, {"data": int(team_phase[k])}, tk, tk, k)
-                for i, (t_wrench, t_vel, t_est) in enumerate(robot_topics):
-                    f = forces[k][i]
-                    msg = {
-                        "header": hw,
-                        "wrench": {
-                            "force": _vec(f[0], f[1]),
-                            "torque": _vec(0.0, 0.0, torques[k][i]),
-                        },
-                    }
-                    w.write_message(t_wrench, s_wrench, msg, tk, tk, k)
-                    if v_meas is not None:
-                        vm = v_meas[k][i]
-                        msg = {"header": hw, "vector": _vec(vm[0], vm[1])}
-                        w.write_message(t_vel, s_vec, msg, tk, tk, k)
-                    if est is not None:
-                        msg = {"header": hw, **est(k, i)}
-                        msg["phase"] = -1 if phase_l is None else int(phase_l[k][i])
-                        w.write_message(t_est, s_est, msg, tk, tk, k)
-                if progress is not None and (k % 500 == 0 or k == K - 1):
-                    progress(k + 1, K)
-            w.finish()
-        os.replace(tmp, out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise CoopmanipError(f"{out}: cannot write ({exc.strerror or exc})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return out
+
+    def write_robots(self, w: Any, sch: dict[str, Any], k: int, tk: int) -> None:
+        """Sample ``k`` at ``tk`` ns: every robot's wrench, measured contact velocity and
+        estimates (those the run logged)."""
+        hw = _header(tk, WORLD_FRAME)
+        s_wrench = sch["geometry_msgs/msg/WrenchStamped"]
+        s_vec = sch["geometry_msgs/msg/Vector3Stamped"]
+        s_est = sch["coopmanip_msgs/msg/RobotEstimate"]
+        for i, (t_wrench, t_vel, t_est) in enumerate(self.robot_topics):
+            f = self.forces[k][i]
+            msg = {
+                "header": hw,
+                "wrench": {
+                    "force": _vec(f[0], f[1]),
+                    "torque": _vec(0.0, 0.0, self.torques[k][i]),
+                },
+            }
+            w.write_message(t_wrench, s_wrench, msg, tk, tk, k)
+            if self.v_meas is not None:
+                vm = self.v_meas[k][i]
+                msg = {"header": hw, "vector": _vec(vm[0], vm[1])}
+                w.write_message(t_vel, s_vec, msg, tk, tk, k)
+            if self.est is not None:
+                msg = {"header": hw, **self.est(k, i)}
+                msg["phase"] = -1 if self.phase is None else int(self.phase[k][i])
+                w.write_message(t_est, s_est, msg, tk, tk, k)
 
 
 def _estimates(run: RunResult) -> Callable[[int, int], dict[str, Any]] | None:

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coopmanip.errors import CoopmanipError
-from coopmanip.results import RunResult, load_run
+from coopmanip.io.common import atomic_output, export_target
+from coopmanip.results import RunResult
 
 __all__ = ["export_parquet", "run_table_columns"]
 
@@ -105,10 +105,7 @@ def export_parquet(run_or_dir: RunResult | str | os.PathLike, out: str | os.Path
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    run = run_or_dir if isinstance(run_or_dir, RunResult) else load_run(run_or_dir)
-    out = Path(out)
-    if out.suffix.lower() != ".parquet":
-        raise CoopmanipError(f"-o must end with .parquet for a table export, got {str(out)!r}")
+    run, path = export_target(run_or_dir, out, ".parquet", "a table export")
     cols = run_table_columns(run)
     fields = [
         pa.field(name, pa.from_numpy_dtype(a.dtype), metadata={"unit": unit})
@@ -127,15 +124,6 @@ def export_parquet(run_or_dir: RunResult | str | os.PathLike, out: str | os.Path
     }
     schema = pa.schema(fields, metadata=meta)
     table = pa.Table.from_arrays([pa.array(a) for a, _ in cols.values()], schema=schema)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
-    try:
+    with atomic_output(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise CoopmanipError(f"{out}: cannot write ({exc})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return out
+    return path
