@@ -18,8 +18,9 @@ run, or whose run directory does not load, is run again). ``DIR/REPORT.md`` is b
 the table's rows of the campaign's trials only: every claim of Sec. V with the paper's
 value and the measured one (median and worst over trials), pass or miss;
 ``DIR/summary.json`` holds the numbers; ``DIR/fig3_n10.png``, ``fig4_n10.png``,
-``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has an
-animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished trial.
+``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has the
+first-look figures (:data:`coopmanip.viz.figures.FIRST_LOOK`; ``coopmanip plot`` draws the
+others) and an animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished trial.
 """
 
 from __future__ import annotations
@@ -451,8 +452,9 @@ def _write_report(data: ReportData) -> None:
         "sigma = 0.2 m/s, m = 50 kg, J = 86.91 kg m^2 (load and grasp: see the presets). "
         "Each run estimates the load (Sec. IV-A), then the robust law of Prop. IV.1 tracks "
         "the reference on the robots' own estimates. Figures: `fig3_n10.png` (Fig. 3), "
-        "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has all "
-        "figures and an animation. Every trial is a row of `results.parquet`.",
+        "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has the "
+        "first-look figures (`twist.png`, `whole_run.png`, `topview.png`) and an animation "
+        "(`coopmanip plot DIR` draws the others). Every trial is a row of `results.parquet`.",
         "",
         f"| claim | paper | median | worst | unit | verdict | {extra_h}note |",
         f"|---|---|---|---|---|---|{extra_s}---|",
