@@ -187,7 +187,7 @@ def trial_metrics(run: RunResult) -> dict[str, Any]:
     return out
 
 
-def _stats(values: list[float]) -> tuple[float | None, float | None]:
+def _stats(values: list[float | None]) -> tuple[float | None, float | None]:
     v = [x for x in values if x is not None and np.isfinite(x)]
     if not v:
         return None, None
@@ -195,7 +195,7 @@ def _stats(values: list[float]) -> tuple[float | None, float | None]:
 
 
 def _claims(per_case: dict[str, list[dict]]) -> list[Claim]:
-    def vals(prefix: str, key: str) -> list[float]:
+    def vals(prefix: str, key: str) -> list[float | None]:
         return [m.get(key) for c, ms in per_case.items() if c.startswith(prefix) for m in ms]
 
     claims: list[Claim] = []

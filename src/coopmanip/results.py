@@ -601,7 +601,7 @@ def to_jsonable(obj: Any) -> Any:
 # ----------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
     """Write ``path`` through a temporary sibling file and :func:`os.replace`."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
@@ -657,7 +657,7 @@ def save_run(
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     arrays = {**run.extras, **_arrays_for_disk(run)}
-    _atomic_write(directory / TRAJECTORY_FILE, lambda fh: np.savez(fh, **arrays))
+    _atomic_write(directory / TRAJECTORY_FILE, lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
     if scenario_text is not None:
         data = scenario_text.encode("utf-8")
         _atomic_write(directory / SCENARIO_FILE, lambda fh: fh.write(data))

@@ -143,9 +143,9 @@ def run_scenario(
             scenario, arrays, completed, tmp, plots=plots, start=start,
             wall_time=time.perf_counter() - t_start,
         )  # fmt: skip
-        if tmp is not None:
+        if tmp is not None and out_dir is not None:
             run.directory = Path(out_dir).absolute()
-        if run.metrics["status"] == STATUS_INTERRUPTED:
+        if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
             raise KeyboardInterrupt
     return run
 
@@ -260,8 +260,9 @@ def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> st
     ini = s["load"]["initial"]
     q0 = np.array([*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]])
     disk = None
-    if built.shape.kind == "disk":
-        disk = (-np.asarray(built.com_shape, dtype=np.float64), float(built.shape.radius))
+    radius = built.shape.radius
+    if built.shape.kind == "disk" and radius is not None:
+        disk = (-np.asarray(built.com_shape, dtype=np.float64), float(radius))
     return load_mjcf(
         built.model,
         q0,

@@ -20,6 +20,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import Any
 
 __all__ = [
     "Terminated",
@@ -109,7 +110,7 @@ def _unraisable(hook):
     return handle
 
 
-def _interrupt_signals() -> list[int]:
+def _interrupt_signals() -> list[signal.Signals]:
     sigs = [signal.SIGINT, signal.SIGTERM]
     if hasattr(signal, "SIGHUP"):
         sigs.append(signal.SIGHUP)
@@ -131,7 +132,7 @@ def deferred() -> Iterator[None]:
     def hold(signum: int, _frame) -> None:
         held.append(signum)
 
-    old = {}
+    old: dict[signal.Signals, Any] = {}
     for sig in _interrupt_signals():
         old[sig] = signal.getsignal(sig)
         if old[sig] is signal.SIG_IGN:
@@ -161,7 +162,7 @@ def interrupts_from_signals() -> Iterator[None]:
     wanted = {signal.SIGINT: _sigint, signal.SIGTERM: _handler}
     if hasattr(signal, "SIGHUP"):
         wanted[signal.SIGHUP] = _handler
-    old = {}
+    old: dict[signal.Signals, Any] = {}
     for sig, fn in wanted.items():
         old[sig] = signal.getsignal(sig)
         if sig == signal.SIGINT and old[sig] is signal.SIG_IGN:

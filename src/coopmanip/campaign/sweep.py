@@ -109,6 +109,8 @@ def _run_dir_ok(task: TrialTask) -> bool:
     ``trial.json`` names the trial, the hash of its ``scenario.toml`` and seed is the
     trial id (so a run written there by other means is not taken for it), its metrics
     and trajectory load."""
+    if task.run_dir is None:
+        return False
     d = Path(task.run_dir)
     try:
         ident = json.loads((d / "trial.json").read_text(encoding="utf-8"))

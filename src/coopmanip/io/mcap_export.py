@@ -313,9 +313,9 @@ class _Samples:
                 msg = {"header": hw, "vector": _vec(vm[0], vm[1])}
                 w.write_message(t_vel, s_vec, msg, tk, tk, k)
             if self.est is not None:
-                msg = {"header": hw, **self.est(k, i)}
-                msg["phase"] = -1 if self.phase is None else int(self.phase[k][i])
-                w.write_message(t_est, s_est, msg, tk, tk, k)
+                est = {"header": hw, **self.est(k, i)}
+                est["phase"] = -1 if self.phase is None else int(self.phase[k][i])
+                w.write_message(t_est, s_est, est, tk, tk, k)
 
 
 def _estimates(run: RunResult) -> Callable[[int, int], dict[str, Any]] | None:

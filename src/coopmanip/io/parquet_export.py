@@ -84,10 +84,10 @@ def run_table_columns(run: RunResult) -> dict[str, tuple[np.ndarray, str]]:
         ("phase", run.phase, "-"),
         ("saturated", run.saturated, "-"),
     ]
-    for name, a, unit in robot:
-        if a is None:
+    for name, arr, unit in robot:
+        if arr is None:
             continue
-        a = per_robot(a)
+        a = per_robot(arr)
         if a.ndim == 2:
             cols[f"{name}_x"] = (a[:, 0].astype(float), unit)
             cols[f"{name}_y"] = (a[:, 1].astype(float), unit)

@@ -639,7 +639,7 @@ def build_graph(
             if n % r:
                 raise GraphError(f"rows must divide n={n}, got rows={r}")
             cols = n // r
-        g = CommGraph.grid(rows, cols)
+        g = CommGraph.grid(rows, cols)  # type: ignore[arg-type]  # both set above
         if g.n != n:
             raise GraphError(f"grid needs rows * cols == n={n}, got rows={rows}, cols={cols}")
         return g

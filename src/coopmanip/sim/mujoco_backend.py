@@ -176,7 +176,7 @@ class MujocoRun:
         self.c_avg = np.where(lag > 0, safe / h * -np.expm1(-h / safe), 0.0)
         self.w_act = np.zeros((n, 3))
         self.k_payload = -1
-        if opt.has_payload_change:
+        if opt.payload_time is not None:  # opt.has_payload_change
             steps = (float(opt.payload_time) - float(spec.t0)) / float(spec.dt)
             self.k_payload = max(0, math.ceil(steps - 1e-9))
 
@@ -261,7 +261,7 @@ class MujocoRun:
                     t_mj += pc() - t0
                 else:
                     mj_step(m, d)
-        if timed:
+        if timings is not None:
             timings["control"] = timings.get("control", 0.0) + t_ctrl
             timings["mj_step"] = timings.get("mj_step", 0.0) + t_mj
             timings["total"] = timings.get("total", 0.0) + pc() - t_start

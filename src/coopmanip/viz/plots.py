@@ -255,7 +255,7 @@ def estimates_figure(run: RunResult) -> Figure:
     t = np.asarray(run.t, dtype=float)
     n = run.n
     colors = robot_colors(n)
-    truth_style = {"color": "k", "linestyle": "--", "linewidth": 0.9}
+    truth_style: dict[str, Any] = {"color": "k", "linestyle": "--", "linewidth": 0.9}
     # (ylabel, per-robot series (K, n), truth (K,) or None, log axis)
     panels: list[tuple[str, np.ndarray, np.ndarray | None, bool]] = []
     if run.m_hat is not None:

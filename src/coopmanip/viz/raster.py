@@ -58,7 +58,7 @@ def outward_normals(outline: np.ndarray, points: np.ndarray) -> tuple[np.ndarray
         elif u[e] > 1 - 1e-6:
             near.append((e + 1) % V)
         # also any other edge within a hair (a contact exactly at a vertex)
-        near += [k for k in np.flatnonzero(dist < dist[e] + 1e-9) if k not in near]
+        near += [int(k) for k in np.flatnonzero(dist < dist[e] + 1e-9) if k not in near]
         v = nrm[near].sum(axis=0)
         v /= max(float(np.linalg.norm(v)), 1e-12)
         out[j] = v

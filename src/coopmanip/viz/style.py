@@ -89,7 +89,7 @@ def paper_style() -> Iterator[None]:
     """Apply :data:`PAPER_STYLE` while the block runs."""
     import matplotlib
 
-    with matplotlib.rc_context(PAPER_STYLE):
+    with matplotlib.rc_context(PAPER_STYLE):  # type: ignore[arg-type]  # keys are valid
         yield
 
 
@@ -112,7 +112,7 @@ def new_figure(
     drawing the figure. ``rows``/``cols``: the subplot grid the gaps are meant for."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), layout="none")
+    fig = Figure(figsize=(width, height), layout="none")  # type: ignore[arg-type]  # "none" is valid
     aw = max(width - left - right - (cols - 1) * wgap, 0.1) / cols
     ah = max(height - top - bottom - (rows - 1) * hgap, 0.1) / rows
     fig.subplots_adjust(

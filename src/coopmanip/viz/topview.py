@@ -53,8 +53,8 @@ def _topview_geometry(obj: Any, k: int) -> dict[str, Any]:
     p_C = np.zeros(2) if get("p_C") is None else np.asarray(get("p_C"), dtype=float)
     if p_C.ndim == 2:
         p_C = p_C[k]
-    theta = np.asarray(0.0 if get("theta") is None else get("theta"), dtype=float)
-    theta = float(theta[k] if theta.ndim == 1 else theta)
+    thetas = np.asarray(0.0 if get("theta") is None else get("theta"), dtype=float)
+    theta = float(thetas[k] if thetas.ndim == 1 else thetas)
     contacts = get("contacts")
     if contacts is not None:
         contacts = np.asarray(contacts, dtype=float)
@@ -92,11 +92,13 @@ def draw_topview(ax: Axes, run_or_geometry: Any, *, k: int = 0, legend: bool = T
     ax.add_patch(
         Polygon(outline, closed=True, facecolor="0.92", edgecolor="0.15", lw=0.9, zorder=1)
     )
-    handles = [Polygon([[0, 0]], facecolor="0.92", edgecolor="0.15", lw=0.9, label="load")]
+    handles: list[Any] = [
+        Polygon([[0, 0]], facecolor="0.92", edgecolor="0.15", lw=0.9, label="load")
+    ]
     if edges.shape[0]:
         segments = np.stack([contacts[edges[:, 0]], contacts[edges[:, 1]]], axis=1)
         ax.add_collection(
-            LineCollection(segments, colors="C0", linestyles="--", linewidths=0.8, zorder=2),
+            LineCollection(list(segments), colors="C0", linestyles="--", linewidths=0.8, zorder=2),
             autolim=False,
         )
         handles.append(

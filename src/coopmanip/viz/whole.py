@@ -44,12 +44,12 @@ _FORCE_ARROW_FRACTION = 0.3
 _FORCE_ARROW_MIN_VIEW = 0.1
 
 # same look as coopmanip.viz.topview.draw_topview
-_LOAD_STYLE = {"facecolor": "0.92", "edgecolor": "0.15", "linewidth": 0.9}
-_EDGE_STYLE = {"color": "C0", "linestyle": "--", "linewidth": 0.8}
-_C_STYLE = {"marker": "+", "ms": 9, "mew": 1.2, "color": "k", "linestyle": "none"}
-_G_STYLE = {"marker": "x", "ms": 6, "mew": 1.0, "color": "C3", "linestyle": "none"}
-_TRACE_STYLE = {"color": "0.45", "linewidth": 0.8, "alpha": 0.9}
-_CURSOR_STYLE = {"color": "C3", "linewidth": 0.9}
+_LOAD_STYLE: dict[str, Any] = {"facecolor": "0.92", "edgecolor": "0.15", "linewidth": 0.9}
+_EDGE_STYLE: dict[str, Any] = {"color": "C0", "linestyle": "--", "linewidth": 0.8}
+_C_STYLE: dict[str, Any] = {"marker": "+", "ms": 9, "mew": 1.2, "color": "k", "linestyle": "none"}
+_G_STYLE: dict[str, Any] = {"marker": "x", "ms": 6, "mew": 1.0, "color": "C3", "linestyle": "none"}
+_TRACE_STYLE: dict[str, Any] = {"color": "0.45", "linewidth": 0.8, "alpha": 0.9}
+_CURSOR_STYLE: dict[str, Any] = {"color": "C3", "linewidth": 0.9}
 
 
 class FrameRenderer(RunFrames):
@@ -169,7 +169,7 @@ class FrameRenderer(RunFrames):
         a["load"] = ax.add_patch(Polygon(s0["outline"], closed=True, zorder=1, **_LOAD_STYLE))
         (a["trace"],) = ax.plot([], [], zorder=1.5, **_TRACE_STYLE)
         a["edges"] = ax.add_collection(
-            LineCollection(self._edge_segments(s0["contacts"]), zorder=2, **_edge_kwargs()),
+            LineCollection(list(self._edge_segments(s0["contacts"])), zorder=2, **_edge_kwargs()),
             autolim=False,
         )
         (a["body_axis"],) = ax.plot([], [], color="0.3", linewidth=0.9, zorder=3)
