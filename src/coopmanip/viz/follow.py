@@ -49,7 +49,7 @@ from coopmanip.viz.frames import (
     draw_side_panels,
     nice_value,
 )
-from coopmanip.viz.raster import arrow, canvas, font, outward_normals, rgb
+from coopmanip.viz.raster import arrow, canvas, font, mpl_color, outward_normals, rgb
 from coopmanip.viz.style import LOG_FLOOR, paper_style, robot_colors
 
 __all__ = ["FollowRenderer", "FOLLOW_SIZE", "LOAD_FILL", "LOAD_EDGE", "TRACE_COLOR"]
@@ -487,16 +487,11 @@ def _legend_handles() -> list[Any]:
     from matplotlib.patches import Polygon
 
     return [
-        Polygon([[0, 0]], facecolor=_mpl_color(LOAD_FILL), edgecolor="0.1", label="load"),
-        Line2D([], [], color=_mpl_color(TRACE_COLOR), label="trace of C"),
+        Polygon([[0, 0]], facecolor=mpl_color(LOAD_FILL), edgecolor="0.1", label="load"),
+        Line2D([], [], color=mpl_color(TRACE_COLOR), label="trace of C"),
         Line2D([], [], color="C0", linestyle="--", label="comm. link"),
         Line2D([], [], marker="o", ls="none", color="0.5", mec="k", label="robot i"),
         Line2D([], [], marker=r"$\rightarrow$", ls="none", color="0.3", ms=9, label="force"),
         Line2D([], [], marker="+", ms=9, mew=1.2, color="k", ls="none", label="C (CoM)"),
         Line2D([], [], marker="x", ms=6, color="C3", ls="none", label="G (centroid)"),
     ]
-
-
-def _mpl_color(rgb: tuple[int, int, int]) -> tuple[float, float, float]:
-    """An 8-bit RGB colour as matplotlib's floats in [0, 1]."""
-    return (rgb[0] / 255, rgb[1] / 255, rgb[2] / 255)

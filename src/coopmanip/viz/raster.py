@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["arrow", "canvas", "font", "outward_normals", "rgb"]
+__all__ = ["arrow", "canvas", "font", "mpl_color", "outward_normals", "rgb"]
 
 
 @lru_cache(maxsize=16)
@@ -29,6 +29,11 @@ def font(size_px: int, bold: bool = False) -> Any:
 def rgb(color: Any) -> tuple[int, int, int]:
     """A matplotlib RGB(A) colour (floats in [0, 1]) as 8-bit RGB."""
     return tuple(int(round(255 * float(c))) for c in color[:3])  # type: ignore[return-value]
+
+
+def mpl_color(color: tuple[int, int, int]) -> tuple[float, float, float]:
+    """An 8-bit RGB colour as matplotlib's floats in [0, 1] (the inverse of :func:`rgb`)."""
+    return (color[0] / 255, color[1] / 255, color[2] / 255)
 
 
 def outward_normals(outline: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
