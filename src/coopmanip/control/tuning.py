@@ -1,47 +1,35 @@
-"""Tuning of the robust gain rho (Sec. IV-C): the bound (13) on rho, the reaching time
-(14), a Monte Carlo bound on G-hat, an estimate of zeta_bar and :func:`tune`.
+"""Tuning of the robust gain rho for a scenario (Sec. IV-C, ``coopmanip tune``): what it
+needs of the scenario (:class:`TuneProblem`), an estimate of ``zeta_bar`` and
+:func:`tune`, which combines the bound (13) (:mod:`coopmanip.control.bounds`) with a
+Monte Carlo bound on G-hat (:mod:`coopmanip.control.montecarlo`).
 
-The input matrix G-hat of eq. (11) (general and closed form, and what eq. (11) gets
-wrong) is in :mod:`coopmanip.control.ghat`; its names are re-exported here.
+The names of :mod:`coopmanip.control.ghat` (G-hat of eq. 11), of
+:mod:`coopmanip.control.bounds` and of :mod:`coopmanip.control.montecarlo` are
+re-exported here: this module is the API of Sec. IV-C.
 
-The bound (13)
---------------
-With ``e = x^d - x_hat`` and ``x = x_hat + zeta``, ``e_dot = xd_dot - x_dot + zeta_dot``
-(the proof prints ``xd_dot - x_hat_dot + zeta_dot``, a typo) and the proof needs, for all
-``e != 0``,
-``V_dot = e^T [(I - G) xd_dot - rho G e/|e| + zeta_dot] < 0``. The printed bound
-``rho > ((1 - |G|) |xd_dot| + |zeta_dot|) / |G|`` is *not* sufficient: it uses
-``e^T (I - G) xd_dot <= (1 - |G|) |xd_dot| |e|`` (false; ``1 - |G|`` may even be negative,
-e.g. ``G = 2 I``) and ``e^T G e >= |G| |e|^2`` (false; the right constant is
-``lambda_min(sym G) = lambda_min((G + G^T)/2)``, which may be 0 for a rotation-like G even
-though ``|G| = 1``). The sufficient bound implemented by :func:`rho_bound` is::
-
-    rho > (|I - G| |xd_dot| + |zeta_dot|) / lambda_min(sym G),   lambda_min(sym G) > 0
-
-(spectral norms). If ``lambda_min(sym G) <= 0`` no rho suffices (returned as ``inf``).
-Under it ``d|e|/dt <= -(lambda_min rho - |I - G| |xd_dot| - |zeta_dot|)``, so ``e`` reaches 0
-within ``|e_0| / (lambda_min rho - ...)``; eq. (14), ``t_C = |e_0| / rho``, is that time for
-``G = I``, ``zeta = 0`` (exact, and attained, then).
-
-``zeta`` and ``zeta_bar``
--------------------------
-The proof bounds ``|zeta_dot|``, the *rate* of the twist estimation error, while Sec. IV-C
-calls ``zeta_bar`` a bound on the error itself (units would not match rho's). Here
-``zeta_bar`` is a bound on ``|zeta_dot|`` (units of x-dot, like rho); see
-:func:`zeta_bar_estimate` for the default.
-
-Units: ``x = [v_Cx, v_Cy, omega]`` mixes m/s and rad/s as in the paper; rho, ``xd_bar``
-and ``zeta_bar`` are in units of x-dot (m/s^2, rad/s^2), norms are Euclidean over the three.
+``zeta`` and ``zeta_bar``: the proof bounds ``|zeta_dot|``, the *rate* of the twist
+estimation error, while Sec. IV-C calls ``zeta_bar`` a bound on the error itself (units
+would not match rho's). Here ``zeta_bar`` is a bound on ``|zeta_dot|`` (units of x-dot,
+like rho); see :func:`zeta_bar_estimate` for the default.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from coopmanip.control.bounds import (
+    lyapunov_rate,
+    reaching_time,
+    rho_bound,
+    rho_bound_from_stats,
+    rho_bound_printed,
+    rho_constant,
+    rho_time_varying,
+)
 from coopmanip.control.ghat import (
     force_matrices,
     g_hat,
@@ -50,8 +38,18 @@ from coopmanip.control.ghat import (
     g_hat_from_run,
     g_stats,
 )
+from coopmanip.control.montecarlo import (
+    PAPER_SENSOR_SIGMA,
+    PAPER_SIGMAS,
+    Geometry,
+    GStats,
+    Sigmas,
+    default_sigmas,
+    g_bar_monte_carlo,
+    geometry_from_load,
+    sample_estimates,
+)
 from coopmanip.errors import CoopmanipError
-from coopmanip.model.geometry import rot
 
 __all__ = [
     "GStats",
@@ -69,6 +67,7 @@ __all__ = [
     "g_hat_from_run",
     "default_sigmas",
     "g_stats",
+    "sample_estimates",
     "geometry_from_load",
     "lyapunov_rate",
     "reaching_time",
@@ -80,340 +79,6 @@ __all__ = [
     "tune",
     "zeta_bar_estimate",
 ]
-
-
-# ----------------------------------------------------------------------------------------
-# bounds on rho: eqs. (13), (14) and Sec. IV-C
-# ----------------------------------------------------------------------------------------
-
-
-def rho_bound_from_stats(g_min: float, i_minus_g: float, xd_bar: float, zeta_bar: float) -> float:
-    """Sufficient bound ``(|I - G| xd_bar + zeta_bar) / lambda_min(sym G)``; ``inf`` if
-    ``lambda_min <= 0`` (no rho makes V decrease for every error direction)."""
-    if not g_min > 0.0:
-        return math.inf
-    return (i_minus_g * xd_bar + zeta_bar) / g_min
-
-
-def rho_bound(G: Any, xd_dot_norm: Any, zeta_dot_norm: Any) -> Any:
-    """Sufficient version of eq. (13) (module docstring): rho must exceed
-    ``(|I - G| |xd_dot| + |zeta_dot|) / lambda_min(sym G)`` (inf if ``lambda_min <= 0``).
-
-    ``G`` (3, 3) or (K, 3, 3); the norms scalars or (K,). Returns a float or (K,) array.
-    Then ``V_dot = e^T [(I - G) xd_dot - rho G e/|e| + zeta_dot] < 0`` for every
-    ``e != 0``, every ``xd_dot``, ``zeta_dot`` of at most these norms.
-    """
-    _, lam, imn = g_stats(G)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        b = (imn * np.asarray(xd_dot_norm, float) + np.asarray(zeta_dot_norm, float)) / lam
-    b = np.where(lam > 0.0, b, np.where(np.isnan(lam), np.nan, np.inf))
-    return float(b) if np.ndim(b) == 0 else b
-
-
-def rho_bound_printed(G: Any, xd_dot_norm: Any, zeta_dot_norm: Any) -> Any:
-    """Eq. (13) exactly as printed: ``((1 - |G|) |xd_dot| + |zeta_dot|) / |G|``.
-
-    Not sufficient in general (module docstring; e.g. ``G = 2 I`` makes it negative, a
-    rotation-like G with ``|G| = 1`` gives ``|zeta_dot|`` although V does not decrease).
-    """
-    norm, _, _ = g_stats(G)
-    b = ((1.0 - norm) * np.asarray(xd_dot_norm, float) + np.asarray(zeta_dot_norm, float)) / norm
-    return float(b) if np.ndim(b) == 0 else b
-
-
-def lyapunov_rate(G: Any, e_hat: Any, xd_dot: Any, zeta_dot: Any, rho: Any) -> np.ndarray:
-    """``V_dot = e^T [(I - G) xd_dot - rho G e/|e| + zeta_dot]`` of the proof of Prop. IV.1
-    with ``V = |e|^2 / 2``; all arguments broadcast over leading axes (vectors (..., 3))."""
-    G = np.asarray(G, dtype=np.float64)
-    e = np.asarray(e_hat, dtype=np.float64)
-    xd = np.asarray(xd_dot, dtype=np.float64)
-    zd = np.asarray(zeta_dot, dtype=np.float64)
-    ne = np.linalg.norm(e, axis=-1, keepdims=True)
-    Ge = np.einsum("...ab,...b->...a", G, e)
-    Gx = np.einsum("...ab,...b->...a", G, xd)
-    w = xd - Gx - np.asarray(rho, dtype=np.float64)[..., None] * Ge / ne + zd
-    return np.sum(e * w, axis=-1)
-
-
-def rho_constant(xd_bar: float, g_bar: float, zeta_bar: float, eps: float = 0.0) -> float:
-    """Sec. IV-C's constant gain, as printed: ``xd_bar/g_bar + xd_bar + zeta_bar/g_bar + eps``.
-
-    ``xd_bar`` bounds ``|xd_dot^d|``, ``g_bar`` bounds ``|G-hat|``, ``zeta_bar`` bounds
-    ``|zeta_dot|`` (module docstring), ``eps >= 0``. It follows from the printed (13) with
-    ``|1 - |G|| <= 1 + |G|``; it is sufficient only when ``g_bar`` is replaced by a lower
-    bound of ``lambda_min(sym G)`` and ``|I - G| <= 1 + g_bar`` (true whenever
-    ``g_bar >= |G|``, by the triangle inequality), see :func:`rho_bound`.
-    """
-    if not g_bar > 0.0:
-        raise ValueError(f"rho_constant: g_bar must be > 0, got {g_bar!r}")
-    return xd_bar / g_bar + xd_bar + zeta_bar / g_bar + eps
-
-
-def rho_time_varying(
-    g_bar: float,
-    zeta_bar: float,
-    eps: float = 0.0,
-    *,
-    g_min: float | None = None,
-    i_minus_g: float | None = None,
-) -> tuple[float, float]:
-    """``(c0, c1)`` of the time-varying gain ``rho(t) = c0 + c1 |xd_dot^d(t)|``
-    (``controller.rho = c0``, ``controller.rho_xd = c1``).
-
-    Paper style (the constant rule with ``xd_bar`` replaced by ``|xd_dot^d(t)|``):
-    ``c1 = 1/g_bar + 1``, ``c0 = zeta_bar/g_bar + eps``. If ``g_min`` (a lower bound of
-    ``lambda_min(sym G)``) and ``i_minus_g`` (an upper bound of ``|I - G|``) are given, each
-    coefficient is raised to the sufficient one: ``c1 >= i_minus_g/g_min``,
-    ``c0 >= zeta_bar/g_min + eps`` (then ``rho(t)`` exceeds :func:`rho_bound` at every t).
-    """
-    if not g_bar > 0.0:
-        raise ValueError(f"rho_time_varying: g_bar must be > 0, got {g_bar!r}")
-    c1 = 1.0 / g_bar + 1.0
-    c0 = zeta_bar / g_bar + eps
-    if g_min is not None and i_minus_g is not None:
-        if not g_min > 0.0:
-            return math.inf, math.inf
-        c1 = max(c1, i_minus_g / g_min)
-        c0 = max(c0, zeta_bar / g_min + eps)
-    return c0, c1
-
-
-def reaching_time(e0_norm: float, rho: float) -> float:
-    """Eq. (14): ``t_C = |e_0| / rho`` (s); exact for ``G = I`` and ``zeta = 0``."""
-    if not rho > 0.0:
-        return math.inf
-    return float(e0_norm) / float(rho)
-
-
-# ----------------------------------------------------------------------------------------
-# Monte Carlo bound on |G-hat| (Sec. IV-C)
-# ----------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Sigmas:
-    """Standard deviations of the estimates (Gaussian confidence intervals).
-
-    Defaults from Sec. V: ``m_hat = m +- 0.0113 kg``, ``J_hat = J +- 0.0004 kg m^2``,
-    ``sigma(z_C_hat) = (0.075, 0.033) m`` (world x, y); ``sigma(z_i_hat) = 0.03 m`` per
-    component is our choice (the paper gives none). ``common``: one ``m_hat, J_hat,
-    z_C_hat`` for the whole team (what consensus produces; eq. 11's setting) or an
-    independent one per robot. ``z_i_hat`` is always per robot and ``S_hat`` the sampled
-    ``sum_i |z_i_hat|^2``.
-    """
-
-    mass: float = 0.0113
-    inertia: float = 0.0004
-    z_C: tuple[float, float] = (0.075, 0.033)
-    z_i: float = 0.03
-    common: bool = True
-
-    @classmethod
-    def zero(cls) -> Sigmas:
-        """No uncertainty: the estimates are exactly the nominal ones."""
-        return cls(0.0, 0.0, (0.0, 0.0), 0.0)
-
-    def scaled(self, factor: float) -> Sigmas:
-        """Every standard deviation times ``factor``."""
-        f = float(factor)
-        zc = (self.z_C[0] * f, self.z_C[1] * f)
-        return Sigmas(self.mass * f, self.inertia * f, zc, self.z_i * f, self.common)
-
-    @property
-    def is_zero(self) -> bool:
-        return self.mass == 0 and self.inertia == 0 and not any(self.z_C) and self.z_i == 0
-
-
-#: the confidence intervals of Sec. V (and sigma(z_i) = 0.03 m)
-PAPER_SIGMAS = Sigmas()
-#: the sensor noise with which Sec. V obtained them, m/s
-PAPER_SENSOR_SIGMA = 0.2
-
-
-def default_sigmas(estimator: bool, sensor_sigma: float) -> Sigmas:
-    """The estimates' spread assumed for a team with or without the ``estimator`` and
-    sensor noise ``sensor_sigma`` (m/s, the scenario's ``sensors.sigma``).
-
-    Estimator on: :data:`PAPER_SIGMAS` scaled by ``sensor_sigma / 0.2`` (Sec. V's intervals
-    come from sigma = 0.2 m/s; least-squares errors scale linearly with the noise, and the
-    estimator is exact without noise). Estimator off: none (the robots' knowledge is fixed:
-    exact, or ``controller.knowledge``).
-    """
-    if not estimator:
-        return Sigmas.zero()
-    return PAPER_SIGMAS.scaled(float(sensor_sigma) / PAPER_SENSOR_SIGMA)
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """Truth and nominal estimates (centres of the confidence intervals), world frame, SI.
-
-    ``z_i`` (n, 2), ``z_C`` (2,): true ``p_Ci - p_G`` and ``p_G - p_C``. The estimates
-    default to the truth; ``S_hat = None`` means ``sum_i |z_i_hat|^2``. ``source`` says
-    where the nominal estimates come from (for reports).
-    """
-
-    mass: float
-    inertia: float
-    z_i: np.ndarray
-    z_C: np.ndarray
-    m_hat: float | None = None
-    J_hat: float | None = None
-    S_hat: float | None = None
-    z_i_hat: np.ndarray | None = None
-    z_C_hat: np.ndarray | None = None
-    source: str = "exact"
-
-    @property
-    def n(self) -> int:
-        return int(np.shape(self.z_i)[0])
-
-    def nominal(self) -> dict[str, Any]:
-        """The nominal estimates as keyword arguments of :func:`g_hat`."""
-        zih = np.asarray(self.z_i if self.z_i_hat is None else self.z_i_hat, dtype=np.float64)
-        return {
-            "m_hat": float(self.mass if self.m_hat is None else self.m_hat),
-            "J_hat": float(self.inertia if self.J_hat is None else self.J_hat),
-            "S_hat": float(np.sum(zih**2)) if self.S_hat is None else float(self.S_hat),
-            "z_i_hat": zih,
-            "z_C_hat": np.asarray(self.z_C if self.z_C_hat is None else self.z_C_hat, float),
-        }
-
-    def g_nominal(self) -> np.ndarray:
-        """``G-hat`` at the nominal estimates (3, 3)."""
-        return g_hat(self.mass, self.inertia, self.z_i, self.z_C, **self.nominal())
-
-
-@dataclass(frozen=True)
-class GStats:
-    """Statistics of ``G-hat`` over Monte Carlo samples of the estimates.
-
-    ``g_bar``: the ``quantile`` of ``|G|`` (max for 1.0); ``g_min``: the ``1 - quantile``
-    quantile of ``lambda_min(sym G)`` (min for 1.0); ``i_minus_g``: the ``quantile`` of
-    ``|I - G|``; ``g_nominal``: G at the nominal estimates; ``samples`` drawn (the nominal
-    one included); ``norms``, ``lambda_min``, ``i_minus_norms``: the per-sample values.
-    """
-
-    g_bar: float
-    g_min: float
-    i_minus_g: float
-    g_nominal: np.ndarray
-    samples: int
-    quantile: float
-    norms: np.ndarray = field(repr=False)
-    lambda_min: np.ndarray = field(repr=False)
-    i_minus_norms: np.ndarray = field(repr=False)
-
-
-def sample_estimates(
-    geometry: Geometry, sigmas: Sigmas, samples: int, seed: int = 0
-) -> dict[str, np.ndarray]:
-    """Draw ``samples`` estimate sets around the nominal ones (sample 0 is the nominal).
-
-    Returns keyword arguments of :func:`g_hat_batch`: ``m_hat, J_hat`` (K,) or (K, n),
-    ``S_hat`` (K,), ``z_i_hat`` (K, n, 2), ``z_C_hat`` (K, 2) or (K, n, 2).
-    """
-    if samples < 1:
-        raise ValueError(f"samples must be >= 1, got {samples!r}")
-    rng = np.random.default_rng(seed)
-    nom = geometry.nominal()
-    n, K = geometry.n, int(samples)
-    lead = (K,) if sigmas.common else (K, n)
-    m_hat = nom["m_hat"] + sigmas.mass * rng.standard_normal(lead)
-    J_hat = nom["J_hat"] + sigmas.inertia * rng.standard_normal(lead)
-    z_C_hat = nom["z_C_hat"] + np.asarray(sigmas.z_C, float) * rng.standard_normal((*lead, 2))
-    z_i_hat = nom["z_i_hat"] + sigmas.z_i * rng.standard_normal((K, n, 2))
-    m_hat[0] = nom["m_hat"]  # sample 0: the nominal estimates
-    J_hat[0] = nom["J_hat"]
-    z_C_hat[0] = nom["z_C_hat"]
-    z_i_hat[0] = nom["z_i_hat"]
-    S_hat = np.sum(z_i_hat**2, axis=(1, 2))
-    if geometry.S_hat is not None:  # a given nominal S_hat: perturb it like the z_i do
-        S_hat = S_hat - S_hat[0] + nom["S_hat"]
-    return dict(m_hat=m_hat, J_hat=J_hat, S_hat=S_hat, z_i_hat=z_i_hat, z_C_hat=z_C_hat)
-
-
-def g_bar_monte_carlo(
-    geometry: Geometry,
-    sigmas: Sigmas = PAPER_SIGMAS,
-    samples: int = 2000,
-    seed: int = 0,
-    quantile: float = 1.0,
-) -> GStats:
-    """Sec. IV-C: bound ``|G-hat|`` by Monte Carlo over the estimates' confidence intervals.
-
-    Samples estimates with :func:`sample_estimates` (Gaussian, ``sigmas``; sigma 0 = the
-    nominal value), computes ``G-hat`` (general form) for each and returns the ``quantile``
-    (1.0: max) of ``|G|``, the matching lower quantile (1.0: min) of ``lambda_min(sym G)``
-    and the ``quantile`` of ``|I - G|`` (:class:`GStats`).
-    """
-    if not 0.0 < quantile <= 1.0:
-        raise ValueError(f"quantile must be in (0, 1], got {quantile!r}")
-    K = 1 if sigmas.is_zero else int(samples)
-    est = sample_estimates(geometry, sigmas, K, seed)
-    G = g_hat_batch(geometry.mass, geometry.inertia, geometry.z_i, geometry.z_C, **est)
-    norm, lam, imn = g_stats(G)
-    if np.any(np.isnan(norm)):
-        raise CoopmanipError(
-            "tune: G-hat is undefined for some samples (S_hat = 0 or a NaN estimate); check "
-            "the scenario's grasp (grasp.points) and sensors.sigma"
-        )
-    return GStats(
-        g_bar=float(np.quantile(norm, quantile)),
-        g_min=float(np.quantile(lam, 1.0 - quantile)),
-        i_minus_g=float(np.quantile(imn, quantile)),
-        g_nominal=G[0],
-        samples=K,
-        quantile=float(quantile),
-        norms=norm,
-        lambda_min=lam,
-        i_minus_norms=imn,
-    )
-
-
-# ----------------------------------------------------------------------------------------
-# a scenario's geometry, zeta_bar and the report
-# ----------------------------------------------------------------------------------------
-
-
-def geometry_from_load(
-    contacts_body: np.ndarray,
-    mass: float,
-    inertia: float,
-    theta0: float,
-    *,
-    robot_cfg: np.ndarray | None = None,
-    knowledge: tuple[str, ...] = (),
-) -> Geometry:
-    """Truth and the robots' nominal estimates at the initial attitude ``theta0`` (rad).
-
-    ``contacts_body`` (n, 2): contact points in the body frame (m, origin at the CoM);
-    ``mass`` (kg) and ``inertia`` (kg m^2) the truth. ``robot_cfg`` (n, NCFG): the robots'
-    configuration records (:mod:`coopmanip.robot.layout`) when the estimator is off; their
-    ``m_hat``, ``J_hat``, ``S_hat``, ``z_i_hat``, ``z_C_hat`` are what the robots are given
-    (the truth, or the ``controller.knowledge`` named in ``knowledge``). ``robot_cfg=None``
-    (estimator on): the truth (the estimates' expected values; :class:`Sigmas` gives their
-    spread).
-    """
-    rb = np.asarray(contacts_body, dtype=np.float64)
-    g0 = rb.mean(axis=0)
-    z_i = rot(theta0, rb - g0)
-    z_C = rot(theta0, g0)
-    m, J = float(mass), float(inertia)
-    if robot_cfg is None:
-        return Geometry(m, J, z_i, z_C, source="estimator (expected values: the truth)")
-    from coopmanip.robot import layout as L
-
-    cfg = robot_cfg
-    given = list(knowledge)
-    source = "controller.knowledge (" + ", ".join(given) + ")" if given else "exact knowledge"
-    return Geometry(
-        m, J, z_i, z_C,
-        m_hat=float(cfg[0, L.C_M]), J_hat=float(cfg[0, L.C_J]), S_hat=float(cfg[0, L.C_S]),
-        z_i_hat=rot(theta0, cfg[:, L.C_ZI : L.C_ZI + 2]),
-        z_C_hat=rot(theta0, cfg[0, L.C_ZC : L.C_ZC + 2]),
-        source=source,
-    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -669,15 +334,28 @@ def tune(
     if sigmas is None:
         sigmas = default_sigmas(problem.estimator, problem.sensor_sigma)
     stats = g_bar_monte_carlo(geometry, sigmas, samples, seed, quantile)
-    if zeta_bar is None:
-        zb, zsrc = zeta_bar_estimate(problem, sigmas)
-    else:
-        if zeta_bar < 0.0:
-            raise ValueError(f"zeta_bar must be >= 0, got {zeta_bar!r}")
-        zb, zsrc = float(zeta_bar), "given"
+    if zeta_bar is not None and zeta_bar < 0.0:
+        raise ValueError(f"zeta_bar must be >= 0, got {zeta_bar!r}")
+    zb, zsrc = (
+        zeta_bar_estimate(problem, sigmas) if zeta_bar is None else (float(zeta_bar), "given")
+    )
+    xd_bar = float(bound_xdot(problem.reference, *problem.window))
+    return _report(problem, stats, sigmas, (zb, zsrc), xd_bar, epsilon, seed)
+
+
+def _report(
+    problem: TuneProblem,
+    stats: GStats,
+    sigmas: Sigmas,
+    zeta: tuple[float, str],
+    xd_bar: float,
+    epsilon: float,
+    seed: int,
+) -> TuneReport:
+    """The gains, reaching times and verdict of :func:`tune` from the Monte Carlo
+    statistics, ``zeta = (zeta_bar, its source)`` and ``xd_bar``."""
+    geometry, (zb, zsrc) = problem.geometry, zeta
     t0, t1 = problem.window
-    ref = problem.reference
-    xd_bar = bound_xdot(ref, t0, t1)
     g_bar, g_min, imn = stats.g_bar, stats.g_min, stats.i_minus_g
 
     rho_paper = rho_constant(xd_bar, g_bar, zb, epsilon)
@@ -690,26 +368,78 @@ def tune(
     rho_cur, rho_xd = float(problem.rho), float(problem.rho_xd)
     # least controller.rho with rho(t) = rho + rho_xd |xd_dot| above the bound for all
     # |xd_dot| in [0, xd_bar] (linear in |xd_dot|: check both ends)
-    if g_min > 0.0:
-        required = zb / g_min + max(0.0, imn / g_min - rho_xd) * xd_bar
-    else:
-        required = math.inf
+    required = zb / g_min + max(0.0, imn / g_min - rho_xd) * xd_bar if g_min > 0.0 else math.inf
     ok = bool(rho_cur > required)
 
     x0 = np.asarray(problem.x0, dtype=np.float64)
-    xref, _ = ref.evaluate(t0)
+    xref, _ = problem.reference.evaluate(t0)
     e0 = float(np.linalg.norm(xref - x0))
     eta = g_min * rho - imn * xd_bar - zb
     t_guar = e0 / eta if eta > 0.0 and math.isfinite(eta) else math.inf
     eta_cur = min(g_min * rho_cur - zb, g_min * (rho_cur + rho_xd * xd_bar) - imn * xd_bar - zb)
     t_guar_cur = e0 / eta_cur if eta_cur > 0.0 and math.isfinite(eta_cur) else math.inf
 
+    f_peak = _peak_force(geometry, xd_bar + rho)
+    msg = _verdict(problem, g_min, required, ok, rho, e0, t_guar_cur, f_peak)
+    return TuneReport(
+        scenario=str(problem.name),
+        controller_type=str(problem.controller_type),
+        n=geometry.n,
+        estimates=geometry.source + ("" if sigmas.is_zero else " +- Monte Carlo sigmas"),
+        samples=stats.samples,
+        seed=int(seed),
+        quantile=float(stats.quantile),
+        g_bar=g_bar,
+        g_min=g_min,
+        i_minus_g=imn,
+        g_nominal=stats.g_nominal,
+        zeta_bar=zb,
+        zeta_source=zsrc,
+        xd_bar=float(xd_bar),
+        window=(t0, t1),
+        epsilon=float(epsilon),
+        rho_paper=float(rho_paper),
+        rho_bound=float(bound),
+        rho_bound_printed=printed,
+        rho=float(rho),
+        rho_c0=float(c0),
+        rho_c1=float(c1),
+        rho_current=rho_cur,
+        rho_xd_current=rho_xd,
+        rho_required=float(required),
+        e0=e0,
+        t_C=reaching_time(e0, rho),
+        t_C_current=reaching_time(e0, rho_cur),
+        t_C_guaranteed=float(t_guar),
+        t_C_guaranteed_current=float(t_guar_cur),
+        f_peak=f_peak,
+        force_limit=float(problem.force_limit),
+        ok=ok,
+        message=msg,
+    )
+
+
+def _peak_force(geometry: Geometry, input_norm: float) -> float:
+    """Upper bound of a robot's force (N) for an input ``|u| <= input_norm`` (x-dot units)
+    at the nominal estimates: the largest spectral norm of the force matrices times it."""
     nom = geometry.nominal()
     A = force_matrices(geometry.n, nom["m_hat"], nom["J_hat"], nom["S_hat"], nom["z_i_hat"],
                        nom["z_C_hat"])[0]  # fmt: skip
-    f_peak = float(np.max(np.linalg.norm(A, 2, axis=(1, 2)))) * (xd_bar + rho)
-    fmax = float(problem.force_limit)
+    return float(np.max(np.linalg.norm(A, 2, axis=(1, 2)))) * input_norm
 
+
+def _verdict(
+    problem: TuneProblem,
+    g_min: float,
+    required: float,
+    ok: bool,
+    rho: float,
+    e0: float,
+    t_guar_cur: float,
+    f_peak: float,
+) -> str:
+    """The one-line verdict of :func:`tune` on the scenario's gain, with its notes."""
+    rho_cur, rho_xd, fmax = float(problem.rho), float(problem.rho_xd), float(problem.force_limit)
     rho_text = f"controller.rho = {rho_cur:g}"
     if rho_xd != 0.0:
         rho_text += f" (with controller.rho_xd = {rho_xd:g})"
@@ -739,39 +469,4 @@ def tune(
             f" [note: up to {f_peak:.3g} N per robot may be needed, controller.force_limit = "
             f"{fmax:g} N saturates it and voids the bound]"
         )
-    return TuneReport(
-        scenario=str(problem.name),
-        controller_type=str(problem.controller_type),
-        n=geometry.n,
-        estimates=geometry.source + ("" if sigmas.is_zero else " +- Monte Carlo sigmas"),
-        samples=stats.samples,
-        seed=int(seed),
-        quantile=float(quantile),
-        g_bar=g_bar,
-        g_min=g_min,
-        i_minus_g=imn,
-        g_nominal=stats.g_nominal,
-        zeta_bar=zb,
-        zeta_source=zsrc,
-        xd_bar=float(xd_bar),
-        window=(t0, t1),
-        epsilon=float(epsilon),
-        rho_paper=float(rho_paper),
-        rho_bound=float(bound),
-        rho_bound_printed=printed,
-        rho=float(rho),
-        rho_c0=float(c0),
-        rho_c1=float(c1),
-        rho_current=rho_cur,
-        rho_xd_current=rho_xd,
-        rho_required=float(required),
-        e0=e0,
-        t_C=reaching_time(e0, rho),
-        t_C_current=reaching_time(e0, rho_cur),
-        t_C_guaranteed=float(t_guar),
-        t_C_guaranteed_current=float(t_guar_cur),
-        f_peak=f_peak,
-        force_limit=fmax,
-        ok=ok,
-        message=msg,
-    )
+    return msg
