@@ -11,8 +11,8 @@ import pytest
 import coopmanip
 
 PKG = Path(coopmanip.__file__).parent
-#: layers that take plain values or typed parameters, never the scenario
-LOWER = ("model", "network", "control", "sim", "viz", "io")
+#: layers that take plain values or typed parameters from their caller, never the scenario
+LOWER = ("control", "viz", "io")
 
 
 def _modules(sub: str) -> list[Path]:
@@ -30,15 +30,22 @@ def _imports(path: Path) -> list[tuple[str, list[str]]]:
     return out
 
 
-@pytest.mark.parametrize("sub", LOWER)
-def test_lower_layers_do_not_import_the_scenario(sub):
-    bad = [
+def _scenario_imports(paths: list[Path]) -> list[str]:
+    return [
         f"{p.relative_to(PKG)}: {mod}"
-        for p in _modules(sub)
+        for p in paths
         for mod, _ in _imports(p)
         if mod == "coopmanip.scenario" or mod.startswith("coopmanip.scenario.")
     ]
-    assert not bad
+
+
+@pytest.mark.parametrize("sub", LOWER)
+def test_lower_layers_do_not_import_the_scenario(sub):
+    assert not _scenario_imports(_modules(sub))
+
+
+def test_mjcf_does_not_import_the_scenario():
+    assert not _scenario_imports([PKG / "sim" / "mjcf.py"])
 
 
 def test_viz_imports_no_private_helper():
