@@ -22,11 +22,14 @@ venv: $(VENV)/.installed
 run: $(VENV)/.installed
 	$(VENV)/bin/coopmanip reproduce --out $(OUT)
 
-# the kernels are compiled once into the numba cache before the test workers start, so
-# the workers (and the coopmanip processes tests start) load them instead of each compiling
+# the type check runs beside the one compilation of the kernels into the numba cache,
+# before the test workers start, so the workers (and the coopmanip processes tests start)
+# load the kernels instead of each compiling them
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
-	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"
+	$(VENV)/bin/mypy & types=$$!; \
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"; warm=$$?; \
+	wait $$types && test $$warm -eq 0
 	$(PY) -m pytest -q -n auto
 
 bench: $(VENV)/.installed-test

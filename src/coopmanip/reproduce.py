@@ -18,8 +18,9 @@ run, or whose run directory does not load, is run again). ``DIR/REPORT.md`` is b
 the table's rows of the campaign's trials only: every claim of Sec. V with the paper's
 value and the measured one (median and worst over trials), pass or miss;
 ``DIR/summary.json`` holds the numbers; ``DIR/fig3_n10.png``, ``fig4_n10.png``,
-``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has an
-animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished trial.
+``fig5_n4.png`` are laid out like the paper's figures, and each case's trial 0 has the
+first-look figures (:data:`coopmanip.viz.figures.FIRST_LOOK`; ``coopmanip plot`` draws the
+others) and an animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished trial.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from coopmanip.errors import CoopmanipError
+from coopmanip.model.geometry import rot
 from coopmanip.results import RunResult, load_run
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.scenario.schema import validate
@@ -89,8 +91,7 @@ def perturb_reference(scenario: dict[str, Any], trial: int) -> dict[str, Any]:
         elif ref["type"] == "constant":
             ang = rng.uniform(-np.pi, np.pi)
             v = np.asarray(ref["value"][:2])
-            c, s = np.cos(ang), np.sin(ang)
-            v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]]) * rng.uniform(0.7, 1.3)
+            v = rot(ang, v) * rng.uniform(0.7, 1.3)
             ref["value"] = [float(v[0]), float(v[1]), ref["value"][2] * rng.uniform(0.7, 1.3)]
     return {**scenario, "reference": ref}
 
@@ -186,7 +187,7 @@ def trial_metrics(run: RunResult) -> dict[str, Any]:
     return out
 
 
-def _stats(values: list[float]) -> tuple[float | None, float | None]:
+def _stats(values: list[float | None]) -> tuple[float | None, float | None]:
     v = [x for x in values if x is not None and np.isfinite(x)]
     if not v:
         return None, None
@@ -194,7 +195,7 @@ def _stats(values: list[float]) -> tuple[float | None, float | None]:
 
 
 def _claims(per_case: dict[str, list[dict]]) -> list[Claim]:
-    def vals(prefix: str, key: str) -> list[float]:
+    def vals(prefix: str, key: str) -> list[float | None]:
         return [m.get(key) for c, ms in per_case.items() if c.startswith(prefix) for m in ms]
 
     claims: list[Claim] = []
@@ -423,7 +424,7 @@ def _add_bounds(claims: list[Claim], scenario: dict[str, Any]) -> None:
 
 
 def _figures(out: Path, runs0: dict[str, RunResult]) -> None:
-    from coopmanip.plots import plot_paper_figure, plot_whole_run
+    from coopmanip.viz.plots import plot_paper_figure, plot_whole_run
 
     if "n10-sinusoid" in runs0:
         plot_whole_run(runs0["n10-sinusoid"], out / "fig3_n10")
@@ -451,8 +452,9 @@ def _write_report(data: ReportData) -> None:
         "sigma = 0.2 m/s, m = 50 kg, J = 86.91 kg m^2 (load and grasp: see the presets). "
         "Each run estimates the load (Sec. IV-A), then the robust law of Prop. IV.1 tracks "
         "the reference on the robots' own estimates. Figures: `fig3_n10.png` (Fig. 3), "
-        "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has all "
-        "figures and an animation. Every trial is a row of `results.parquet`.",
+        "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has the "
+        "first-look figures (`twist.png`, `whole_run.png`, `topview.png`) and an animation "
+        "(`coopmanip plot DIR` draws the others). Every trial is a row of `results.parquet`.",
         "",
         f"| claim | paper | median | worst | unit | verdict | {extra_h}note |",
         f"|---|---|---|---|---|---|{extra_s}---|",

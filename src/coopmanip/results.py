@@ -6,7 +6,7 @@ A run directory ``DIR`` holds
   :func:`numpy.savez` (uncompressed, no pickles);
 - ``DIR/scenario.toml``: the resolved scenario, as text written by the caller;
 - ``DIR/metrics.json``: the output of :func:`coopmanip.metrics.compute_metrics`;
-- figures (``twist.png``/``.pdf``, ...; see :mod:`coopmanip.plots`).
+- figures (``twist.png``/``.pdf``, ...; see :mod:`coopmanip.viz`).
 
 :func:`save_run` writes it (every file atomically: a temporary file in the same directory,
 then :func:`os.replace`), :func:`load_run` reads it back into a :class:`RunResult`. Anything
@@ -32,6 +32,7 @@ from typing import IO, Any
 import numpy as np
 
 from coopmanip.errors import InputFileError
+from coopmanip.model.geometry import rot
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -233,11 +234,6 @@ SCHEMA_DOC: str = _schema_doc()
 # ----------------------------------------------------------------------------------------
 
 
-def _rot(theta: np.ndarray) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 @dataclass(eq=False)
 class RunResult:
     """Everything logged by one run; field names and shapes follow :data:`SCHEMA_DOC`.
@@ -436,8 +432,8 @@ class RunResult:
 
     def outline_world(self, k: int = 0) -> np.ndarray:
         """Load outline in the world frame at sample ``k``, shape (V, 2)."""
-        rot = _rot(np.asarray(self.theta)[k])
-        return np.asarray(self.p_C)[k] + np.asarray(self.outline_body) @ rot.T
+        theta = float(np.asarray(self.theta)[k])
+        return np.asarray(self.p_C)[k] + rot(theta, np.asarray(self.outline_body))
 
     # -- validation --------------------------------------------------------------------------
 
@@ -605,7 +601,7 @@ def to_jsonable(obj: Any) -> Any:
 # ----------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
     """Write ``path`` through a temporary sibling file and :func:`os.replace`."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
@@ -661,7 +657,7 @@ def save_run(
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     arrays = {**run.extras, **_arrays_for_disk(run)}
-    _atomic_write(directory / TRAJECTORY_FILE, lambda fh: np.savez(fh, **arrays))
+    _atomic_write(directory / TRAJECTORY_FILE, lambda fh: np.savez(fh, **arrays))  # type: ignore[arg-type]
     if scenario_text is not None:
         data = scenario_text.encode("utf-8")
         _atomic_write(directory / SCENARIO_FILE, lambda fh: fh.write(data))
