@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from coopmanip.scenario.raw import read_reference_csv, reference_from_dict, reference_to_dict
 from coopmanip.sim.reference import (
     KIND_CONSTANT,
     KIND_PWL,
@@ -25,8 +26,6 @@ from coopmanip.sim.reference import (
     Sum,
     bound_xdot,
     eval_reference,
-    reference_from_dict,
-    reference_to_dict,
 )
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -358,14 +357,14 @@ def test_csv_round_trip(
 ) -> None:
     path = tmp_path_factory.mktemp("csv") / "ref.csv"
     ref.to_csv(path, header=header)
-    back = PiecewiseLinear.from_csv(path, smoothing=ref.smoothing)
+    back = read_reference_csv(path, smoothing=ref.smoothing)
     assert back == ref
 
 
 def test_csv_comments_and_blank_lines(tmp_path: Path) -> None:
     path = tmp_path / "r.csv"
     path.write_text("# my reference\nt, vx, vy, omega\n\n0, 0, 0, 0\n 1.5 ,1,2, 3\n")
-    ref = PiecewiseLinear.from_csv(path)
+    ref = read_reference_csv(path)
     np.testing.assert_array_equal(ref.times, [0.0, 1.5])
     np.testing.assert_array_equal(ref.values, [[0, 0, 0], [1, 2, 3]])
 
@@ -386,7 +385,7 @@ def test_bad_csv_names_file_and_line(tmp_path: Path, text: str, match: str) -> N
     path = tmp_path / "bad.csv"
     path.write_text(text)
     with pytest.raises(ReferenceError, match=match) as info:
-        PiecewiseLinear.from_csv(path)
+        read_reference_csv(path)
     assert str(path) in str(info.value)
 
 

@@ -23,8 +23,8 @@ from coopmanip.model.shapes import (
     point_at,
     polygon,
     rectangle,
-    shape_from_dict,
 )
+from coopmanip.scenario.raw import shape_from_dict
 
 # a non-convex hexagon-ish outline (CCW), used for integration checks
 ARBITRARY = np.array(

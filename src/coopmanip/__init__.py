@@ -21,6 +21,7 @@ __version__ = "0.1.0"
 
 if TYPE_CHECKING:  # pragma: no cover
     from coopmanip.results import RunResult
+    from coopmanip.scenario.models import Scenario
 
 __all__ = ["load_run", "run", "__version__"]
 
@@ -33,24 +34,25 @@ def load_run(directory: str | Path) -> RunResult:
 
 
 def run(
-    scenario: str | Path | dict[str, Any],
+    scenario: str | Path | dict[str, Any] | Scenario,
     out: str | Path | None = None,
     overrides: list[str] | None = None,
     *,
     plots: bool = True,
     overwrite: bool = False,
 ) -> RunResult:
-    """Simulate a scenario (preset name, TOML path, or a raw or resolved dict), with
+    """Simulate a scenario (preset name, TOML path, a raw or resolved dict, or a typed
+    :class:`~coopmanip.scenario.models.Scenario`), with
     ``overrides`` (``"dotted.key=value"``, as ``--set``) applied; optionally save it to the
     run directory ``out`` (a non-empty one is refused unless ``overwrite``)."""
     from coopmanip.runner import run_scenario
-    from coopmanip.scenario.loader import _resolve_base, apply_overrides, load_scenario
-    from coopmanip.scenario.schema import validate
+    from coopmanip.scenario.loader import load_scenario, resolve_table
+    from coopmanip.scenario.models import Scenario
 
-    if isinstance(scenario, dict):
-        raw = _resolve_base(dict(scenario), None, 0)
-        raw = apply_overrides(raw, list(overrides)) if overrides else raw
-        resolved = validate(raw)
+    if isinstance(scenario, Scenario):
+        resolved = resolve_table(scenario.as_dict(), list(overrides or []))
+    elif isinstance(scenario, dict):
+        resolved = resolve_table(scenario, list(overrides or []))
     else:
         resolved = load_scenario(scenario, overrides)
     return run_scenario(resolved, out, plots=plots, overwrite=overwrite)

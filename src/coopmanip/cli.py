@@ -33,6 +33,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "coopmanip.campaign.cli",
     "coopmanip.estimation.bound_cmd",
     "coopmanip.runtime.cli",
+    "coopmanip.scenario.cli",
 )
 
 
@@ -119,7 +120,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
     scenario = load_scenario(args.scenario, args.set)
-    update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
+    update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
         run = run_scenario(
             scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite

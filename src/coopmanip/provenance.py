@@ -35,7 +35,10 @@ from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from coopmanip.scenario.models import Scenario
 
 __all__ = ["FIELDS", "source_hash", "library_versions", "provenance", "format_provenance"]
 
@@ -100,7 +103,7 @@ def library_versions() -> dict[str, str | None]:
 
 
 def provenance(
-    scenario: Mapping[str, Any],
+    scenario: Scenario | Mapping[str, Any],
     *,
     start: datetime.datetime,
     wall_time: float,
@@ -110,8 +113,10 @@ def provenance(
     started at ``start`` (aware UTC datetime) and lasting ``wall_time`` seconds;
     ``argv`` defaults to ``sys.argv``."""
     from coopmanip.scenario.loader import scenario_hash
+    from coopmanip.scenario.models import Scenario
 
-    seed = scenario.get("seed")
+    table = scenario.as_dict() if isinstance(scenario, Scenario) else dict(scenario)
+    seed = table.get("seed")
     seed = None if seed is None else int(seed)
     args = list(sys.argv if argv is None else argv)
     if args:
@@ -120,7 +125,7 @@ def provenance(
         **library_versions(),
         "source_hash": _package_source_hash(),
         "command": shlex.join(args),
-        "scenario_hash": scenario_hash(dict(scenario), seed),
+        "scenario_hash": scenario_hash(table, seed),
         "seed": seed,
         "start_time": start.astimezone(datetime.UTC).isoformat(),
         "wall_time": float(wall_time),

@@ -36,8 +36,8 @@ import numpy as np
 
 from coopmanip.errors import CoopmanipError
 from coopmanip.results import RunResult, load_run
-from coopmanip.scenario.loader import load_scenario
-from coopmanip.scenario.schema import validate
+from coopmanip.scenario.loader import load_scenario, resolve_table
+from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "CASES", "CASE_COLUMNS", "CLAIM_EXTRA_COLUMNS", "QUICK", "REPORT_SECTIONS", "Claim",
@@ -95,14 +95,14 @@ def perturb_reference(scenario: dict[str, Any], trial: int) -> dict[str, Any]:
     return {**scenario, "reference": ref}
 
 
-def trial_scenario(preset: str, trial: int, quick: bool = False) -> dict[str, Any]:
+def trial_scenario(preset: str, trial: int, quick: bool = False) -> Scenario:
     """The resolved scenario of one trial: the preset with a trial-specific reference
     (:func:`perturb_reference`) and seed (the preset's + 1000 ``trial``)."""
     over = list(QUICK["n10" if "n10" in preset else "n4"]) if quick else []
     base = load_scenario(preset, over)
-    s = perturb_reference(base, trial)
-    s["seed"] = int(base["seed"]) + 1000 * trial
-    return validate(s)
+    s = perturb_reference(base.as_dict(), trial)
+    s["seed"] = int(base.seed) + 1000 * trial
+    return resolve_table(s)
 
 
 #: Extra columns of the claims table, shown between "verdict" and "note": a claim puts

@@ -31,6 +31,7 @@ from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
+from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import SimSpec, simulate
 
 __all__ = [
@@ -47,7 +48,7 @@ STATUS_INTERRUPTED = "interrupted"
 STATUS_DIVERGED = "diverged"
 
 
-def check_run(scenario: dict[str, Any]) -> SimSpec:
+def check_run(scenario: Scenario) -> SimSpec:
     """Everything :func:`run_scenario` checks before simulating, without simulating:
     resources and known instabilities (:func:`coopmanip.scenario.checks.preflight`), then
     the load, grasp and graph (:func:`coopmanip.scenario.build.build_spec`). Returns the
@@ -56,9 +57,9 @@ def check_run(scenario: dict[str, Any]) -> SimSpec:
     return build_spec(scenario)
 
 
-def _simulate(scenario: dict[str, Any], progress: Callable[[int, int], None] | None):
+def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     spec = build_spec(scenario)
-    if scenario.get("physics", {}).get("engine") == "mujoco":
+    if scenario.physics.engine == "mujoco":
         from coopmanip.sim.mjcf import options_from_scenario
         from coopmanip.sim.mujoco_backend import simulate_mujoco
 
@@ -74,7 +75,7 @@ def _interrupt_reason(t_end: float) -> str:
 
 
 def run_scenario(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     out_dir: str | Path | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
@@ -141,7 +142,7 @@ def run_scenario(
 
 
 def finish_run(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     arrays: dict[str, Any],
     completed: bool,
     out_dir: str | Path | None = None,
@@ -185,7 +186,7 @@ def finish_run(
     metrics["status"] = status
     if reason is not None:
         metrics["stop_reason"] = reason
-    metrics["scenario"] = scenario.get("name", "")
+    metrics["scenario"] = scenario.name
     if extra_metrics:
         metrics.update(extra_metrics)
     metrics["provenance"] = provenance(

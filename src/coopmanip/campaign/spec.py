@@ -58,8 +58,8 @@ from typing import Any
 import numpy as np
 
 from coopmanip.errors import CoopmanipError
-from coopmanip.scenario.loader import apply_overrides, load_raw, scenario_hash
-from coopmanip.scenario.schema import validate
+from coopmanip.scenario.loader import apply_overrides, load_raw, resolve_table, scenario_hash
+from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "Campaign",
@@ -115,7 +115,7 @@ class TrialTask:
     seed_index: int
     seed: int
     params: dict[str, Any]
-    scenario: dict[str, Any]
+    scenario: Scenario
     metrics: tuple[str, ...] | None = None
     extra_metrics: tuple[str, ...] = ()
     run_dir: str | None = None
@@ -163,11 +163,11 @@ class Campaign:
             where = f"campaign {self.source}: point {pt.index} ({pt.label})"
             resolved0 = _validate(raw, where)
             for k, s in enumerate(self.seeds):
-                scen = dict(resolved0)
+                table = resolved0.as_dict()
                 if self.transform:
-                    scen = TRANSFORMS[self.transform](scen, k)
-                seed = s if self.seeds_absolute else int(resolved0["seed"]) + s * self.seed_step
-                scen = _validate({**scen, "seed": seed}, where)
+                    table = TRANSFORMS[self.transform](table, k)
+                seed = s if self.seeds_absolute else int(resolved0.seed) + s * self.seed_step
+                scen = _validate({**table, "seed": seed}, where)
                 keep = _selects(self.keep, k) or _selects(self.figures, k)
                 keep = keep or _selects(self.animations, k)
                 tid = scenario_hash(scen, seed)
@@ -217,9 +217,9 @@ def _check_unique(trials: list[TrialTask], source: str) -> None:
             dirs[t.run_dir] = t
 
 
-def _validate(raw: dict[str, Any], where: str) -> dict[str, Any]:
+def _validate(raw: dict[str, Any], where: str) -> Scenario:
     try:
-        return validate(raw)
+        return resolve_table(raw)
     except CoopmanipError as exc:
         raise CoopmanipError(f"{where}: {exc}") from None
 

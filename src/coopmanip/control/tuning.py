@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,6 +51,9 @@ from coopmanip.control.ghat import (
     g_stats,
 )
 from coopmanip.errors import CoopmanipError
+
+if TYPE_CHECKING:
+    from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "GStats",
@@ -228,7 +231,7 @@ PAPER_SIGMAS = Sigmas()
 PAPER_SENSOR_SIGMA = 0.2
 
 
-def default_sigmas(s: dict[str, Any]) -> Sigmas:
+def default_sigmas(s: Scenario) -> Sigmas:
     """The estimates' spread assumed for a resolved scenario.
 
     Estimator on: :data:`PAPER_SIGMAS` scaled by ``sensors.sigma / 0.2`` (Sec. V's intervals
@@ -236,9 +239,9 @@ def default_sigmas(s: dict[str, Any]) -> Sigmas:
     estimator is exact without noise). Estimator off: none (the robots' knowledge is fixed:
     exact, or ``controller.knowledge``).
     """
-    if not s["estimator"]["enabled"]:
+    if not s.estimator.enabled:
         return Sigmas.zero()
-    return PAPER_SIGMAS.scaled(float(s["sensors"]["sigma"]) / PAPER_SENSOR_SIGMA)
+    return PAPER_SIGMAS.scaled(float(s.sensors.sigma) / PAPER_SENSOR_SIGMA)
 
 
 @dataclass(frozen=True)
@@ -378,7 +381,7 @@ def _rot2(theta: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
+def geometry_from_scenario(s: Scenario) -> Geometry:
     """Truth and the robots' nominal estimates of a resolved scenario, at its initial attitude.
 
     Estimator off: the nominal estimates are what the robots are given (the truth, or
@@ -391,15 +394,15 @@ def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     built = build_load(s)
     rb = np.asarray(built.model.contacts_body, dtype=np.float64)
     g0 = rb.mean(axis=0)
-    R = _rot2(float(s["load"]["initial"]["theta"]))
+    R = _rot2(float(s.load.initial.theta))
     z_i = (rb - g0) @ R.T
     z_C = R @ g0
     m, J = float(built.model.mass), float(built.model.inertia)
-    if s["estimator"]["enabled"]:
+    if s.estimator.enabled:
         return Geometry(m, J, z_i, z_C, source="estimator (expected values: the truth)")
     cfg = build_robot_cfg(s, built, build_graph_for(s, built.contacts_shape))
-    kn = s["controller"].get("knowledge", {})
-    given = [k for k in ("mass", "inertia", "com") if k in kn]
+    kn = s.controller.knowledge
+    given = [k for k in ("mass", "inertia", "com") if getattr(kn, k) is not None]
     source = "controller.knowledge (" + ", ".join(given) + ")" if given else "exact knowledge"
     return Geometry(
         m, J, z_i, z_C,
@@ -409,15 +412,15 @@ def geometry_from_scenario(s: dict[str, Any]) -> Geometry:
     )  # fmt: skip
 
 
-def _window(s: dict[str, Any]) -> tuple[float, float]:
+def _window(s: Scenario) -> tuple[float, float]:
     from coopmanip.scenario.build import control_start
 
     t0 = control_start(s)
-    return t0, max(t0, float(s["duration"]))
+    return t0, max(t0, float(s.duration))
 
 
 def zeta_bar_estimate(
-    s: dict[str, Any],
+    s: Scenario,
     geometry: Geometry | None = None,
     sigmas: Sigmas | None = None,
     *,
@@ -446,17 +449,17 @@ def zeta_bar_estimate(
 
     With the oracle twist (``twist_source = "exact"``, estimator off) zeta = 0.
     """
-    from coopmanip.sim.reference import reference_from_dict
+    from coopmanip.scenario.build import build_reference
 
     if geometry is None:
         geometry = geometry_from_scenario(s)
-    est = bool(s["estimator"]["enabled"])
+    est = bool(s.estimator.enabled)
     if sigmas is None:
         sigmas = default_sigmas(s)
-    sensors_twist = est or s["controller"]["twist_source"] == "sensors"
+    sensors_twist = est or s.controller.twist_source == "sensors"
     if not sensors_twist:
         return 0.0, "0 (oracle twist: x_hat = x)"
-    sigma = float(s["sensors"]["sigma"])
+    sigma = float(s.sensors.sigma)
     nom = geometry.nominal()
     parts: list[str] = []
     noise = 0.0
@@ -467,8 +470,8 @@ def zeta_bar_estimate(
         s_v = sigma * math.sqrt(1.0 / n + zc2 / S)
         s_w = sigma / math.sqrt(S)
         s_x = math.sqrt(2 * s_v**2 + s_w**2)
-        T = int(s["sensors"]["period_steps"]) * float(s["dt"])
-        tau = float(s["controller"]["xhat_tau"])
+        T = int(s.sensors.period_steps) * float(s.dt)
+        tau = float(s.controller.xhat_tau)
         a = T / (tau + T)
         noise = factor * a * s_x * math.sqrt(2.0 / (2.0 - a)) / T
         parts.append(
@@ -481,8 +484,8 @@ def zeta_bar_estimate(
     geom = 0.0
     if dz > 0.0:
         t0, t1 = _window(s)
-        ref = reference_from_dict(s["reference"])
-        tt = np.linspace(t0, t1, max(2, min(200_001, int((t1 - t0) / float(s["dt"])) + 1)))
+        ref = build_reference(s.reference)
+        tt = np.linspace(t0, t1, max(2, min(200_001, int((t1 - t0) / float(s.dt)) + 1)))
         x, xd = ref.evaluate(tt)
         geom = dz * (float(np.max(np.abs(xd[:, 2]))) + float(np.max(x[:, 2] ** 2)))
         parts.append(f"z_C error {geom:.3g} (|dz_C| = {dz:.3g} m)")
@@ -614,7 +617,7 @@ class TuneReport:
 
 
 def tune(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     *,
     samples: int = 2000,
     seed: int = 0,
@@ -633,7 +636,8 @@ def tune(
     bound_xdot` over ``[t_control, duration]``. ``e_0 = x^d(t_control) - x(0)`` (the load's
     initial twist; with the estimator the twist at ``t_control`` is not known in advance).
     """
-    from coopmanip.sim.reference import bound_xdot, reference_from_dict
+    from coopmanip.scenario.build import build_reference
+    from coopmanip.sim.reference import bound_xdot
 
     if epsilon < 0.0:
         raise ValueError(f"epsilon must be >= 0, got {epsilon!r}")
@@ -650,7 +654,7 @@ def tune(
             raise ValueError(f"zeta_bar must be >= 0, got {zeta_bar!r}")
         zb, zsrc = float(zeta_bar), "given"
     t0, t1 = _window(scenario)
-    ref = reference_from_dict(scenario["reference"])
+    ref = build_reference(scenario.reference)
     xd_bar = bound_xdot(ref, t0, t1)
     g_bar, g_min, imn = stats.g_bar, stats.g_min, stats.i_minus_g
 
@@ -661,8 +665,8 @@ def tune(
     c0, c1 = rho_time_varying(g_bar, zb, epsilon, g_min=g_min, i_minus_g=imn)
     c0, c1 = _ceil(c0), _ceil(c1)
 
-    c = scenario["controller"]
-    rho_cur, rho_xd = float(c["rho"]), float(c["rho_xd"])
+    c = scenario.controller
+    rho_cur, rho_xd = float(c.rho), float(c.rho_xd)
     # least controller.rho with rho(t) = rho + rho_xd |xd_dot| above the bound for all
     # |xd_dot| in [0, xd_bar] (linear in |xd_dot|: check both ends)
     if g_min > 0.0:
@@ -671,7 +675,7 @@ def tune(
         required = math.inf
     ok = bool(rho_cur > required)
 
-    x0 = np.array([*scenario["load"]["initial"]["velocity"], scenario["load"]["initial"]["omega"]])
+    x0 = np.array([*scenario.load.initial.velocity, scenario.load.initial.omega])
     xref, _ = ref.evaluate(t0)
     e0 = float(np.linalg.norm(xref - x0))
     eta = g_min * rho - imn * xd_bar - zb
@@ -683,7 +687,7 @@ def tune(
     A = force_matrices(geometry.n, nom["m_hat"], nom["J_hat"], nom["S_hat"], nom["z_i_hat"],
                        nom["z_C_hat"])[0]  # fmt: skip
     f_peak = float(np.max(np.linalg.norm(A, 2, axis=(1, 2)))) * (xd_bar + rho)
-    fmax = float(c["force_limit"])
+    fmax = float(c.force_limit)
 
     rho_text = f"controller.rho = {rho_cur:g}"
     if rho_xd != 0.0:
@@ -705,16 +709,16 @@ def tune(
             f"the robust law may not reach e_hat = 0; use controller.rho = {_fmt(rho)} "
             f"(--set controller.rho={rho!r})"
         )
-    if c["type"] != "robust":
-        msg += f" [note: controller.type = {c['type']!r}; rho acts only with 'robust']"
+    if c.type != "robust":
+        msg += f" [note: controller.type = {c.type!r}; rho acts only with 'robust']"
     if fmax > 0.0 and f_peak > fmax:
         msg += (
             f" [note: up to {f_peak:.3g} N per robot may be needed, controller.force_limit = "
             f"{fmax:g} N saturates it and voids the bound]"
         )
     return TuneReport(
-        scenario=str(scenario.get("name", "")),
-        controller_type=str(c["type"]),
+        scenario=str(scenario.name),
+        controller_type=str(c.type),
         n=geometry.n,
         estimates=geometry.source + ("" if sigmas.is_zero else " +- Monte Carlo sigmas"),
         samples=stats.samples,

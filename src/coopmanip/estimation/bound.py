@@ -32,11 +32,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from coopmanip._jit import njit
+
+if TYPE_CHECKING:
+    from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "attainable",
@@ -268,7 +271,8 @@ def bounds_from_fisher(
 
 
 def windows_of(scenario: dict[str, Any]) -> dict[str, tuple[float, float]]:
-    """The estimator's windows (s) of a resolved scenario, by name."""
+    """The estimator's windows (s) of a resolved scenario (its table,
+    ``Scenario.as_dict()``), by name."""
     from coopmanip.estimation.edges import FIT_END, FIT_START
 
     e = scenario["estimator"]
@@ -282,7 +286,7 @@ def windows_of(scenario: dict[str, Any]) -> dict[str, tuple[float, float]]:
     }
 
 
-def bound_for_scenario(scenario: dict[str, Any]) -> dict[str, Any]:
+def bound_for_scenario(scenario: Scenario) -> dict[str, Any]:
     """The Cramér–Rao bounds of a resolved scenario (``scenario.loader.load_scenario``).
 
     Runs the scenario's estimation schedule (``[0, estimator.t4]``, controller off, every
@@ -298,19 +302,21 @@ def bound_for_scenario(scenario: dict[str, Any]) -> dict[str, Any]:
     """
     from coopmanip.errors import CoopmanipError
     from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import resolve_table
     from coopmanip.sim.engine import simulate
 
-    if not scenario["estimator"]["enabled"]:
+    table = scenario.as_dict()  # typed -> table bridge (issue 12)
+    if not table["estimator"]["enabled"]:
         raise CoopmanipError("estimator.enabled: the bound needs the estimator's schedule (true)")
-    sigma = float(scenario["sensors"]["sigma"])
+    sigma = float(table["sensors"]["sigma"])
     if not sigma > 0.0:
         raise CoopmanipError("sensors.sigma: the bound needs sensor noise (> 0 m/s)")
-    t4 = float(scenario["estimator"]["t4"])
-    s = dict(scenario)
+    t4 = float(table["estimator"]["t4"])
+    s = dict(table)
     s["duration"] = t4
     s["controller"] = dict(s["controller"], type="none")
     s["log"] = dict(s["log"], every=1)
-    spec = build_spec(s)
+    spec = build_spec(resolve_table(s))
     # every step is logged: keep only the load and the wrenches (the robots' estimator
     # fields would take ~10x the memory), and run the estimator as in the scenario
     spec = dataclasses.replace(spec, log_fields={})
@@ -352,7 +358,7 @@ def bound_for_scenario(scenario: dict[str, Any]) -> dict[str, Any]:
 MEDIAN_ABS_NORMAL = 0.6745
 
 
-def claim_bounds(scenario: dict[str, Any]) -> dict[str, dict[str, Any]]:
+def claim_bounds(scenario: Scenario) -> dict[str, dict[str, Any]]:
     """Bounds to put beside accuracy claims about m, J and z_C (absolute, SI units).
 
     ``{"m": {"window": .., "schedule": .., "note": ..}, "J": .., "z_C": {"window": [x, y],

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,13 +42,14 @@ __all__ = [
     "point_at",
     "polygon",
     "rectangle",
-    "shape_from_dict",
+    "segment_distance",
 ]
 
 #: Allowed values of ``Shape.kind`` (and of the ``shape`` key in a scenario's load table).
 SHAPE_KINDS: tuple[str, ...] = ("disk", "polygon", "rectangle")
 
-#: Keys :func:`shape_from_dict` consumes for each kind, besides the discriminator ``"shape"``.
+#: Keys a shape table consumes for each kind, besides the discriminator ``"shape"``
+#: (``coopmanip.scenario.raw.shape_from_dict``).
 #: A caller validating a whole table (e.g. ``[load]``, which also holds ``mass`` etc.) should
 #: treat ``{"shape"} | SHAPE_KEYS[kind]`` as the shape's keys and reject what nobody consumes.
 SHAPE_KEYS: dict[str, frozenset[str]] = {
@@ -383,7 +383,7 @@ def _edge_lengths(v: NDArray[np.float64]) -> NDArray[np.float64]:
 # --------------------------------------------------------------------------------------------
 
 
-def rectangle(length: float, width: float) -> Shape:
+def rectangle(length: float, width: float, *, field: str = "") -> Shape:
     """Axis-aligned rectangle centred at the shape-frame origin.
 
     Parameters
@@ -397,11 +397,13 @@ def rectangle(length: float, width: float) -> Shape:
     -------
     Shape
         ``kind="rectangle"``; vertices CCW from the corner ``(-length/2, -width/2)``.
+
+    ``field`` (e.g. ``"load"``) prefixes the names in error messages (``load.length``).
     """
-    return _rectangle(length, width, "")
+    return _rectangle(length, width, field)
 
 
-def polygon(vertices: ArrayLike) -> Shape:
+def polygon(vertices: ArrayLike, *, field: str = "") -> Shape:
     """Simple polygon from its vertices.
 
     Parameters
@@ -421,12 +423,13 @@ def polygon(vertices: ArrayLike) -> Shape:
     ------
     ShapeError
         Fewer than 3 distinct vertices, non-finite coordinates, zero area, or a
-        self-intersecting (non-simple) outline.
+        self-intersecting (non-simple) outline; ``field`` (e.g. ``"load"``) prefixes the
+        name in its message (``load.vertices``).
     """
-    return _polygon(vertices, "vertices")
+    return _polygon(vertices, _dotted(field, "vertices"))
 
 
-def disk(radius: float, segments: int = _DEFAULT_SEGMENTS) -> Shape:
+def disk(radius: float, segments: int = _DEFAULT_SEGMENTS, *, field: str = "") -> Shape:
     """Disk of ``radius`` centred at the shape-frame origin.
 
     Parameters
@@ -442,8 +445,10 @@ def disk(radius: float, segments: int = _DEFAULT_SEGMENTS) -> Shape:
     -------
     Shape
         ``kind="disk"``, ``params={"radius": radius, "segments": segments}``.
+
+    ``field`` (e.g. ``"load"``) prefixes the names in error messages (``load.radius``).
     """
-    return _disk(radius, segments, "")
+    return _disk(radius, segments, field)
 
 
 # --------------------------------------------------------------------------------------------
@@ -609,7 +614,7 @@ def boundary_points(
     return point_at(shape, s)
 
 
-def _segment_distance(p: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+def segment_distance(p: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Distance (m) from each point of ``p`` (N, 2) to the closed polygon ``v`` (V, 2)."""
     a = v[None, :, :]
     e = (np.roll(v, -1, axis=0) - v)[None, :, :]
@@ -656,53 +661,5 @@ def contains(shape: Shape, points: ArrayLike) -> NDArray[np.bool_]:
     crossings = np.sum(straddle & (x < x_cross), axis=1)
     inside = (crossings % 2) == 1
     if q.shape[0]:
-        inside |= _segment_distance(q, v) <= BOUNDARY_TOL
+        inside |= segment_distance(q, v) <= BOUNDARY_TOL
     return inside.reshape(lead)
-
-
-# --------------------------------------------------------------------------------------------
-# from TOML-like dicts
-# --------------------------------------------------------------------------------------------
-
-
-def shape_from_dict(d: Mapping[str, Any], prefix: str = "load") -> Shape:
-    """Build a shape from a TOML-like table.
-
-    Parameters
-    ----------
-    d : Mapping
-        ``{"shape": "rectangle", "length": 4.0, "width": 2.2}``,
-        ``{"shape": "polygon", "vertices": [[x, y], ...]}`` or
-        ``{"shape": "disk", "radius": 1.0}`` (optional ``"segments"``, default 64). Reads only
-        ``"shape"`` and :data:`SHAPE_KEYS` ``[kind]``; other keys (e.g. ``mass``) are ignored
-        here, and rejecting unknown keys is the caller's job.
-    prefix : str, optional
-        Dotted path of the table, used in error messages (``"load.width: ..."``).
-
-    Returns
-    -------
-    Shape
-
-    Raises
-    ------
-    ShapeError
-        Missing or unknown ``shape`` (the message lists the allowed kinds), a missing required
-        key, or an invalid value; the message names the dotted field.
-    """
-    if not isinstance(d, Mapping):
-        raise ShapeError(f"{prefix or 'shape'}: must be a table, got {type(d).__name__}")
-    if "shape" not in d:
-        raise ShapeError(f"{_dotted(prefix, 'shape')}: required; one of {_allowed()}")
-    kind = d["shape"]
-    if not isinstance(kind, str) or kind not in SHAPE_KINDS:
-        raise ShapeError(
-            f"{_dotted(prefix, 'shape')}: unknown shape {kind!r}; allowed: {_allowed()}"
-        )
-    for key in sorted(SHAPE_REQUIRED_KEYS[kind]):
-        if key not in d:
-            raise ShapeError(f"{_dotted(prefix, key)}: required for shape {kind!r}")
-    if kind == "rectangle":
-        return _rectangle(d["length"], d["width"], prefix)
-    if kind == "polygon":
-        return _polygon(d["vertices"], _dotted(prefix, "vertices"))
-    return _disk(d["radius"], d.get("segments", _DEFAULT_SEGMENTS), prefix)

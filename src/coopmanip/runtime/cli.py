@@ -115,7 +115,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
         close = lambda: None  # noqa: E731
     else:
-        update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
+        update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
     tr = Transport("router", listen=[ep])
     try:
         res = run_world(
@@ -155,8 +155,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, overwrite=args.overwrite)  # before starting any process
     scenario = load_scenario(args.scenario, args.set)  # fail early on a bad scenario
-    n = int(scenario["team"]["n"])
-    update, close = _progress_bar(scenario.get("name") or str(args.scenario), args.quiet)
+    n = int(scenario.team.n)
+    update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
         return launch(
             args.scenario, args.set, args.out, n=n, mode=args.mode, rate=args.rate,

@@ -1,4 +1,5 @@
-"""Turn a resolved scenario (``schema.validate``) into a :class:`~coopmanip.sim.engine.SimSpec`.
+"""Turn a typed :class:`~coopmanip.scenario.models.Scenario` into a
+:class:`~coopmanip.sim.engine.SimSpec`.
 
 This is where the physics (the true load) and the robots' configuration are separated:
 ``build_load`` makes the physics; ``build_robot_cfg`` writes what each robot is given. For
@@ -22,15 +23,28 @@ from coopmanip.model.shapes import (
     Shape,
     ShapeError,
     boundary_points,
+    contains,
+    disk,
     mass_properties,
-    shape_from_dict,
+    polygon,
+    rectangle,
+    segment_distance,
 )
 from coopmanip.network.graph import CommGraph, GraphError, build_graph
 from coopmanip.robot import layout as L
+from coopmanip.scenario import models as M
 from coopmanip.sim.engine import SimSpec
-from coopmanip.sim.reference import reference_from_dict
+from coopmanip.sim.reference import Constant, PiecewiseLinear, Reference, Sinusoid, Sum
 
-__all__ = ["BuiltLoad", "build_load", "build_graph_for", "build_robot_cfg", "build_spec"]
+__all__ = [
+    "BuiltLoad",
+    "build_load",
+    "build_graph_for",
+    "build_reference",
+    "build_robot_cfg",
+    "build_shape",
+    "build_spec",
+]
 
 CONTROLLER_CODES = {"none": L.CTRL_NONE, "partial": L.CTRL_PARTIAL, "robust": L.CTRL_ROBUST}
 SMOOTH_CODES = {"none": L.SMOOTH_NONE, "layer": L.SMOOTH_LAYER, "tanh": L.SMOOTH_TANH}
@@ -51,15 +65,33 @@ class BuiltLoad:
     contacts_shape: np.ndarray  #: contact points in the shape frame, (n, 2) m
 
 
-def build_load(s: dict[str, Any]) -> BuiltLoad:
+def build_shape(ld: M.Load) -> Shape:
+    """The outline of a load section (shape frame, m); errors name ``load.*`` fields."""
+    if isinstance(ld, M.RectangleLoad):
+        return rectangle(ld.length, ld.width, field="load")
+    if isinstance(ld, M.DiskLoad):
+        return disk(ld.radius, field="load")
+    return polygon(ld.vertices, field="load")
+
+
+def build_reference(ref: M.Reference) -> Reference:
+    """The :class:`~coopmanip.sim.reference.Reference` of a typed reference section."""
+    if isinstance(ref, M.ConstantRef):
+        return Constant(ref.value)
+    if isinstance(ref, M.SinusoidRef):
+        return Sinusoid(ref.amplitude, ref.frequency_hz, ref.phase, ref.offset)
+    if isinstance(ref, M.TableRef):
+        return PiecewiseLinear(np.array(ref.times), np.array(ref.values), ref.smoothing)
+    return Sum(tuple(build_reference(t) for t in ref.terms))
+
+
+def build_load(s: M.Scenario) -> BuiltLoad:
     """The load model of a resolved scenario; errors name the scenario field."""
-    ld = s["load"]
+    ld = s.load
     try:
         with np.errstate(all="ignore"):  # absurd sizes are refused below, not warned about
-            shape = shape_from_dict(ld, prefix="load")
-            mp = mass_properties(
-                shape, ld["mass"], com=ld.get("com"), inertia=ld.get("inertia"), prefix="load"
-            )
+            shape = build_shape(ld)
+            mp = mass_properties(shape, ld.mass, com=ld.com, inertia=ld.inertia, prefix="load")
     except ShapeError as exc:
         raise _shape_error(exc) from None
     extent = float(np.max(np.abs(shape.outline))) if np.isfinite(shape.outline).all() else np.inf
@@ -72,19 +104,19 @@ def build_load(s: dict[str, Any]) -> BuiltLoad:
             f"{float(mp.inertia):.3g} kg m^2; sizes up to {MAX_EXTENT:g} m with a finite, "
             "positive inertia are supported",
         )
-    n = s["team"]["n"]
-    g = s["grasp"]
-    if g["placement"] == "explicit":
-        pts = np.asarray(g["points"], dtype=np.float64)
+    n = s.team.n
+    g = s.grasp
+    if g.placement == "explicit":
+        pts = np.asarray(g.points, dtype=np.float64)
         _check_on_load(shape, pts)
     else:
-        pts = boundary_points(shape, n, start=g["start"])
+        pts = boundary_points(shape, n, start=g.start)
     com = np.asarray(mp.com, dtype=np.float64)
     contacts_body = pts - com
     z = contacts_body - contacts_body.mean(axis=0)
     S = float(np.sum(z**2))
     scale = max(float(np.max(np.abs(shape.outline))), 1e-300)
-    if not S > 1e-18 * scale**2 * n and not s["estimator"]["enabled"]:
+    if not S > 1e-18 * scale**2 * n and not s.estimator.enabled:
         raise ScenarioError(
             "grasp",
             "all contact points coincide (S = sum |z_i|^2 = 0): the control law (3) is "
@@ -108,8 +140,6 @@ CONTACT_TOLERANCE = 0.01
 def _check_on_load(shape: Shape, pts: np.ndarray) -> None:
     """Explicit contacts must be on the load: inside its outline or within
     ``CONTACT_TOLERANCE`` of its diameter outside it."""
-    from coopmanip.model.shapes import _segment_distance, contains
-
     outline = np.asarray(shape.outline, dtype=np.float64)
     diameter = float(np.max(np.linalg.norm(outline[:, None] - outline[None], axis=-1)))
     tol = CONTACT_TOLERANCE * diameter
@@ -117,7 +147,7 @@ def _check_on_load(shape: Shape, pts: np.ndarray) -> None:
     if not outside.any():
         return
     idx = np.flatnonzero(outside)
-    dist = _segment_distance(pts[idx], outline)
+    dist = segment_distance(pts[idx], outline)
     if shape.kind == "disk":
         dist = np.hypot(pts[idx, 0], pts[idx, 1]) - float(shape.params["radius"])
     far = np.flatnonzero(dist > tol)
@@ -131,86 +161,83 @@ def _check_on_load(shape: Shape, pts: np.ndarray) -> None:
         )
 
 
-def build_graph_for(s: dict[str, Any], contacts_shape: np.ndarray) -> CommGraph:
+def build_graph_for(s: M.Scenario, contacts_shape: np.ndarray) -> CommGraph:
     """The communication graph of a resolved scenario (disk graphs use contact positions)."""
-    gr = s["graph"]
-    n = s["team"]["n"]
-    kw: dict[str, Any] = {}
-    for k in ("radius", "edges", "rows", "cols", "center", "p", "seed"):
-        if k in gr:
-            kw[k] = gr[k]
-    if gr["kind"] == "disk":
+    gr = s.graph
+    kw: dict[str, Any] = gr.model_dump(exclude={"kind"}, exclude_none=True)
+    if "edges" in kw:
+        kw["edges"] = [list(e) for e in kw["edges"]]
+    if isinstance(gr, M.DiskGraph):
         kw["points"] = contacts_shape
     try:
-        return build_graph(gr["kind"], n, **kw)
+        return build_graph(gr.kind, s.team.n, **kw)
     except GraphError as exc:
         raise ScenarioError("graph", str(exc)) from None
 
 
-def control_start(s: dict[str, Any]) -> float:
+def control_start(s: M.Scenario) -> float:
     """When the controller starts acting, s (``controller.start``, default 0 or ``t4``)."""
-    c = s["controller"]
-    if "start" in c:
-        return float(c["start"])
-    return float(s["estimator"]["t4"]) if s["estimator"]["enabled"] else 0.0
+    if s.controller.start is not None:
+        return float(s.controller.start)
+    return float(s.estimator.t4) if s.estimator.enabled else 0.0
 
 
-def build_robot_cfg(s: dict[str, Any], built: BuiltLoad, graph: CommGraph) -> np.ndarray:
+def build_robot_cfg(s: M.Scenario, built: BuiltLoad, graph: CommGraph) -> np.ndarray:
     """Each robot's configuration record ``(n, NCFG)`` (see ``robot/layout.py``).
 
     Without the estimator, the load parameters (true, or ``controller.knowledge``) are
     given to the robots, as Sec. III assumes. With it, nothing about the load is: only the
     schedule and gains of the estimator, the team size and the robot's own degree.
     """
-    n = s["team"]["n"]
-    c = s["controller"]
-    est = s["estimator"]
-    cfg = np.zeros((n, L.NCFG if est["enabled"] else L.NCFG_CORE))  # narrow: cache
+    n = s.team.n
+    c = s.controller
+    est = s.estimator
+    cfg = np.zeros((n, L.NCFG if est.enabled else L.NCFG_CORE))  # narrow: cache
     cfg[:, L.C_INDEX] = np.arange(n)
     cfg[:, L.C_N] = n
-    cfg[:, L.C_CONTROLLER] = CONTROLLER_CODES[c["type"]]
-    cfg[:, L.C_TWIST_SOURCE] = L.TWIST_SENSORS if c["twist_source"] == "sensors" else 0
-    cfg[:, L.C_KV] = c["kv"]
-    cfg[:, L.C_KW] = c["kw"]
+    cfg[:, L.C_CONTROLLER] = CONTROLLER_CODES[c.type]
+    cfg[:, L.C_TWIST_SOURCE] = L.TWIST_SENSORS if c.twist_source == "sensors" else 0
+    cfg[:, L.C_KV] = c.kv
+    cfg[:, L.C_KW] = c.kw
     cfg[:, L.C_T_CONTROL] = control_start(s)
-    cfg[:, L.C_DT] = s["dt"]
-    cfg[:, L.C_RHO] = c["rho"]
-    cfg[:, L.C_RHO_XD] = c["rho_xd"]
-    cfg[:, L.C_SMOOTH] = SMOOTH_CODES[c["smoothing"]]
-    cfg[:, L.C_DELTA] = c["delta"]
-    cfg[:, L.C_FMAX] = c["force_limit"]
-    cfg[:, L.C_XHAT_TAU] = c["xhat_tau"]
-    if est["enabled"]:
-        noisy = s["sensors"]["sigma"] > 0.0
+    cfg[:, L.C_DT] = s.dt
+    cfg[:, L.C_RHO] = c.rho
+    cfg[:, L.C_RHO_XD] = c.rho_xd
+    cfg[:, L.C_SMOOTH] = SMOOTH_CODES[c.smoothing]
+    cfg[:, L.C_DELTA] = c.delta
+    cfg[:, L.C_FMAX] = c.force_limit
+    cfg[:, L.C_XHAT_TAU] = c.xhat_tau
+    if est.enabled:
+        noisy = s.sensors.sigma > 0.0
         cfg[:, L.C_ESTIMATOR] = 1.0
-        cfg[:, E.C_T1] = est["t1"]
-        cfg[:, E.C_T2] = est["t2"]
-        cfg[:, E.C_T3] = est["t3"]
-        cfg[:, E.C_T4] = est["t4"]
-        cfg[:, E.C_WIN] = est["window"]
-        cfg[:, E.C_TAU0] = est["torque"]
-        cfg[:, E.C_KZ] = est["kz"]
-        cfg[:, E.C_JTAU] = est["j_torque"]
-        cfg[:, E.C_NU] = est["nu"]
-        cfg[:, E.C_FBAR] = est["fbar"]
-        cfg[:, E.C_GMAX] = est["gain_max"]
-        cfg[:, E.C_NUF] = est["nuf"]
-        ft = est["filter_tau"]
+        cfg[:, E.C_T1] = est.t1
+        cfg[:, E.C_T2] = est.t2
+        cfg[:, E.C_T3] = est.t3
+        cfg[:, E.C_T4] = est.t4
+        cfg[:, E.C_WIN] = est.window
+        cfg[:, E.C_TAU0] = est.torque
+        cfg[:, E.C_KZ] = est.kz
+        cfg[:, E.C_JTAU] = est.j_torque
+        cfg[:, E.C_NU] = est.nu
+        cfg[:, E.C_FBAR] = est.fbar
+        cfg[:, E.C_GMAX] = est.gain_max
+        cfg[:, E.C_NUF] = est.nuf
+        ft = est.filter_tau
         cfg[:, E.C_FTAU] = (0.25 if noisy else 0.0) if ft < 0 else ft
-        cfg[:, E.C_K1] = est["k1"]
-        cfg[:, E.C_COBS] = est["c_obs"]
-        g = est["neighbour_gain"]
+        cfg[:, E.C_K1] = est.k1
+        cfg[:, E.C_COBS] = est.c_obs
+        g = est.neighbour_gain
         cfg[:, E.C_PSI_GAIN] = (0.5 if noisy else 0.0) if g < 0 else g
-        cfg[:, E.C_PSI_TAU] = est["attitude_tau"]
-        cfg[:, E.C_PSI_VREF] = 2.0 * s["sensors"]["sigma"]
-        cfg[:, E.C_LAT] = s["network"]["latency"]
-        cfg[:, E.C_SIG] = s["sensors"]["sigma"]
+        cfg[:, E.C_PSI_TAU] = est.attitude_tau
+        cfg[:, E.C_PSI_VREF] = 2.0 * s.sensors.sigma
+        cfg[:, E.C_LAT] = s.network.latency
+        cfg[:, E.C_SIG] = s.sensors.sigma
         cfg[:, E.C_DEG] = graph.degrees
         return cfg
-    kn = c["knowledge"]
-    m = kn.get("mass", built.model.mass)
-    J = kn.get("inertia", built.model.inertia)
-    com = np.asarray(kn.get("com", built.com_shape), dtype=np.float64)
+    kn = c.knowledge
+    m = built.model.mass if kn.mass is None else kn.mass
+    J = built.model.inertia if kn.inertia is None else kn.inertia
+    com = np.asarray(built.com_shape if kn.com is None else kn.com, dtype=np.float64)
     rb = built.contacts_shape - com  # contacts as the robots believe them, body frame
     g0 = rb.mean(axis=0)
     z = rb - g0
@@ -238,17 +265,15 @@ ESTIMATOR_LOG_FIELDS = {
 }
 
 
-def build_spec(s: dict[str, Any]) -> SimSpec:
+def build_spec(s: M.Scenario) -> SimSpec:
     """A ready-to-run :class:`SimSpec` from a resolved scenario."""
     built = build_load(s)
     graph = build_graph_for(s, built.contacts_shape)
-    n = s["team"]["n"]
-    ini = s["load"]["initial"]
-    q0 = np.array(
-        [*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]], dtype=np.float64
-    )
-    n_steps = int(round(s["duration"] / s["dt"]))
-    est = s["estimator"]["enabled"]
+    n = s.team.n
+    ini = s.load.initial
+    q0 = np.array([*ini.position, ini.theta, *ini.velocity, ini.omega], dtype=np.float64)
+    n_steps = int(round(s.duration / s.dt))
+    est = s.estimator.enabled
     if est and graph.max_degree > E.DMAX:
         raise ScenarioError(
             "graph", f"max degree {graph.max_degree} exceeds {E.DMAX}, the estimator's limit"
@@ -268,19 +293,19 @@ def build_spec(s: dict[str, Any]) -> SimSpec:
         cfg=build_robot_cfg(s, built, graph),
         state0=state0,
         msg_width=E.MSG_WIDTH_EST if est else L.MSG_WIDTH_CORE,
-        reference=reference_from_dict(s["reference"]),
-        dt=s["dt"],
+        reference=build_reference(s.reference),
+        dt=s.dt,
         n_steps=n_steps,
-        substeps=s["physics"]["substeps"],
-        sigma=s["sensors"]["sigma"],
-        sensor_period=s["sensors"]["period_steps"],
+        substeps=s.physics.substeps,
+        sigma=s.sensors.sigma,
+        sensor_period=s.sensors.period_steps,
         oracle=not est,
-        latency=s["network"]["latency"],
-        loss=s["network"]["loss"],
-        comm_period=s["network"]["period_steps"],
-        log_every=s["log"]["every"],
-        seed=s["seed"],
+        latency=s.network.latency,
+        loss=s.network.loss,
+        comm_period=s.network.period_steps,
+        log_every=s.log.every,
+        seed=s.seed,
         log_fields=log_fields,
         t_control=control_start(s),
-        listens=est or s["controller"]["twist_source"] == "sensors",
+        listens=est or s.controller.twist_source == "sensors",
     )

@@ -2,7 +2,7 @@
 stability), advice to print with a run (fields that change nothing, a control phase that
 never starts), and the likely cause when a run diverged anyway.
 
-All take the resolved scenario of :func:`coopmanip.scenario.schema.validate`. Errors are
+All take the typed :class:`~coopmanip.scenario.models.Scenario`. Errors are
 :class:`coopmanip.errors.ScenarioError` naming the field to change and a value that works.
 """
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from typing import Any
 
 from coopmanip.errors import ScenarioError
+from coopmanip.scenario.models import EdgesGraph, RandomGraph, Scenario
 
 __all__ = [
     "RunSize",
@@ -44,33 +44,34 @@ class RunSize:
     disk: int
 
 
-def _n_steps(s: dict[str, Any]) -> int:
-    return int(round(s["duration"] / s["dt"]))
+def _n_steps(s: Scenario) -> int:
+    return int(round(s.duration / s.dt))
 
 
 def _samples(n_steps: int, every: int) -> int:
     return n_steps // every + 1 + (1 if n_steps % every else 0)
 
 
-def _graph_edges(s: dict[str, Any]) -> int:
-    n = s["team"]["n"]
-    g = s["graph"]
-    kind = g["kind"]
+def _graph_edges(s: Scenario) -> int:
+    n = s.team.n
+    g = s.graph
+    kind = g.kind
     if kind == "complete":
         return n * (n - 1) // 2
     if kind == "random":
-        return int(g.get("p", 1.0) * n * (n - 1) / 2)
+        p = g.p if isinstance(g, RandomGraph) and g.p is not None else 1.0
+        return int(p * n * (n - 1) / 2)
     if kind == "disk":
         return n * (n - 1) // 2  # as many as fit in the radius: bounded by complete
-    if kind == "edges":
-        return len(g.get("edges", []))
+    if isinstance(g, EdgesGraph):
+        return len(g.edges)
     return 2 * n
 
 
-def _static_bytes(s: dict[str, Any]) -> int:
+def _static_bytes(s: Scenario) -> int:
     """Bytes outside the logs: robots' records, the message history, the graph."""
-    n = s["team"]["n"]
-    history = 8 * 64 * n * (s["network"]["latency"] + 2)
+    n = s.team.n
+    history = 8 * 64 * n * (s.network.latency + 2)
     return n * _BYTES_PER_ROBOT + history + 32 * _graph_edges(s)
 
 
@@ -82,11 +83,11 @@ def _per_sample_floats(n: int, est: bool) -> tuple[int, int]:
     return logs + 2 * out, out
 
 
-def run_size(s: dict[str, Any], *, log_every: int | None = None) -> RunSize:
+def run_size(s: Scenario, *, log_every: int | None = None) -> RunSize:
     """Estimated samples, peak memory and disk size of running ``s`` (bytes)."""
-    n = s["team"]["n"]
-    est = bool(s["estimator"]["enabled"])
-    every = int(log_every if log_every is not None else s["log"]["every"])
+    n = s.team.n
+    est = bool(s.estimator.enabled)
+    every = int(log_every if log_every is not None else s.log.every)
     K = _samples(_n_steps(s), every)
     mem_f, disk_f = _per_sample_floats(n, est)
     static = _static_bytes(s)
@@ -112,7 +113,7 @@ def _gib(b: float) -> str:
     return f"{b / 2**30:.3g} GiB" if b >= 2**30 else f"{b / 2**20:.3g} MiB"
 
 
-def check_resources(s: dict[str, Any], *, memory: int | None = None) -> RunSize:
+def check_resources(s: Scenario, *, memory: int | None = None) -> RunSize:
     """Refuse a run whose logs would not fit in memory (``memory`` bytes, default: what is
     available now), naming the ``log.every`` or ``duration`` that would fit; return its
     :class:`RunSize`."""
@@ -120,8 +121,8 @@ def check_resources(s: dict[str, Any], *, memory: int | None = None) -> RunSize:
     limit = available_memory() if memory is None else memory
     if limit is None or size.memory <= limit:
         return size
-    n = s["team"]["n"]
-    est = bool(s["estimator"]["enabled"])
+    n = s.team.n
+    est = bool(s.estimator.enabled)
     mem_f, _ = _per_sample_floats(n, est)
     static = _static_bytes(s)
     have = f"{_gib(limit)} of memory is available"
@@ -133,16 +134,16 @@ def check_resources(s: dict[str, Any], *, memory: int | None = None) -> RunSize:
             f"{n} robots need about {_gib(static + 8 * 3 * mem_f)} even with the fewest "
             f"logged samples, but {have}; at most about {n_fit} robots fit",
         )
-    history = 8 * 64 * n * (s["network"]["latency"] + 2)
+    history = 8 * 64 * n * (s.network.latency + 2)
     if history > limit // 2:
         raise ScenarioError(
             "network.latency",
-            f"{s['network']['latency']} rounds of message history for {n} robots need "
+            f"{s.network.latency} rounds of message history for {n} robots need "
             f"about {_gib(history)} but {have}",
         )
     steps = _n_steps(s)
     every_fit = max(1, math.ceil(steps / max(k_fit - 2, 1)))
-    duration_fit = (k_fit - 2) * s["log"]["every"] * s["dt"]
+    duration_fit = (k_fit - 2) * s.log.every * s.dt
     raise ScenarioError(
         "log.every",
         f"the run's logs need about {_gib(size.memory)} ({size.samples} samples x {n} "
@@ -151,95 +152,96 @@ def check_resources(s: dict[str, Any], *, memory: int | None = None) -> RunSize:
     )
 
 
-def loop_gains(s: dict[str, Any]) -> list[tuple[str, float, str]]:
+def loop_gains(s: Scenario) -> list[tuple[str, float, str]]:
     """``(field, gain * dt, meaning)`` of the scenario's discrete loops: a first-order
     loop ``x_{k+1} = (1 - g dt) x_k`` is unstable for ``g dt >= 2``."""
-    dt = s["dt"]
-    c = s["controller"]
+    dt = s.dt
+    c = s.controller
     out: list[tuple[str, float, str]] = []
-    if c["type"] == "partial":
+    if c.type == "partial":
         ratio = 1.0
-        kn = c["knowledge"]
-        if "mass" in kn:
-            ratio = max(ratio, kn["mass"] / s["load"]["mass"])
+        kn = c.knowledge
+        if kn.mass is not None:
+            ratio = max(ratio, kn.mass / s.load.mass)
         scale = " x controller.knowledge.mass / load.mass" if ratio > 1.0 else ""
-        out.append(("controller.kv", c["kv"] * dt * ratio, f"controller.kv * dt{scale}"))
-        out.append(("controller.kw", c["kw"] * dt, "controller.kw * dt"))
-    elif c["type"] == "robust" and c["smoothing"] != "none":
-        out.append(("controller.rho", c["rho"] / c["delta"] * dt, "controller.rho / delta * dt"))
-    e = s["estimator"]
-    if e["enabled"]:
-        out.append(("estimator.k1", e["k1"] * dt, "estimator.k1 * dt"))
+        out.append(("controller.kv", c.kv * dt * ratio, f"controller.kv * dt{scale}"))
+        out.append(("controller.kw", c.kw * dt, "controller.kw * dt"))
+    elif c.type == "robust" and c.smoothing != "none":
+        out.append(("controller.rho", c.rho / c.delta * dt, "controller.rho / delta * dt"))
+    e = s.estimator
+    if e.enabled:
+        out.append(("estimator.k1", e.k1 * dt, "estimator.k1 * dt"))
         for key in ("attitude_tau", "filter_tau"):
-            if e[key] > 0:
-                out.append((f"estimator.{key}", dt / e[key], f"dt / estimator.{key}"))
-        out.append(("estimator.nu", e["nu"] * dt, "estimator.nu * dt (rad per step)"))
-        out.append(("estimator.nuf", e["nuf"] * dt, "estimator.nuf * dt (rad per step)"))
-    if c["type"] == "robust" and c["xhat_tau"] > 0:
-        out.append(("controller.xhat_tau", dt / c["xhat_tau"], "dt / controller.xhat_tau"))
+            tau = float(getattr(e, key))
+            if tau > 0:
+                out.append((f"estimator.{key}", dt / tau, f"dt / estimator.{key}"))
+        out.append(("estimator.nu", e.nu * dt, "estimator.nu * dt (rad per step)"))
+        out.append(("estimator.nuf", e.nuf * dt, "estimator.nuf * dt (rad per step)"))
+    if c.type == "robust" and c.xhat_tau > 0:
+        out.append(("controller.xhat_tau", dt / c.xhat_tau, "dt / controller.xhat_tau"))
     return out
 
 
-def check_stability(s: dict[str, Any]) -> None:
+def check_stability(s: Scenario) -> None:
     """Refuse a partial-law loop that is known to diverge: ``x_{k+1} = (1 - k dt) x_k``
     (eqs. 5-6 under a zero-order hold) grows for ``k dt >= 2``."""
-    if s["controller"]["type"] != "partial":
+    if s.controller.type != "partial":
         return
     for field, g, what in loop_gains(s)[:2]:
         if g >= 2.0:
-            gain = s["controller"][field.split(".")[1]]
+            gain = float(getattr(s.controller, field.split(".")[1]))
             raise ScenarioError(
                 field,
                 f"{what} = {g:.4g} makes the sampled loop diverge (it must be < 2); "
                 f"lower {field} below {gain * 2.0 / g:.4g} or dt below "
-                f"{s['dt'] * 2.0 / g:.4g} s",
+                f"{s.dt * 2.0 / g:.4g} s",
             )
 
 
-def divergence_cause(s: dict[str, Any]) -> str:
+def divergence_cause(s: Scenario) -> str:
     """The likely cause of a diverged run, one line."""
     gains = sorted(loop_gains(s), key=lambda x: -x[1])
     if gains and gains[0][1] >= 0.5:
         field, g, what = gains[0]
         return (
             f"likely cause: {what} = {g:.3g} is large for a sampled loop (stable only "
-            f"well below 2); lower {field} or dt = {s['dt']:g} s"
+            f"well below 2); lower {field} or dt = {s.dt:g} s"
         )
-    ini = s["load"]["initial"]
-    if max(abs(x) for x in (*ini["velocity"], ini["omega"])) > 1e6:
+    ini = s.load.initial
+    if max(abs(x) for x in (*ini.velocity, ini.omega)) > 1e6:
         return "likely cause: the initial velocity (load.initial) is extreme"
     return (
-        f"likely cause: the step dt = {s['dt']:g} s is too large for the dynamics or a "
+        f"likely cause: the step dt = {s.dt:g} s is too large for the dynamics or a "
         "parameter is extreme (load.mass, load.inertia, gains); try a smaller dt"
     )
 
 
-def advisories(s: dict[str, Any]) -> list[str]:
+def advisories(s: Scenario) -> list[str]:
     """Warnings for a run of ``s`` that would mislead without them (one line each): a
     control phase that never starts; sensor and network fields that have no effect because
     the chosen controller (the partial law on the exact twist) never reads them."""
     out: list[str] = []
-    c = s["controller"]
+    c = s.controller
     tc = (
-        float(c["start"])
-        if "start" in c
-        else (float(s["estimator"]["t4"]) if s["estimator"]["enabled"] else 0.0)
+        float(c.start)
+        if c.start is not None
+        else (float(s.estimator.t4) if s.estimator.enabled else 0.0)
     )  # as coopmanip.scenario.build.control_start
-    if tc >= s["duration"]:
-        what = "the estimation (estimator.t4)" if s["estimator"]["enabled"] else "controller.start"
+    if tc >= s.duration:
+        what = "the estimation (estimator.t4)" if s.estimator.enabled else "controller.start"
         out.append(
-            f"the run ends (duration = {s['duration']:g} s) before the control starts at "
+            f"the run ends (duration = {s.duration:g} s) before the control starts at "
             f"t = {tc:g} s ({what}): no control phase; set duration > {tc:g} s"
         )
-    c = s["controller"]
-    exact = c["type"] == "partial" and not s["estimator"]["enabled"]
-    if exact and c["twist_source"] == "exact":
+    c = s.controller
+    exact = c.type == "partial" and not s.estimator.enabled
+    if exact and c.twist_source == "exact":
         unused = [
             f"{k} = {v:g}"
             for k, v in (
-                ("sensors.sigma", s["sensors"]["sigma"]),
-                ("network.loss", s["network"]["loss"]),
-                ("network.latency", s["network"]["latency"]),
+                ("sensors.sigma", s.sensors.sigma),
+                ("network.loss", s.network.loss),
+                ("network.latency", s.network.latency),
             )
             if v != (1 if k == "network.latency" else 0)
         ]
@@ -252,7 +254,7 @@ def advisories(s: dict[str, Any]) -> list[str]:
     return out
 
 
-def preflight(s: dict[str, Any]) -> RunSize:
+def preflight(s: Scenario) -> RunSize:
     """Everything to refuse before simulating ``s``: resources and known instability."""
     size = check_resources(s)
     check_stability(s)

@@ -10,6 +10,10 @@ Fields that select a kind (``load.shape``, ``graph.kind``, ``grasp.placement``,
 the kind, the inherited fields of the old kind are dropped (a disk load can inherit from a
 rectangle preset; ``--set reference.type=constant`` on a sinusoid drops its amplitude).
 ``base`` cannot be overridden with ``--set`` (it is resolved when the file is read).
+
+This is the edge of the package: :func:`load_scenario` returns the typed, immutable
+:class:`~coopmanip.scenario.models.Scenario` (validated once, by
+:func:`coopmanip.scenario.schema.validate`); everything downstream reads that object.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -24,12 +29,14 @@ from typing import Any
 import tomli_w
 
 from coopmanip.errors import InputFileError, ScenarioError
+from coopmanip.scenario.models import Scenario
 from coopmanip.scenario.schema import validate
 
 __all__ = [
     "list_presets",
     "load_raw",
     "load_scenario",
+    "resolve_table",
     "apply_overrides",
     "parse_override",
     "dumps",
@@ -236,30 +243,47 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
     return out
 
 
-def load_scenario(source: str | Path, overrides: list[str] | None = None) -> dict[str, Any]:
-    """Read, merge, override and validate: the resolved scenario dict."""
+def load_scenario(source: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read, merge, override and validate: the resolved, typed scenario."""
     raw = load_raw(source)
     if overrides:
         raw = apply_overrides(raw, overrides)
     return validate(raw)
 
 
-def dumps(resolved: dict[str, Any]) -> str:
+def resolve_table(raw: Mapping[str, Any], overrides: list[str] | None = None) -> Scenario:
+    """A scenario given as a table (e.g. built in code, or a resolved scenario's
+    :meth:`~Scenario.as_dict` with fields changed): ``base`` resolved (a preset name or a
+    path relative to the current directory), ``overrides`` applied, validated."""
+    if not isinstance(raw, Mapping):
+        raise ScenarioError("<root>", f"must be a table, got {raw!r}")
+    table = _resolve_base(dict(raw), None, 0)
+    if overrides:
+        table = apply_overrides(table, overrides)
+    return validate(table)
+
+
+def dumps(resolved: Scenario | Mapping[str, Any]) -> str:
     """The resolved scenario as TOML text (what ``coopmanip show`` prints)."""
+    if isinstance(resolved, Scenario):
+        resolved = resolved.as_dict()
     top = {k: v for k, v in resolved.items() if not isinstance(v, dict)}
     tables = {k: v for k, v in resolved.items() if isinstance(v, dict)}
     return tomli_w.dumps({**top, **tables})
 
 
-def scenario_hash(resolved: dict[str, Any], seed: int | None = None) -> str:
+def scenario_hash(resolved: Scenario | Mapping[str, Any], seed: int | None = None) -> str:
     """Identity of a resolved scenario (and, if given, a seed): 16 hex digits of SHA-256.
 
     Computed over canonical JSON (sorted keys, no whitespace), so it does not depend on
     key order or on how the TOML was written; two scenarios that resolve to the same
     fields have the same hash. This is the key of a run in campaigns, in the network
-    runtime's handshake and in provenance records.
+    runtime's handshake and in provenance records. A :class:`Scenario` hashes as its
+    :meth:`~Scenario.as_dict` (the resolved table), so the value does not depend on
+    whether the caller holds the typed object or the table.
     """
-    payload = {"scenario": resolved}
+    table = resolved.as_dict() if isinstance(resolved, Scenario) else dict(resolved)
+    payload: dict[str, Any] = {"scenario": table}
     if seed is not None:
         payload["seed"] = int(seed)
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)

@@ -1,605 +1,427 @@
-"""The scenario file: one TOML document that describes a run, validated field by field.
+"""The one way from a raw scenario table to a typed :class:`~coopmanip.scenario.models.Scenario`.
 
-``validate(raw) -> dict`` returns the *resolved* scenario: every default filled in, every
-value checked. Errors are :class:`coopmanip.errors.ScenarioError` naming the dotted field,
-the value and what is allowed. Unknown keys are errors (a typo must not be ignored).
+``validate(raw) -> Scenario`` checks every field (through the pydantic models of
+:mod:`coopmanip.scenario.models`, which delegate the reference table and the cross-field
+rules to :mod:`coopmanip.scenario.raw`) and fills every default. Errors are
+:class:`coopmanip.errors.ScenarioError` with a one-line message naming the dotted field,
+what is allowed and what was given; pydantic's own (multi-line) error text never reaches a
+user. Unknown keys are errors (a typo must not be ignored).
 
-The schema is data (``SCHEMA``) so that ``docs``, ``coopmanip show`` and the validator all
-read the same table.
+:func:`json_schema` is the JSON Schema of a scenario file (``coopmanip schema``).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+import json
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from coopmanip.errors import ScenarioError
+import annotated_types as at
+from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
 
-__all__ = ["SCHEMA", "Field", "validate", "REQUIRED"]
+from coopmanip.errors import CoopmanipError, ScenarioError
+from coopmanip.scenario.models import KIND_TAGS, Scenario
 
+__all__ = ["validate", "json_schema", "SCHEMA_ID"]
 
-class _Required:
-    def __repr__(self) -> str:
-        return "REQUIRED"
+#: ``$id`` of the emitted JSON Schema
+SCHEMA_ID = "https://coopmanip.invalid/scenario.schema.json"
 
-
-REQUIRED: Any = _Required()
-_ABSENT: Any = object()
-
-
-@dataclass(frozen=True)
-class Field:
-    """One scalar/vector/list field of the scenario.
-
-    ``kind`` is one of ``float, int, str, bool, vec2, vec3, points, edges, any``;
-    ``lo``/``hi`` bound numbers (``lo_open``/``hi_open`` for strict bounds), ``choices``
-    restricts strings, ``unit`` and ``doc`` are for messages and documentation.
-    """
-
-    kind: str
-    default: Any = REQUIRED
-    doc: str = ""
-    unit: str = ""
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple[str, ...] = ()
-    optional: bool = False  # may be absent (resolved as absent, not as a default)
+_KIND_WORD = {"shape": "shape", "kind": "graph kind", "type": "reference type"}
 
 
-def _num_text(x: float, kind: str) -> str:
-    return str(int(x)) if kind == "int" else f"{x:g}"
+def validate(raw: Any) -> Scenario:
+    """Validate a raw scenario table (after ``base`` merging) into a :class:`Scenario`.
 
-
-def _range_text(f: Field) -> str:
-    parts = []
-    lo = None if f.lo is None else _num_text(f.lo, f.kind)
-    hi = None if f.hi is None else _num_text(f.hi, f.kind)
-    if lo is not None and hi is not None:
-        lb = "(" if f.lo_open else "["
-        rb = ")" if f.hi_open else "]"
-        parts.append(f"in {lb}{lo}, {hi}{rb}")
-    elif lo is not None:
-        parts.append(f"{'>' if f.lo_open else '>='} {lo}")
-    elif hi is not None:
-        parts.append(f"{'<' if f.hi_open else '<='} {hi}")
-    unit = f" {f.unit}" if f.unit else ""
-    return (" ".join(parts) + unit).strip()
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-def _check_number(path: str, v: Any, f: Field, integer: bool) -> float | int:
-    what = "an integer" if integer else "a finite number"
-    rng = _range_text(f)
-    allowed = f"{what}{' ' + rng if rng else ''}"
-    if integer:
-        if isinstance(v, bool) or not (
-            isinstance(v, int) or (isinstance(v, float) and v.is_integer())
-        ):
-            raise ScenarioError(path, f"must be {allowed}, got {v!r}")
-        v = int(v)
-    else:
-        if not _is_number(v) or not math.isfinite(float(v)):
-            raise ScenarioError(path, f"must be {allowed}, got {v!r}")
-        v = float(v)
-    if f.lo is not None and (v < f.lo or (f.lo_open and v == f.lo)):
-        raise ScenarioError(path, f"must be {allowed}, got {v!r}")
-    if f.hi is not None and (v > f.hi or (f.hi_open and v == f.hi)):
-        raise ScenarioError(path, f"must be {allowed}, got {v!r}")
-    return v
-
-
-def _check_vec(path: str, v: Any, dim: int) -> list[float]:
-    if not isinstance(v, list | tuple) or len(v) != dim or not all(_is_number(x) for x in v):
-        raise ScenarioError(path, f"must be a list of {dim} numbers, got {v!r}")
-    out = [float(x) for x in v]
-    if not all(math.isfinite(x) for x in out):
-        raise ScenarioError(path, f"must contain finite numbers, got {v!r}")
-    return out
-
-
-def check_field(path: str, v: Any, f: Field) -> Any:
-    """Validate one value against its :class:`Field`; return the normalised value."""
-    k = f.kind
-    if k == "float":
-        return _check_number(path, v, f, integer=False)
-    if k == "int":
-        return _check_number(path, v, f, integer=True)
-    if k == "bool":
-        if not isinstance(v, bool):
-            raise ScenarioError(path, f"must be true or false, got {v!r}")
-        return v
-    if k == "str":
-        if not isinstance(v, str):
-            raise ScenarioError(path, f"must be a string, got {v!r}")
-        if f.choices and v not in f.choices:
-            allowed = ", ".join(repr(c) for c in f.choices)
-            raise ScenarioError(path, f"must be one of {allowed}, got {v!r}")
-        return v
-    if k == "vec2":
-        return _check_vec(path, v, 2)
-    if k == "vec3":
-        return _check_vec(path, v, 3)
-    if k == "points":
-        if not isinstance(v, list) or not v:
-            raise ScenarioError(path, f"must be a non-empty list of [x, y] points, got {v!r}")
-        return [_check_vec(f"{path}[{i}]", p, 2) for i, p in enumerate(v)]
-    if k == "edges":
-        if not isinstance(v, list):
-            raise ScenarioError(path, f"must be a list of [i, j] index pairs, got {v!r}")
-        out = []
-        for i, e in enumerate(v):
-            if (
-                not isinstance(e, list | tuple)
-                or len(e) != 2
-                or not all(isinstance(x, int) and not isinstance(x, bool) for x in e)
-            ):
-                raise ScenarioError(f"{path}[{i}]", f"must be a pair of integers, got {e!r}")
-            out.append([int(e[0]), int(e[1])])
-        return out
-    if k == "any":
-        return v
-    raise AssertionError(f"unknown field kind {k}")  # pragma: no cover
-
-
-# A section is a dict of name -> Field | dict (sub-section). Free-form sections are
-# validated by their own module (reference, load shape keys).
-_NUM = dict(kind="float")
-
-SCHEMA: dict[str, Any] = {
-    "name": Field("str", "", "scenario name"),
-    "description": Field("str", "", "one-line description"),
-    "base": Field("str", optional=True, doc="preset or file this scenario extends"),
-    "duration": Field("float", REQUIRED, "simulated time", "s", lo=0.0, lo_open=True),
-    "dt": Field("float", 0.001, "control and physics step", "s", lo=0.0, hi=1.0, lo_open=True),
-    "seed": Field("int", 0, "seed of sensor noise and packet loss", lo=0, hi=2**63 - 1),
-    "load": {
-        "shape": Field("str", "rectangle", "outline", choices=("rectangle", "polygon", "disk")),
-        "length": Field(
-            "float", optional=True, doc="rectangle length (body x)", unit="m", lo=0.0, lo_open=True
-        ),
-        "width": Field(
-            "float", optional=True, doc="rectangle width (body y)", unit="m", lo=0.0, lo_open=True
-        ),
-        "radius": Field("float", optional=True, doc="disk radius", unit="m", lo=0.0, lo_open=True),
-        "vertices": Field("points", optional=True, doc="polygon vertices, shape frame, m"),
-        "mass": Field("float", REQUIRED, "mass m", "kg", lo=0.0, lo_open=True),
-        "inertia": Field(
-            "float",
-            optional=True,
-            doc="J about the CoM (default: uniform density)",
-            unit="kg m^2",
-            lo=0.0,
-            lo_open=True,
-        ),
-        "com": Field(
-            "vec2", optional=True, doc="CoM in the shape frame (default: centroid)", unit="m"
-        ),
-        "initial": {
-            "position": Field("vec2", [0.0, 0.0], "initial CoM position, world", "m"),
-            "theta": Field("float", 0.0, "initial attitude", "rad"),
-            "velocity": Field("vec2", [0.0, 0.0], "initial CoM velocity, world", "m/s"),
-            "omega": Field("float", 0.0, "initial rotation rate", "rad/s"),
-        },
-    },
-    "team": {
-        "n": Field("int", REQUIRED, "number of robots", lo=2),
-    },
-    "grasp": {
-        "placement": Field(
-            "str", "boundary", "where contacts are", choices=("boundary", "explicit")
-        ),
-        "start": Field(
-            "float", 0.0, "boundary: arc-length fraction of robot 0", lo=0.0, hi=1.0, hi_open=True
-        ),
-        "points": Field("points", optional=True, doc="explicit: contact points, shape frame, m"),
-    },
-    "graph": {
-        "kind": Field(
-            "str",
-            "line",
-            "communication graph",
-            choices=("line", "ring", "star", "complete", "grid", "disk", "edges", "random"),
-        ),
-        "radius": Field(
-            "float", optional=True, doc="disk: communication radius", unit="m", lo=0.0, lo_open=True
-        ),
-        "edges": Field("edges", optional=True, doc="edges: list of [i, j] robot pairs"),
-        "rows": Field("int", optional=True, doc="grid: rows", lo=1),
-        "cols": Field("int", optional=True, doc="grid: columns", lo=1),
-        "center": Field("int", optional=True, doc="star: hub robot", lo=0),
-        "p": Field(
-            "float", optional=True, doc="random: edge probability", lo=0.0, hi=1.0, lo_open=True
-        ),
-        "seed": Field("int", optional=True, doc="random: graph seed", lo=0, hi=2**63 - 1),
-    },
-    "sensors": {
-        "sigma": Field("float", 0.0, "velocity noise std per component", "m/s", lo=0.0),
-        "period_steps": Field("int", 1, "control steps per sensor sample", lo=1),
-    },
-    "network": {
-        "latency": Field("int", 1, "rounds before a message is seen", lo=1),
-        "period_steps": Field("int", 1, "control steps per communication round", lo=1),
-        "loss": Field("float", 0.0, "i.i.d. packet loss probability", lo=0.0, hi=1.0, hi_open=True),
-    },
-    "reference": Field(
-        "any",
-        {"type": "constant", "value": [0.0, 0.0, 0.0]},
-        "desired twist x^d(t) (see coopmanip.sim.reference)",
-    ),
-    "controller": {
-        "type": Field(
-            "str",
-            "partial",
-            "control law: Prop. III.1 or Prop. IV.1",
-            choices=("partial", "robust", "none"),
-        ),
-        "kv": Field("float", 5.0, "k_v of eq. (5)", "1/s", lo=0.0, lo_open=True),
-        "kw": Field("float", 5.0, "k_omega of eq. (6)", "1/s", lo=0.0, lo_open=True),
-        "twist_source": Field(
-            "str", "exact", "partial: where robots get v_C and omega", choices=("exact", "sensors")
-        ),
-        "start": Field(
-            "float",
-            optional=True,
-            doc="time the controller starts acting "
-            "(default: 0, or estimator.t4 when the estimator runs)",
-            unit="s",
-            lo=0.0,
-        ),
-        "rho": Field(
-            "float", 0.5, "robust: constant part of rho (eq. 12)", "1/s^2 (x-dot units)", lo=0.0
-        ),
-        "rho_xd": Field("float", 0.0, "robust: rho(t) = rho + rho_xd |dx^d/dt|", lo=0.0),
-        "smoothing": Field(
-            "str",
-            "layer",
-            "robust: 'none' (the paper's rho e/|e|), boundary "
-            "'layer' rho e/max(|e|, delta), or 'tanh'",
-            choices=("none", "layer", "tanh"),
-        ),
-        "delta": Field(
-            "float", 0.05, "robust: width of the smoothing layer (units of e)", lo=0.0, lo_open=True
-        ),
-        "xhat_tau": Field(
-            "float", 0.05, "robust: low-pass time constant on x_hat (0: off)", "s", lo=0.0
-        ),
-        "force_limit": Field("float", 0.0, "per-robot |f_i| limit (0: none)", "N", lo=0.0),
-        "knowledge": {
-            "mass": Field(
-                "float",
-                optional=True,
-                doc="partial: the m robots believe",
-                unit="kg",
-                lo=0.0,
-                lo_open=True,
-            ),
-            "inertia": Field(
-                "float",
-                optional=True,
-                doc="partial: the J robots believe",
-                unit="kg m^2",
-                lo=0.0,
-                lo_open=True,
-            ),
-            "com": Field(
-                "vec2", optional=True, doc="partial: the CoM robots believe, shape frame", unit="m"
-            ),
-        },
-    },
-    "estimator": {
-        "enabled": Field(
-            "any",
-            "auto",
-            "run the decentralized estimator of Sec. IV-A first: "
-            "true, false, or 'auto' (on for the robust law, off for the partial "
-            "law of Sec. III, whose robots are given the load)",
-        ),
-        "t1": Field("float", 40.0, "end of Step 1 (z_ij)", "s", lo=0.0, lo_open=True),
-        "t2": Field("float", 80.0, "end of Step 2 (z_i, S, J)", "s", lo=0.0, lo_open=True),
-        "t3": Field("float", 115.0, "end of Step 3 (z_C)", "s", lo=0.0, lo_open=True),
-        "t4": Field(
-            "float", 145.0, "end of Step 4 (v_C, m): estimation done", "s", lo=0.0, lo_open=True
-        ),
-        "window": Field(
-            "float", 5.0, "duration of each consensus window", "s", lo=0.0, lo_open=True
-        ),
-        "torque": Field(
-            "float", 0.2, "Step 1 excitation torque amplitude per robot", "N m", lo=0.0
-        ),
-        "kz": Field("float", 0.3, "Steps 2-3 excitation gain k_z", "N/m", lo=0.0),
-        "j_torque": Field(
-            "float",
-            1.0,
-            "Step 2.3 local torque amplitude per robot (0: the paper's forces k_z z_i^perp)",
-            "N m",
-            lo=0.0,
-        ),
-        "nu": Field(
-            "float",
-            0.3141592653589793,
-            "Steps 2-3 excitation frequency",
-            "rad/s",
-            lo=0.0,
-            lo_open=True,
-        ),
-        "fbar": Field("float", 2.0, "Steps 3-4 common force per robot", "N", lo=0.0),
-        "gain_max": Field(
-            "float",
-            100.0,
-            "largest factor by which the team may scale its excitation when the Step 1 probe "
-            "sees too little rotation (1: no adaptation; forces also stay within "
-            "controller.force_limit)",
-            lo=1.0,
-            hi=1e6,
-        ),
-        "nuf": Field(
-            "float",
-            0.6283185307179586,
-            "rotation rate of the common force",
-            "rad/s",
-            lo=0.0,
-            lo_open=True,
-        ),
-        "filter_tau": Field(
-            "float",
-            -1.0,
-            "Step 1 low-pass time constant (-1: 0.25 s with noise, 0 without)",
-            "s",
-            lo=-1.0,
-        ),
-        "k1": Field("float", 2.0, "Step 3 observer gain k_1", "1/s", lo=0.0, lo_open=True),
-        "c_obs": Field("float", 0.01, "Step 3 observer gain c", lo=0.0, lo_open=True),
-        "attitude_tau": Field(
-            "float",
-            2.0,
-            "time constant of the attitude correction from the edges' velocity directions (0: off)",
-            "s",
-            lo=0.0,
-        ),
-        "neighbour_gain": Field(
-            "float",
-            -1.0,
-            "averaging of omega/v_C/psi with neighbours (-1: 0.5 with noise, 0 without)",
-            lo=-1.0,
-            hi=1.0,
-        ),
-    },
-    "physics": {
-        "engine": Field("str", "builtin", "physics backend", choices=("builtin", "mujoco")),
-        "substeps": Field(
-            "int", 1, "RK4 substeps of the rotation (mujoco: mj_steps) per step", lo=1, hi=1000
-        ),
-        # MuJoCo backend (coopmanip.sim.mujoco_backend); only with engine = "mujoco".
-        "mujoco": {
-            "integrator": Field(
-                "str", "RK4", "MuJoCo integrator", choices=("RK4", "Euler", "implicitfast")
-            ),
-            "apply": Field(
-                "str",
-                "xfrc",
-                "robot wrenches as one xfrc_applied about the CoM, or actuators at the contacts",
-                choices=("xfrc", "actuators"),
-            ),
-            "friction": {
-                "model": Field("str", "joint", "floor friction model", choices=("joint",)),
-                "coulomb": Field("float", 0.0, "Coulomb floor friction per axis", "N", lo=0.0),
-                "coulomb_rot": Field("float", 0.0, "Coulomb floor friction torque", "N m", lo=0.0),
-                "viscous": Field("float", 0.0, "viscous floor friction", "N s/m", lo=0.0),
-                "viscous_rot": Field(
-                    "float", 0.0, "viscous floor friction torque", "N m s", lo=0.0
-                ),
-            },
-            "actuator_lag": Field(
-                "any", 0.0, "first-order actuator time constant, s (one, or one per robot)"
-            ),
-            "payload_change": {
-                "time": Field("float", optional=True, doc="time of the step", unit="s", lo=0.0),
-                "mass": Field(
-                    "float", optional=True, doc="mass after it", unit="kg", lo=0.0, lo_open=True
-                ),
-                "inertia": Field(
-                    "float",
-                    optional=True,
-                    doc="J after it",
-                    unit="kg m^2",
-                    lo=0.0,
-                    lo_open=True,
-                ),
-            },
-        },
-    },
-    "log": {
-        "every": Field("int", 10, "steps between logged samples", lo=1),
-    },
-}
-
-
-def _validate_section(raw: Any, schema: dict[str, Any], prefix: str) -> dict[str, Any]:
+    Raises :class:`ScenarioError` (one line: field, what is allowed, what was given)."""
     if not isinstance(raw, dict):
-        raise ScenarioError(prefix or "<root>", f"must be a table, got {raw!r}")
-    unknown = [k for k in raw if k not in schema]
-    if unknown:
-        allowed = ", ".join(sorted(schema))
-        path = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
-        raise ScenarioError(path, f"unknown key (allowed here: {allowed})")
-    out: dict[str, Any] = {}
-    for key, spec in schema.items():
-        path = f"{prefix}.{key}" if prefix else key
-        v = raw.get(key, _ABSENT)
-        if isinstance(spec, dict):
-            out[key] = _validate_section({} if v is _ABSENT else v, spec, path)
+        raise ScenarioError("<root>", f"must be a table, got {raw!r}")
+    try:
+        return Scenario.model_validate(raw)
+    except ValidationError as exc:
+        raise _translate(exc, raw) from None
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a scenario file, generated from the models.
+
+    It describes the input: fields with defaults may be omitted, tagged sections
+    (``load.shape``, ``graph.kind``, ``reference.type``) carry a ``discriminator``. A
+    ``base`` key (a preset or file to inherit from) is allowed at the top level; with it,
+    required fields may come from the base, which the schema cannot see."""
+    schema = Scenario.model_json_schema(mode="validation")
+    schema["properties"] = {
+        "base": {"type": "string", "description": "preset or file this scenario extends"},
+        **schema["properties"],
+    }
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": SCHEMA_ID,
+        **schema,
+    }
+
+
+def json_schema_text() -> str:
+    """:func:`json_schema` as indented JSON text."""
+    return json.dumps(json_schema(), indent=2, sort_keys=False) + "\n"
+
+
+# --------------------------------------------------------------------------------------
+# pydantic errors -> one-line ScenarioError
+# --------------------------------------------------------------------------------------
+
+
+class _Where:
+    """Where an error's ``loc`` points: the dotted path, the model field there, the raw
+    value given, and the tagged-union member it is in (if any)."""
+
+    def __init__(self) -> None:
+        self.path = ""
+        self.field: FieldInfo | None = None
+        self.owner: type[BaseModel] | None = None
+        self.tag: tuple[str, str] | None = None  # (tag key, tag value) of the member
+        self.union: tuple[type[BaseModel], ...] = ()  # members of that tagged union
+        self.value: Any = None
+        self.present = True
+        self.inner: Any = None  # annotation at the loc (after the field)
+        self.index_depth = 0
+        self.whole: Any = None  # the raw value of the whole field
+
+
+def _strip(tp: Any) -> Any:
+    """``tp`` without ``Annotated`` and without ``| None``."""
+    while True:
+        if get_origin(tp) is Annotated:
+            tp = get_args(tp)[0]
             continue
-        if v is _ABSENT:
-            if spec.optional:
+        if get_origin(tp) in (Union, types.UnionType):
+            args = [a for a in get_args(tp) if a is not type(None)]
+            if len(args) == 1:
+                tp = args[0]
                 continue
-            if spec.default is REQUIRED:
-                raise ScenarioError(path, "is required")
-            out[key] = _copy(spec.default)
+        return tp
+
+
+def _members(tp: Any) -> tuple[Any, ...]:
+    tp = _strip(tp)
+    if get_origin(tp) in (Union, types.UnionType):
+        return tuple(_strip(a) for a in get_args(tp) if a is not type(None))
+    return ()
+
+
+def _tag_of(cls: Any) -> tuple[str, str] | None:
+    if not (isinstance(cls, type) and issubclass(cls, BaseModel)):
+        return None
+    for key in ("shape", "kind", "type"):
+        f = cls.model_fields.get(key)
+        if f is not None and get_origin(f.annotation) is Literal:
+            args = get_args(f.annotation)
+            if len(args) == 1:
+                return key, str(args[0])
+    return None
+
+
+def _locate(loc: tuple[Any, ...], raw: Any) -> _Where:
+    w = _Where()
+    parts: list[str] = []
+    tp: Any = Scenario
+    value: Any = raw
+    for el in loc:
+        cur = _strip(tp)
+        members = _members(cur)
+        if members:
+            tagged = [m for m in members if _tag_of(m) and _tag_of(m)[1] == el]  # type: ignore[index]
+            if tagged:
+                w.tag = _tag_of(tagged[0])
+                w.union = tuple(m for m in members if isinstance(m, type))
+                tp = tagged[0]
+                continue
+            # a plain union (one number or a list of them): the member is named by its
+            # type in the loc, not by a key of the input
+            seq = [m for m in members if get_origin(m) is tuple]
+            other = [m for m in members if get_origin(m) is not tuple]
+            tp = (seq if "tuple" in str(el) else other or seq)[0]
             continue
-        out[key] = check_field(path, v, spec)
+        if isinstance(cur, type) and issubclass(cur, BaseModel):
+            name = str(el)
+            parts.append(name)
+            w.owner, w.field = cur, cur.model_fields.get(name)
+            w.index_depth = 0
+            if isinstance(value, dict) and name in value:
+                value = value[name]
+            else:
+                value, w.present = None, False
+            w.whole = value
+            tp = w.field.annotation if w.field is not None else Any
+            if w.field is not None and tp is not None:
+                tp = _field_type(w.field)
+            continue
+        if isinstance(el, int):
+            parts[-1] = f"{parts[-1]}[{el}]" if parts else f"[{el}]"
+            w.index_depth += 1
+            value = value[el] if isinstance(value, list | tuple) and el < len(value) else None
+            args = get_args(cur)
+            tp = (
+                args[0]
+                if len(args) == 2 and args[1] is Ellipsis
+                else (args[el] if el < len(args) else Any)
+            )
+            continue
+        # unexpected loc element (a union member label): keep the type
+    w.path = ".".join(parts)
+    w.value, w.inner = value, tp
+    return w
+
+
+def _field_type(f: FieldInfo) -> Any:
+    ann = f.annotation
+    if f.metadata:
+        return Annotated[(ann, *f.metadata)]  # type: ignore[misc]
+    return ann
+
+
+def _bounds(f: FieldInfo | None, tp: Any) -> list[Any]:
+    meta: list[Any] = list(f.metadata) if f is not None else []
+    t = tp
+    while get_origin(t) is Annotated:
+        meta += list(get_args(t)[1:])
+        t = get_args(t)[0]
+    for a in get_args(_strip_none(t)):
+        if get_origin(a) is Annotated:
+            meta += list(get_args(a)[1:])
+    out: list[Any] = []
+    for m in meta:
+        if isinstance(m, at.Gt | at.Ge | at.Lt | at.Le):
+            out.append(m)
+        elif isinstance(m, FieldInfo):
+            out += [x for x in m.metadata if isinstance(x, at.Gt | at.Ge | at.Lt | at.Le)]
     return out
 
 
-def _copy(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _copy(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_copy(x) for x in v]
+def _strip_none(tp: Any) -> Any:
+    if get_origin(tp) in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        return args[0] if len(args) == 1 else tp
+    return tp
+
+
+def _num_text(x: float, integer: bool) -> str:
+    return str(int(x)) if integer else f"{x:g}"
+
+
+def _range_text(bounds: list[Any], integer: bool, unit: str) -> str:
+    lo = hi = None
+    lo_open = hi_open = False
+    for b in bounds:
+        if isinstance(b, at.Gt):
+            lo, lo_open = b.gt, True
+        elif isinstance(b, at.Ge):
+            lo = b.ge
+        elif isinstance(b, at.Lt):
+            hi, hi_open = b.lt, True
+        elif isinstance(b, at.Le):
+            hi = b.le
+    parts = []
+    if lo is not None and hi is not None:
+        lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+        parts.append(f"in {lb}{_num_text(lo, integer)}, {_num_text(hi, integer)}{rb}")  # type: ignore[arg-type]
+    elif lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {_num_text(lo, integer)}")  # type: ignore[arg-type]
+    elif hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {_num_text(hi, integer)}")  # type: ignore[arg-type]
+    text = " ".join(parts) + (f" {unit}" if unit else "")
+    return text.strip()
+
+
+def _unit(f: FieldInfo | None) -> str:
+    extra = f.json_schema_extra if f is not None else None
+    return str(extra.get("x-unit", "")) if isinstance(extra, dict) else ""
+
+
+def _base_kind(tp: Any) -> str:
+    """``float``, ``int``, ``bool``, ``str``, ``literal``, ``vecN``, ``seq`` or ``model``."""
+    t = _strip(tp)
+    members = _members(t)
+    if members and all(m in (int, float) for m in members):
+        return "float"
+    if members:
+        return "float" if float in members else "other"
+    if t is bool:
+        return "bool"
+    if t is int:
+        return "int"
+    if t is float:
+        return "float"
+    if t is str:
+        return "str"
+    if get_origin(t) is Literal:
+        return "literal"
+    if get_origin(t) is tuple:
+        args = get_args(t)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "seq"
+        return f"vec{len(args)}"
+    if isinstance(t, type) and issubclass(t, BaseModel):
+        return "model"
+    return "other"
+
+
+def _allowed_keys(w: _Where) -> str:
+    keys: set[str] = set()
+    for m in w.union or ((w.owner,) if w.owner is not None else ()):
+        if m is not None:
+            keys |= set(m.model_fields)
+    if w.owner is Scenario:
+        keys.add("base")
+    return ", ".join(sorted(keys))
+
+
+def _plausible(err: Any, raw: Any) -> bool:
+    """False for the error of a union member that does not match the kind of value given
+    (a list given where one number or a list of numbers is allowed: the list's error)."""
+    loc = tuple(err["loc"])
+    for i, el in enumerate(loc):
+        if isinstance(el, str) and ("-" in el or "[" in el):
+            given = raw_at(raw, loc[:i])
+            return ("tuple" in el) == isinstance(given, list | tuple)
+    return True
+
+
+def _translate(exc: ValidationError, raw: Any) -> CoopmanipError:
+    errors = exc.errors(include_url=False)
+    err = next((e for e in errors if _plausible(e, raw)), errors[0])
+    ctx = err.get("ctx") or {}
+    inner = ctx.get("error")
+    if isinstance(inner, CoopmanipError):
+        return inner
+    loc = tuple(err["loc"])
+    kind = err["type"]
+    w = _locate(loc, raw)
+    path = w.path or "<root>"
+    got = w.value
+    if kind == "union_tag_invalid":
+        key = str(ctx.get("discriminator", "")).strip("'")
+        section = path
+        tags = KIND_TAGS.get((section, key), ())
+        given = raw_at(raw, (*[p for p in loc if isinstance(p, str | int)], key))
+        allowed = ", ".join(repr(t) for t in tags)
+        if not isinstance(given, str):
+            return ScenarioError(f"{section}.{key}", f"must be a string, got {given!r}")
+        return ScenarioError(f"{section}.{key}", f"must be one of {allowed}, got {given!r}")
+    if kind in ("model_type", "model_attributes_type", "dict_type") or (
+        kind == "union_tag_not_found"
+    ):
+        return ScenarioError(path, f"must be a table, got {got!r}")
+    if kind == "missing" and w.index_depth == 0:
+        if w.tag is not None and _owns(w, path.rsplit(".", 1)[-1]):
+            key, tag = w.tag
+            return ScenarioError(path, f"is required for {_KIND_WORD[key]} '{tag}'")
+        return ScenarioError(path, "is required")
+    if kind == "extra_forbidden":
+        name = path.rsplit(".", 1)[-1]
+        if w.tag is not None and any(name in m.model_fields for m in w.union):
+            key, tag = w.tag
+            return ScenarioError(path, f"does not apply to {_KIND_WORD[key]} '{tag}'")
+        return ScenarioError(path, f"unknown key (allowed here: {_allowed_keys(w)})")
+    return _value_error(w, path, kind, got)
+
+
+def _owns(w: _Where, name: str) -> bool:
+    """The field belongs to some members of the tagged union, not to all."""
+    has = [name in m.model_fields for m in w.union]
+    return any(has) and not all(has)
+
+
+def raw_at(raw: Any, loc: tuple[Any, ...]) -> Any:
+    """The raw value at ``loc`` (keys and indices; other elements skipped), or None."""
+    v = raw
+    for el in loc:
+        if isinstance(v, dict) and isinstance(el, str):
+            if el in v:
+                v = v[el]
+            continue
+        if isinstance(v, list | tuple) and isinstance(el, int) and el < len(v):
+            v = v[el]
     return v
 
 
-def validate(raw: dict[str, Any], extra: dict[str, Callable[[dict], None]] | None = None) -> dict:
-    """Validate a raw scenario (after ``base`` merging) and return it resolved.
-
-    Cross-field rules (shape parameters, grasp points, graph parameters, reference) are
-    checked here as well, so that a resolved scenario always builds.
-    """
-    out = _validate_section(raw, SCHEMA, "")
-    out.pop("base", None)
-    _check_cross(out)
-    return out
-
-
-_SHAPE_KEYS = {"rectangle": ("length", "width"), "disk": ("radius",), "polygon": ("vertices",)}
-_GRAPH_KEYS = {
-    "line": (), "ring": (), "star": ("center",), "complete": (), "grid": ("rows", "cols"),
-    "disk": ("radius",), "edges": ("edges",), "random": ("p", "seed"),
-}  # fmt: skip
-
-
-def _check_cross(s: dict[str, Any]) -> None:
-    from coopmanip.sim.reference import ReferenceError, reference_from_dict, reference_to_dict
-
-    load = s["load"]
-    need = _SHAPE_KEYS[load["shape"]]
-    for k in need:
-        if k not in load:
-            raise ScenarioError(f"load.{k}", f"is required for shape '{load['shape']}'")
-    for k in ("length", "width", "radius", "vertices"):
-        if k in load and k not in need:
-            raise ScenarioError(f"load.{k}", f"does not apply to shape '{load['shape']}'")
-    n = s["team"]["n"]
-    g = s["grasp"]
-    if g["placement"] == "explicit":
-        if "points" not in g:
-            raise ScenarioError("grasp.points", "is required when grasp.placement = 'explicit'")
-        if len(g["points"]) != n:
-            raise ScenarioError("grasp.points", f"has {len(g['points'])} points but team.n = {n}")
-    elif "points" in g:
-        raise ScenarioError("grasp.points", "only applies when grasp.placement = 'explicit'")
-    gr = s["graph"]
-    gneed = _GRAPH_KEYS[gr["kind"]]
-    for k in ("radius", "edges", "rows", "cols"):
-        if k in gneed and k not in gr:
-            raise ScenarioError(f"graph.{k}", f"is required for graph kind '{gr['kind']}'")
-    for k in ("radius", "edges", "rows", "cols", "center", "p", "seed"):
-        if k in gr and k not in gneed:
-            raise ScenarioError(f"graph.{k}", f"does not apply to graph kind '{gr['kind']}'")
-    if gr["kind"] == "grid" and gr["rows"] * gr["cols"] != n:
-        raise ScenarioError(
-            "graph.rows", f"rows * cols = {gr['rows'] * gr['cols']} must equal team.n = {n}"
+def _value_error(w: _Where, path: str, kind: str, got: Any) -> ScenarioError:
+    f = w.field
+    field_tp = _field_type(f) if f is not None else w.inner
+    base = _base_kind(field_tp)
+    if w.index_depth == 0:
+        return _scalar_message(path, base, field_tp, f, got)
+    # inside a list-valued field: point at the element for lists of points or pairs
+    outer = path.split("[")[0]
+    whole = w.whole
+    if base in ("vec2", "vec3"):
+        dim = int(base[-1])
+        return _vec_message(outer, dim, whole)
+    elem = _strip(get_args(_strip(field_tp))[0]) if base == "seq" else None
+    if elem is not None and get_origin(elem) is tuple:
+        dims = get_args(elem)
+        first = path[: path.index("]") + 1]
+        item = _item(whole, first)
+        if all(_strip(d) is int for d in dims):
+            return ScenarioError(first, f"must be a pair of integers, got {item!r}")
+        if w.index_depth >= 1:
+            return _vec_message(first, len(dims), item)
+    if base in ("float", "other", "seq"):
+        bounds = _bounds(f, field_tp)
+        rng = _range_text(bounds, False, _unit(f))
+        return ScenarioError(
+            path, f"must be a finite number{' ' + rng if rng else ''}, got {got!r}"
         )
-    if "center" in gr and gr["center"] >= n:
-        raise ScenarioError("graph.center", f"must be a robot index in [0, {n - 1}]")
-    for i, (a, b) in enumerate(gr.get("edges", [])):
-        if not (0 <= a < n and 0 <= b < n):
-            raise ScenarioError(f"graph.edges[{i}]", f"indices must be in [0, {n - 1}]")
-    if s["dt"] > s["duration"]:
-        raise ScenarioError("dt", f"must not exceed duration = {s['duration']:g} s")
-    steps = s["duration"] / s["dt"]
-    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
-        raise ScenarioError(
-            "duration", f"must be a whole number of steps dt = {s['dt']:g} s (got {steps:g})"
-        )
+    return ScenarioError(path, f"is not allowed: {got!r}")
+
+
+def _item(whole: Any, first: str) -> Any:
     try:
-        ref = reference_from_dict(s["reference"], prefix="reference")
-    except ReferenceError as exc:
-        msg = str(exc)
-        field, _, problem = msg.partition(": ")
-        raise ScenarioError(field if problem else "reference", problem or msg) from None
-    s["reference"] = reference_to_dict(ref)
-    _check_mujoco(s)
-    _check_estimator(s)
+        i = int(first[first.rindex("[") + 1 : -1])
+        return whole[i]
+    except (TypeError, ValueError, IndexError, KeyError):
+        return None
 
 
-def _check_estimator(s: dict[str, Any]) -> None:
-    """Estimator schedule must be increasing and leave room for each consensus window."""
-    e = s["estimator"]
-    if e["enabled"] == "auto":
-        e["enabled"] = s["controller"]["type"] == "robust"
-    elif not isinstance(e["enabled"], bool):
-        raise ScenarioError(
-            "estimator.enabled", f"must be true, false or 'auto', got {e['enabled']!r}"
-        )
-    if not e["enabled"]:
-        return
-    w = e["window"]
-    if not e["t1"] + 3 * w < e["t2"]:
-        raise ScenarioError("estimator.t2", f"must exceed t1 + 3 window = {e['t1'] + 3 * w:g} s")
-    if not e["t2"] + 2 * w < e["t3"]:
-        raise ScenarioError("estimator.t3", f"must exceed t2 + 2 window = {e['t2'] + 2 * w:g} s")
-    if not e["t3"] + 2 * w < e["t4"]:
-        raise ScenarioError("estimator.t4", f"must exceed t3 + 2 window = {e['t3'] + 2 * w:g} s")
-    if s["network"]["latency"] > 7:
-        raise ScenarioError("network.latency", "must be <= 7 rounds with the estimator on")
-    if s["network"]["period_steps"] != 1:
-        raise ScenarioError("network.period_steps", "must be 1 with the estimator on")
-    if s["controller"]["type"] == "partial" and s["controller"].get("twist_source") == "sensors":
-        raise ScenarioError(
-            "controller.twist_source",
-            "does not apply with the estimator (robots use their estimates)",
-        )
+def _vec_message(path: str, dim: int, v: Any) -> ScenarioError:
+    if isinstance(v, list | tuple) and len(v) == dim and all(_is_num(x) for x in v):
+        return ScenarioError(path, f"must contain finite numbers, got {list(v)!r}")
+    return ScenarioError(path, f"must be a list of {dim} numbers, got {v!r}")
 
 
-def _check_mujoco(s: dict[str, Any]) -> None:
-    """``physics.mujoco``: only with engine = "mujoco"; lag and payload change consistent."""
-    mj = s["physics"]["mujoco"]
-    defaults = _validate_section({}, SCHEMA["physics"]["mujoco"], "physics.mujoco")
-    if s["physics"]["engine"] != "mujoco":
-        for path, v, d in _diff(mj, defaults, "physics.mujoco"):
-            raise ScenarioError(
-                path,
-                f"only applies when physics.engine = 'mujoco' (got {v!r}, default {d!r}); "
-                'set physics.engine = "mujoco" or remove it',
-            )
-    lag = mj["actuator_lag"]
-    n = s["team"]["n"]
-    f = Field("float", lo=0.0, unit="s")
-    if isinstance(lag, list):
-        if len(lag) != n:
-            raise ScenarioError(
-                "physics.mujoco.actuator_lag", f"has {len(lag)} values but team.n = {n}"
-            )
-        mj["actuator_lag"] = [
-            check_field(f"physics.mujoco.actuator_lag[{i}]", x, f) for i, x in enumerate(lag)
-        ]
-    else:
-        mj["actuator_lag"] = check_field("physics.mujoco.actuator_lag", lag, f)
-    pc = mj["payload_change"]
-    if pc:
-        if "time" not in pc:
-            raise ScenarioError("physics.mujoco.payload_change.time", "is required")
-        if "mass" not in pc and "inertia" not in pc:
-            raise ScenarioError("physics.mujoco.payload_change", "needs a new mass and/or inertia")
-        if pc["time"] >= s["duration"]:
-            raise ScenarioError(
-                "physics.mujoco.payload_change.time",
-                f"must be before the end of the run (duration = {s['duration']:g} s)",
-            )
+def _is_num(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def _diff(a: Any, b: Any, path: str):
-    """``(path, a_value, b_value)`` for every leaf where two resolved tables differ."""
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k, _ABSENT), b.get(k, _ABSENT)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            yield from _diff(va, vb, f"{path}.{k}")
-        elif va != vb:
-            yield f"{path}.{k}", va, (None if vb is _ABSENT else vb)
+def _scalar_message(path: str, base: str, tp: Any, f: FieldInfo | None, got: Any) -> ScenarioError:
+    if base in ("float", "int"):
+        integer = base == "int"
+        if _is_num(got) and not integer:
+            got = float(got)  # as the value was read: a number of the field's kind
+        elif integer and isinstance(got, float) and got.is_integer():
+            got = int(got)
+        what = "an integer" if integer else "a finite number"
+        rng = _range_text(_bounds(f, tp), integer, _unit(f))
+        return ScenarioError(path, f"must be {what}{' ' + rng if rng else ''}, got {got!r}")
+    if base == "bool":
+        return ScenarioError(path, f"must be true or false, got {got!r}")
+    if base == "str":
+        return ScenarioError(path, f"must be a string, got {got!r}")
+    if base == "literal":
+        if not isinstance(got, str):
+            return ScenarioError(path, f"must be a string, got {got!r}")
+        allowed = ", ".join(repr(c) for c in get_args(_strip(tp)))
+        return ScenarioError(path, f"must be one of {allowed}, got {got!r}")
+    if base in ("vec2", "vec3"):
+        return _vec_message(path, int(base[-1]), got)
+    if base == "seq":
+        elem = _strip(get_args(_strip(tp))[0])
+        if get_origin(elem) is tuple and all(_strip(d) is int for d in get_args(elem)):
+            return ScenarioError(path, f"must be a list of [i, j] index pairs, got {got!r}")
+        if get_origin(elem) is tuple:
+            return ScenarioError(path, f"must be a non-empty list of [x, y] points, got {got!r}")
+        return ScenarioError(path, f"must be a list of numbers, got {got!r}")
+    if base == "model":
+        return ScenarioError(path, f"must be a table, got {got!r}")
+    return ScenarioError(path, f"is not allowed: {got!r}")

@@ -37,13 +37,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from coopmanip.errors import ScenarioError
 from coopmanip.model.load import LoadModel
+
+if TYPE_CHECKING:
+    from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "INTEGRATORS",
@@ -109,24 +112,24 @@ class MujocoOptions:
         return self.payload_time is not None
 
 
-def options_from_scenario(s: dict[str, Any]) -> MujocoOptions:
+def options_from_scenario(s: Scenario) -> MujocoOptions:
     """The :class:`MujocoOptions` of a resolved scenario (``physics.mujoco``)."""
-    mj = s["physics"]["mujoco"]
-    fr = mj["friction"]
-    pc = mj["payload_change"]
-    lag = mj["actuator_lag"]
+    mj = s.physics.mujoco
+    fr = mj.friction
+    pc = mj.payload_change
+    lag = mj.actuator_lag
     return MujocoOptions(
-        integrator=mj["integrator"],
-        apply=mj["apply"],
-        coulomb=fr["coulomb"],
-        coulomb_rot=fr["coulomb_rot"],
-        viscous=fr["viscous"],
-        viscous_rot=fr["viscous_rot"],
-        friction_model=fr["model"],
-        actuator_lag=tuple(lag) if isinstance(lag, list) else float(lag),
-        payload_time=pc.get("time"),
-        payload_mass=pc.get("mass"),
-        payload_inertia=pc.get("inertia"),
+        integrator=mj.integrator,
+        apply=mj.apply,
+        coulomb=fr.coulomb,
+        coulomb_rot=fr.coulomb_rot,
+        viscous=fr.viscous,
+        viscous_rot=fr.viscous_rot,
+        friction_model=fr.model,
+        actuator_lag=tuple(lag) if isinstance(lag, tuple) else float(lag),
+        payload_time=pc.time,
+        payload_mass=pc.mass,
+        payload_inertia=pc.inertia,
     )
 
 
@@ -351,24 +354,24 @@ def load_mjcf(
     return "\n".join(lines) + "\n"
 
 
-def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> str:
+def scenario_mjcf(s: Scenario, options: MujocoOptions | None = None) -> str:
     """The MJCF text of a resolved scenario's load (with its ``physics.mujoco`` options)."""
     from coopmanip.scenario.build import build_load
 
     built = build_load(s)
-    ini = s["load"]["initial"]
-    q0 = np.array([*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]])
+    ini = s.load.initial
+    q0 = np.array([*ini.position, ini.theta, *ini.velocity, ini.omega])
     disk = None
     if built.shape.kind == "disk":
         disk = (-np.asarray(built.com_shape, dtype=np.float64), float(built.shape.radius))
     return load_mjcf(
         built.model,
         q0,
-        s["dt"],
+        s.dt,
         options or options_from_scenario(s),
-        substeps=s["physics"]["substeps"],
+        substeps=s.physics.substeps,
         disk=disk,
-        name=s.get("name") or "coopmanip_load",
+        name=s.name or "coopmanip_load",
     )
 
 
@@ -378,7 +381,7 @@ def compile_model(xml: str):
     return mujoco.MjModel.from_xml_string(xml)
 
 
-def export_mjcf(s: dict[str, Any], path: str | Path, *, check: bool = True) -> Path:
+def export_mjcf(s: Scenario, path: str | Path, *, check: bool = True) -> Path:
     """Write the scenario's MJCF to ``path``; if ``check`` and mujoco is installed, load it
     back with ``mujoco.MjModel.from_xml_path`` to make sure it compiles."""
     p = Path(path)

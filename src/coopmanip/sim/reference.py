@@ -15,8 +15,8 @@ Every reference evaluates in numpy (:meth:`Reference.evaluate`) and compiles to 
 inside the simulation loop. Both paths perform the same floating point operations in the
 same order, so they agree to rounding (in practice bit for bit).
 
-Scenario files describe references as TOML tables; :func:`reference_from_dict` validates and
-builds them and :func:`reference_to_dict` writes them back (for the resolved scenario).
+Scenario files describe references as TOML tables; the scenario package
+(:mod:`coopmanip.scenario.raw`) validates them and builds these objects.
 :func:`bound_xdot` bounds ``||xdot^d||`` over a time interval (for gain tuning, Sec. IV-C).
 """
 
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,8 +47,6 @@ __all__ = [
     "Sum",
     "bound_xdot",
     "eval_reference",
-    "reference_from_dict",
-    "reference_to_dict",
 ]
 
 #: Kind code (column 0 of a term row) of a constant term.
@@ -62,13 +60,6 @@ TERM_WIDTH = 12
 
 _TWO_PI = 2.0 * math.pi
 
-_TYPES = ("constant", "sinusoid", "sum", "table")
-_KEYS = {
-    "constant": ("type", "value"),
-    "sinusoid": ("type", "amplitude", "frequency_hz", "phase", "offset"),
-    "table": ("type", "times", "values", "csv", "smoothing"),
-    "sum": ("type", "terms"),
-}
 _CSV_COLUMNS = ("t", "vx", "vy", "omega")
 
 _Rows = list[np.ndarray]  # term rows being collected by Reference.to_arrays
@@ -414,96 +405,6 @@ class PiecewiseLinear(Reference):
         return hash((self.times.tobytes(), self.values.tobytes(), self.smoothing))
 
     # -- CSV ------------------------------------------------------------------------------
-    @classmethod
-    def from_csv(cls, path: str | Path, smoothing: float = 0.0) -> PiecewiseLinear:
-        """Read a table from a CSV file with columns ``t, vx, vy, omega``.
-
-        Parameters
-        ----------
-        path : str or pathlib.Path
-            The file. Fields are comma separated; blank lines and lines starting with ``#``
-            are ignored; an optional header (a first line with no numeric field, e.g.
-            ``t,vx,vy,omega``) is skipped. Units: s, m/s, m/s, rad/s.
-        smoothing : float, optional
-            See :class:`PiecewiseLinear` (s).
-
-        Returns
-        -------
-        PiecewiseLinear
-
-        Raises
-        ------
-        ReferenceError
-            (a ``ValueError``) naming the file, the line number and the problem.
-        FileNotFoundError
-            If the file does not exist.
-        """
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8-sig")  # tolerate a BOM
-        except UnicodeDecodeError as exc:
-            raise ReferenceError(
-                f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
-            ) from None
-        except OSError as exc:
-            raise ReferenceError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-        times: list[float] = []
-        values: list[list[float]] = []
-        lines: list[int] = []
-        seen_content = False
-        for lineno, raw in enumerate(text.splitlines(), start=1):
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            fields = [f.strip() for f in line.split(",")]
-            where = f"{path}: line {lineno}"
-            parsed: list[float | None] = []
-            for f in fields:
-                try:
-                    parsed.append(float(f))
-                except ValueError:
-                    parsed.append(None)
-            if not seen_content and all(p is None for p in parsed):
-                seen_content = True
-                if len(fields) != 4:
-                    raise ReferenceError(
-                        f"{where}: header has {len(fields)} columns, expected 4 "
-                        f"({', '.join(_CSV_COLUMNS)})"
-                    )
-                continue
-            seen_content = True
-            if len(fields) != 4:
-                raise ReferenceError(
-                    f"{where}: expected 4 columns ({', '.join(_CSV_COLUMNS)}), got {len(fields)}"
-                )
-            row: list[float] = []
-            for col, (f, p) in enumerate(zip(fields, parsed, strict=True)):
-                if p is None:
-                    raise ReferenceError(
-                        f"{where}: column {_CSV_COLUMNS[col]}: cannot parse {f!r} as a number"
-                    )
-                if not math.isfinite(p):
-                    raise ReferenceError(
-                        f"{where}: column {_CSV_COLUMNS[col]}: expected a finite number, got {f!r}"
-                    )
-                row.append(p)
-            if times and row[0] <= times[-1]:
-                raise ReferenceError(
-                    f"{where}: times must be strictly increasing, got t = {row[0]!r} after "
-                    f"t = {times[-1]!r} (line {lines[-1]})"
-                )
-            times.append(row[0])
-            values.append(row[1:])
-            lines.append(lineno)
-        if not times:
-            raise ReferenceError(
-                f"{path}: no data rows (expected columns {', '.join(_CSV_COLUMNS)})"
-            )
-        try:
-            return cls(np.array(times), np.array(values), smoothing)
-        except ReferenceError as exc:
-            raise ReferenceError(f"{path}: {exc}") from None
-
     def to_csv(self, path: str | Path, header: bool = True) -> None:
         """Write the table as CSV (``t, vx, vy, omega``), exactly round-tripping floats.
 
@@ -761,168 +662,3 @@ def bound_xdot(ref: Reference, t0: float, t1: float) -> float:
         raise ValueError(f"bound_xdot: expected t0 <= t1, got t0 = {t0!r}, t1 = {t1!r}")
     comp, norm = ref._xdot_bounds(t0, t1)
     return min(float(np.linalg.norm(comp)), norm)
-
-
-# --------------------------------------------------------------------------------------
-# dictionaries (scenario files)
-# --------------------------------------------------------------------------------------
-
-
-def reference_from_dict(
-    d: Mapping[str, Any], prefix: str = "reference", base_dir: str | Path | None = None
-) -> Reference:
-    """Build a reference from a TOML-like dictionary, validating every field.
-
-    Accepted forms::
-
-        {"type": "constant", "value": [vx, vy, omega]}
-        {"type": "sinusoid", "amplitude": [...], "frequency_hz": [...],
-         "phase": [...], "offset": [...]}              # phase, offset default to 0
-        {"type": "table", "times": [...], "values": [[vx, vy, omega], ...],
-         "smoothing": 0.0}                             # smoothing optional (s)
-        {"type": "table", "csv": "path.csv", "smoothing": 0.0}
-        {"type": "sum", "terms": [{...}, {...}]}
-
-    Parameters
-    ----------
-    d : Mapping
-        The description.
-    prefix : str, optional
-        Dotted path of ``d`` used in error messages (default ``"reference"``).
-    base_dir : str or pathlib.Path, optional
-        Directory against which a relative ``csv`` path is resolved (e.g. the scenario
-        file's directory); default the current directory.
-
-    Returns
-    -------
-    Reference
-
-    Raises
-    ------
-    ReferenceError
-        (a ``ValueError``) whose message starts with the dotted field, e.g.
-        ``reference.terms[1].amplitude: expected 3 numbers, got 2``, and lists the allowed
-        values where there is a choice.
-    """
-    if not isinstance(d, Mapping):
-        raise ReferenceError(f"{prefix}: expected a table (dict), got {_describe(d)}")
-    allowed_types = ", ".join(repr(t) for t in _TYPES)
-    if "type" not in d:
-        raise ReferenceError(f"{prefix}.type: missing; allowed: {allowed_types}")
-    kind = d["type"]
-    if not isinstance(kind, str) or kind not in _TYPES:
-        raise ReferenceError(f"{prefix}.type: unknown type {kind!r}; allowed: {allowed_types}")
-    allowed = _KEYS[kind]
-    for key in d:
-        if key not in allowed:
-            raise ReferenceError(
-                f"{prefix}: unknown key {key!r} for type {kind!r}; allowed keys: "
-                f"{', '.join(allowed)}"
-            )
-
-    def need(key: str) -> Any:
-        if key not in d:
-            raise ReferenceError(f"{prefix}.{key}: missing (required for type {kind!r})")
-        return d[key]
-
-    if kind == "constant":
-        return Constant(_vec3(need("value"), f"{prefix}.value"))
-    if kind == "sinusoid":
-        need("amplitude")
-        need("frequency_hz")
-        params = {
-            key: _vec3(d[key], f"{prefix}.{key}") if key in d else (0.0, 0.0, 0.0)
-            for key in ("amplitude", "frequency_hz", "phase", "offset")
-        }
-        for k, f in enumerate(params["frequency_hz"]):
-            if f < 0.0:
-                raise ReferenceError(
-                    f"{prefix}.frequency_hz[{k}]: expected a number >= 0 Hz, got {f!r}"
-                )
-        return Sinusoid(**params)
-    if kind == "table":
-        smoothing = _number(d.get("smoothing", 0.0), f"{prefix}.smoothing")
-        if smoothing < 0.0:
-            raise ReferenceError(f"{prefix}.smoothing: expected a number >= 0 s, got {smoothing!r}")
-        if "csv" in d:
-            for key in ("times", "values"):
-                if key in d:
-                    raise ReferenceError(
-                        f"{prefix}.{key}: give either 'csv' or 'times' and 'values', not both"
-                    )
-            csv = d["csv"]
-            if not isinstance(csv, str | Path):
-                raise ReferenceError(f"{prefix}.csv: expected a file path, got {_describe(csv)}")
-            path = Path(csv)
-            if base_dir is not None and not path.is_absolute():
-                path = Path(base_dir) / path
-            if not path.is_file():
-                raise ReferenceError(f"{prefix}.csv: file not found: {path}")
-            try:
-                return PiecewiseLinear.from_csv(path, smoothing)
-            except ReferenceError as exc:
-                raise ReferenceError(f"{prefix}.csv: {exc}") from None
-        if "times" not in d and "values" not in d:
-            raise ReferenceError(
-                f"{prefix}: type 'table' needs either 'csv' or both 'times' and 'values'"
-            )
-        times_in = _sequence(need("times"), f"{prefix}.times", "a list of numbers")
-        times = [_number(v, f"{prefix}.times[{k}]") for k, v in enumerate(times_in)]
-        if not times:
-            raise ReferenceError(f"{prefix}.times: expected at least 1 time")
-        values_in = _sequence(need("values"), f"{prefix}.values", "a list of [vx, vy, omega]")
-        if len(values_in) != len(times):
-            raise ReferenceError(
-                f"{prefix}.values: expected {len(times)} rows (one per time), got {len(values_in)}"
-            )
-        values = [_vec3(v, f"{prefix}.values[{k}]") for k, v in enumerate(values_in)]
-        times_arr = np.array(times)
-        values_arr = np.array(values)
-        _check_table(times_arr, values_arr, smoothing, f"{prefix}.")
-        return PiecewiseLinear(times_arr, values_arr, smoothing)
-    # sum
-    terms_in = _sequence(need("terms"), f"{prefix}.terms", "a list of references")
-    if not terms_in:
-        raise ReferenceError(f"{prefix}.terms: expected at least one reference")
-    return Sum(
-        tuple(
-            reference_from_dict(term, f"{prefix}.terms[{k}]", base_dir)
-            for k, term in enumerate(terms_in)
-        )
-    )
-
-
-def reference_to_dict(ref: Reference) -> dict[str, Any]:
-    """The dictionary form of a reference (inverse of :func:`reference_from_dict`).
-
-    Tables are written inline (``times``/``values``, never ``csv``) so that a resolved
-    scenario is self-contained. All numbers are Python floats (TOML-writable).
-
-    Parameters
-    ----------
-    ref : Reference
-
-    Returns
-    -------
-    dict
-    """
-    if isinstance(ref, Constant):
-        return {"type": "constant", "value": list(ref.value)}
-    if isinstance(ref, Sinusoid):
-        return {
-            "type": "sinusoid",
-            "amplitude": list(ref.amplitude),
-            "frequency_hz": list(ref.frequency_hz),
-            "phase": list(ref.phase),
-            "offset": list(ref.offset),
-        }
-    if isinstance(ref, PiecewiseLinear):
-        return {
-            "type": "table",
-            "times": [float(v) for v in ref.times],
-            "values": [[float(v) for v in row] for row in ref.values],
-            "smoothing": ref.smoothing,
-        }
-    if isinstance(ref, Sum):
-        return {"type": "sum", "terms": [reference_to_dict(term) for term in ref.terms]}
-    raise TypeError(f"reference_to_dict: unsupported reference type {type(ref).__name__}")
