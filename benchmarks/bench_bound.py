@@ -22,7 +22,7 @@ import numpy as np
 from _util import save  # noqa: I001
 from coopmanip.estimation.bound import bound_for_scenario
 from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
+from coopmanip.scenario.loader import load_scenario, resolve_table
 from coopmanip.sim.engine import simulate
 
 CASES = {
@@ -38,7 +38,7 @@ EST = ["estimator.enabled=true", 'controller.type="none"', "log.every=1000"]
 
 def _run(preset: str, over: list[str], seed: int) -> dict[str, np.ndarray]:
     s = load_scenario(preset, [*EST, *over, f"seed={seed}"])
-    s["duration"] = s["estimator"]["t4"] + 0.5
+    s = resolve_table({**s.as_dict(), "duration": s.estimator.t4 + 0.5})
     a, _ = simulate(build_spec(s))
     return a
 

@@ -68,7 +68,7 @@ def src_fingerprint() -> str:
 
 def estimator_run(preset: str, seed: int, extra: tuple[str, ...] = ()) -> dict:
     """One estimator-only run; the errors at its last sample."""
-    t4 = float(load_scenario(preset, list(extra))["estimator"]["t4"])
+    t4 = float(load_scenario(preset, list(extra)).estimator.t4)
     over = [
         *extra,
         'controller.type="none"',

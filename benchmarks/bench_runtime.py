@@ -91,7 +91,7 @@ def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
     with tempfile.TemporaryDirectory() as d:
         cpu0 = _children_cpu()
         t0 = time.perf_counter()
-        code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over)["team"]["n"],
+        code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over).team.n,
                       mode=mode, rate=100.0, quiet=True, plots=False,
                       connect_timeout=300.0)  # fmt: skip
         wall = time.perf_counter() - t0

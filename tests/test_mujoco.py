@@ -10,6 +10,7 @@ import dataclasses
 import functools
 import math
 import sys
+import typing
 
 import numpy as np
 import pytest
@@ -17,14 +18,14 @@ import pytest
 from coopmanip.errors import ScenarioError
 from coopmanip.scenario.build import build_load, build_spec
 from coopmanip.scenario.loader import load_scenario
-from coopmanip.scenario.schema import SCHEMA
+from coopmanip.scenario.models import Controller
 from coopmanip.sim.mjcf import MujocoOptions, load_mjcf, options_from_scenario, scenario_mjcf
 
 #: the presets run the estimator then the robust law; these tests drive the partial law
 PARTIAL = 'controller.type="partial"'
 
 MJ = ['physics.engine="mujoco"']
-CTRL = SCHEMA["controller"]
+CTRL = Controller.model_fields
 
 
 def _mujoco():
@@ -69,7 +70,7 @@ def _error(run, t_from: float, t_to: float = math.inf) -> np.ndarray:
 
 
 def test_schema_defaults_and_engine_choice():
-    s = load_scenario("paper-n4", [PARTIAL])
+    s = load_scenario("paper-n4", [PARTIAL]).as_dict()
     assert s["physics"]["engine"] == "builtin"
     mj = s["physics"]["mujoco"]
     assert mj["integrator"] == "RK4" and mj["apply"] == "xfrc" and mj["actuator_lag"] == 0.0
@@ -81,7 +82,7 @@ def test_schema_defaults_and_engine_choice():
         "viscous_rot": 0.0,
     }
     assert mj["payload_change"] == {}
-    assert load_scenario("paper-n4", [PARTIAL, *MJ])["physics"]["engine"] == "mujoco"
+    assert load_scenario("paper-n4", [PARTIAL, *MJ]).physics.engine == "mujoco"
     assert options_from_scenario(s) == MujocoOptions()
 
 
@@ -178,7 +179,7 @@ def test_export_mjcf_cli_loads_with_mass_and_inertia(tmp_path, capsys):
     load = build_load(s).model
     b = m.body("load").id
     assert m.body_mass[b] == pytest.approx(42.0, rel=1e-12)
-    assert m.body_inertia[b][2] == pytest.approx(s["load"]["inertia"], rel=1e-12)
+    assert m.body_inertia[b][2] == pytest.approx(s.load.inertia, rel=1e-12)
     np.testing.assert_allclose(m.body_ipos[b], 0.0, atol=1e-12)  # CoM at the body origin
     assert [m.joint(i).name for i in range(m.njnt)] == ["load_x", "load_y", "load_theta"]
     assert (m.nq, m.nv, m.nu) == (3, 3, 0)
@@ -204,9 +205,9 @@ def test_export_other_shapes_compile(tmp_path, shape):
         "physics": {"engine": "mujoco", "mujoco": {"apply": "actuators", "actuator_lag": 0.1}},
     }
     from coopmanip.scenario.loader import apply_overrides
-    from coopmanip.scenario.schema import validate
+    from coopmanip.scenario.loader import resolve_table
 
-    s = validate(apply_overrides(raw, over))
+    s = resolve_table(apply_overrides(raw, over))
     p = export_mjcf(s, tmp_path / f"{shape}.xml")
     m = mujoco.MjModel.from_xml_path(str(p))
     assert m.body_mass[m.body("load").id] == pytest.approx(10.0)
@@ -324,9 +325,9 @@ def test_viscous_friction_partial_law_error():
     against (4.9e-6, 3.7e-6, 2.5e-6) without friction."""
     _mujoco()
     s = load_scenario("paper-n4", [PARTIAL])
-    kv, kw = s["controller"]["kv"], s["controller"]["kw"]
-    m, J = s["load"]["mass"], s["load"]["inertia"]
-    r = s["reference"]
+    kv, kw = s.controller.kv, s.controller.kw
+    m, J = s.load.mass, s.load.inertia
+    r = s.reference.model_dump()
     w = 2 * math.pi * r["frequency_hz"][0]
     c, c_rot = 20.0, 30.0
     base = MJ + ["duration=20"]
@@ -351,13 +352,13 @@ def test_coulomb_friction_partial_law_error():
     """Coulomb friction F_c per axis while sliding: error F_c / (m k_v) (0.0125 m/s here)."""
     _mujoco()
     s = load_scenario("paper-n4", [PARTIAL])
-    kv, m = s["controller"]["kv"], s["load"]["mass"]
+    kv, m = s.controller.kv, s.load.mass
     e = _error(_run(MJ + ["duration=20", "physics.mujoco.friction.coulomb=5"]), 10.0)
     np.testing.assert_allclose(e[:2], 5.0 / (m * kv), rtol=0.03)
 
 
 @pytest.mark.skipif(
-    "robust" not in SCHEMA["controller"]["type"].choices,
+    "robust" not in typing.get_args(Controller.model_fields["type"].annotation),
     reason="controller.type = 'robust' not implemented yet",
 )
 def test_viscous_friction_robust_beats_partial():

@@ -392,11 +392,15 @@ def test_12_changing_a_kind_drops_the_old_kinds_fields(tmp_path, capsys):
 
     f = tmp_path / "disk.toml"
     f.write_text('base = "paper-n4"\n[load]\nshape = "disk"\nradius = 1.5\n')
-    s = load_scenario(f)
+    s = load_scenario(f).as_dict()
     assert s["load"]["radius"] == 1.5 and "length" not in s["load"]
-    s = load_scenario("paper-n10", ["reference.type=constant", "reference.value=[0.1, 0, 0]"])
+    s = load_scenario(
+        "paper-n10", ["reference.type=constant", "reference.value=[0.1, 0, 0]"]
+    ).as_dict()
     assert s["reference"] == {"type": "constant", "value": [0.1, 0.0, 0.0]}
-    s = load_scenario("paper-n4", ["load.shape=polygon", "load.vertices=[[0,0],[3,0],[0,2]]"])
+    s = load_scenario(
+        "paper-n4", ["load.shape=polygon", "load.vertices=[[0,0],[3,0],[0,2]]"]
+    ).as_dict()
     assert "width" not in s["load"] and len(s["load"]["vertices"]) == 3
     over = ["--set", "load.shape=disk", "--set", "load.radius=1", "--set", "load.length=2"]
     assert main(["show", "paper-n4", *over]) == 2

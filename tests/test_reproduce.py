@@ -52,7 +52,7 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     t1 = out / "n4-constant" / "trial-1"
     ident = json.loads((t1 / "trial.json").read_text())
     resolved = trial_scenario("paper-n4-const", 1, quick=True)
-    assert ident["trial_id"] == scenario_hash(resolved, resolved["seed"])
+    assert ident["trial_id"] == scenario_hash(resolved, resolved.seed)
     # a trial that does not load, or whose directory holds another run, is run again;
     # the others are not, and the report uses only the campaign's trials
     t0 = out / "n4-sinusoid" / "trial-1"

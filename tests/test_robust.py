@@ -276,7 +276,7 @@ def test_tune_with_the_estimator_scales_the_paper_sigmas():
     assert none.i_minus_g < 1e-12 and none.zeta_bar == 0.0
     assert full.zeta_bar > half.zeta_bar > 0.0  # noise on the estimated twist
     assert full.window == (100.0, 200.0) or full.window[0] == pytest.approx(
-        load_scenario("paper-n4", base)["estimator"]["t4"]
+        load_scenario("paper-n4", base).estimator.t4
     )
 
 
@@ -306,7 +306,7 @@ def test_exact_estimates_reach_e_hat_0_within_t_C():
     assert rep.ok and rep.rho_required < 1e-12  # G = I exactly: any rho > 0 is enough
     a, _ = simulate(build_spec(s))
     eh = _e_hat(a)
-    dt, rho = s["dt"], 0.5
+    dt, rho = s.dt, 0.5
     assert eh[0] == pytest.approx(rep.e0)
     thr = 1e-3
     k = int(np.argmax(eh < thr))

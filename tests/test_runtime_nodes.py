@@ -108,7 +108,7 @@ def test_a_robot_with_another_scenario_is_refused_naming_both_hashes(net):
 
 
 def _team_in_threads(sc, client, router, session, out):
-    n = sc["team"]["n"]
+    n = sc.team.n
     nodes = [RobotNode(sc, i, client(), session=session) for i in range(n)]
     errors: list[BaseException] = []
 

@@ -126,9 +126,9 @@ def test_show_is_resolved_and_round_trips(capsys):
 
 
 def load_scenario_from_text(text):
-    from coopmanip.scenario.schema import validate
+    from coopmanip.scenario.loader import resolve_table
 
-    return validate(tomllib.loads(text))
+    return resolve_table(tomllib.loads(text))
 
 
 def test_paper_presets_match_the_paper():
@@ -162,4 +162,4 @@ def test_reference_csv_is_relative_to_the_scenario_file(tmp_path, monkeypatch):
     )
     monkeypatch.chdir(tmp_path)  # not the scenario's directory
     s = load_scenario(str(d / "s.toml"), ['controller.type="partial"'])
-    assert s["reference"]["type"] == "table" and s["reference"]["values"][1][0] == 0.5
+    assert s.reference.type == "table" and s.reference.values[1][0] == 0.5

@@ -559,7 +559,11 @@ class Scenario(_Model):
         """The resolved scenario as plain TOML-like data (lists, not tuples; fields that
         were not given and have no default are absent). Its canonical JSON is the input of
         :func:`~coopmanip.scenario.loader.scenario_hash`."""
-        return _plain(self.model_dump(mode="python", exclude_none=True))
+        out = _plain(self.model_dump(mode="python", exclude_none=True))
+        load = out["load"]  # the tag and the shape's own fields first, as written in files
+        head = [k for k in ("shape", "length", "width", "radius", "vertices") if k in load]
+        out["load"] = {**{k: load[k] for k in head}, **load}
+        return out
 
     @property
     def n_steps(self) -> int:

@@ -49,12 +49,18 @@ def json_schema() -> dict[str, Any]:
     It describes the input: fields with defaults may be omitted, tagged sections
     (``load.shape``, ``graph.kind``, ``reference.type``) carry a ``discriminator``. A
     ``base`` key (a preset or file to inherit from) is allowed at the top level; with it,
-    required fields may come from the base, which the schema cannot see."""
+    the top-level required fields may come from the base (``if``/``else``). A section
+    that a file only partly overrides (e.g. ``[load]`` with ``mass`` alone over a base)
+    is checked as if complete: the schema cannot see the base."""
     schema = Scenario.model_json_schema(mode="validation")
     schema["properties"] = {
         "base": {"type": "string", "description": "preset or file this scenario extends"},
         **schema["properties"],
     }
+    # a file with a ``base`` may leave the base's required fields out
+    required = schema.pop("required", [])
+    schema["if"] = {"required": ["base"]}
+    schema["else"] = {"required": required}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": SCHEMA_ID,
