@@ -204,8 +204,7 @@ def test_export_other_shapes_compile(tmp_path, shape):
         "team": {"n": 4},
         "physics": {"engine": "mujoco", "mujoco": {"apply": "actuators", "actuator_lag": 0.1}},
     }
-    from coopmanip.scenario.loader import apply_overrides
-    from coopmanip.scenario.loader import resolve_table
+    from coopmanip.scenario.loader import apply_overrides, resolve_table
 
     s = resolve_table(apply_overrides(raw, over))
     p = export_mjcf(s, tmp_path / f"{shape}.xml")

@@ -104,7 +104,7 @@ def test_tagged_unions_select_the_model():
 # --------------------------------------------------------------------------------------
 
 #: the raw-table validators; only the scenario package may import them
-RAW_MODULES = {"coopmanip.scenario.raw"}
+RAW_MODULES = {"coopmanip.scenario.raw", "coopmanip.scenario.rules"}
 RAW_NAMES = {
     "reference_from_dict",
     "reference_to_dict",

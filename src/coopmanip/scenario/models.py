@@ -549,7 +549,7 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
-        from coopmanip.scenario.raw import check_cross
+        from coopmanip.scenario.rules import check_cross
 
         check_cross(self)
         return self
