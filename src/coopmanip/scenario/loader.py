@@ -29,7 +29,7 @@ from typing import Any
 import tomli_w
 
 from coopmanip.errors import InputFileError, ScenarioError
-from coopmanip.scenario.models import Scenario
+from coopmanip.scenario.models import KIND_MODELS, Scenario, kind_fields
 from coopmanip.scenario.schema import validate
 
 __all__ = [
@@ -47,26 +47,12 @@ _PRESET_PKG = "coopmanip.scenario.presets"
 #: longest chain of ``base`` scenarios followed
 MAX_BASE_DEPTH = 32
 
-#: tables whose ``key`` selects a kind -> the fields owned by each kind
+#: tables whose ``key`` selects a kind -> the fields owned by each kind (the tagged
+#: unions of the models; ``grasp.placement`` is one model with optional fields)
 _KIND_FIELDS: dict[tuple[str, str], dict[str, tuple[str, ...]]] = {
-    ("load", "shape"): {
-        "rectangle": ("length", "width"),
-        "disk": ("radius",),
-        "polygon": ("vertices",),
-    },
-    ("graph", "kind"): {
-        "line": (), "ring": (), "star": ("center",), "complete": (),
-        "grid": ("rows", "cols"), "disk": ("radius",), "edges": ("edges",),
-        "random": ("p", "seed"),
-    },
+    **{key: kind_fields(*key) for key in KIND_MODELS},
     ("grasp", "placement"): {"boundary": ("start",), "explicit": ("points",)},
-    ("reference", "type"): {
-        "constant": ("value",),
-        "sinusoid": ("amplitude", "frequency_hz", "phase", "offset"),
-        "table": ("times", "values", "csv", "smoothing"),
-        "sum": ("terms",),
-    },
-}  # fmt: skip
+}
 
 
 def _drop_other_kinds(

@@ -70,7 +70,9 @@ __all__ = [
     "Mujoco",
     "Physics",
     "Log",
+    "KIND_MODELS",
     "KIND_TAGS",
+    "kind_fields",
 ]
 
 #: largest seed (numpy's SeedSequence takes any int >= 0; 2**63 - 1 keeps it an int64)
@@ -207,6 +209,8 @@ Load = Annotated[
 
 
 class Team(_Model):
+    """The robots (one contact each)."""
+
     n: Int = integer(..., "number of robots", ge=2)
 
 
@@ -224,39 +228,55 @@ class Grasp(_Model):
 
 
 class LineGraph(_Model):
+    """Robots i and i+1 talk."""
+
     kind: Literal["line"] = "line"
 
 
 class RingGraph(_Model):
+    """A line closed into a ring."""
+
     kind: Literal["ring"] = "ring"
 
 
 class StarGraph(_Model):
+    """Every robot talks to the hub."""
+
     kind: Literal["star"] = "star"
     center: Int | None = integer(None, "star: hub robot", ge=0)
 
 
 class CompleteGraph(_Model):
+    """Every pair talks."""
+
     kind: Literal["complete"] = "complete"
 
 
 class GridGraph(_Model):
+    """A rows x cols grid (rows * cols = team.n)."""
+
     kind: Literal["grid"] = "grid"
     rows: Int = integer(..., "grid: rows", ge=1)
     cols: Int = integer(..., "grid: columns", ge=1)
 
 
 class DiskGraph(_Model):
+    """Robots whose contacts are within radius talk."""
+
     kind: Literal["disk"] = "disk"
     radius: float = num(..., "disk: communication radius", "m", gt=0.0)
 
 
 class EdgesGraph(_Model):
+    """The listed pairs talk."""
+
     kind: Literal["edges"] = "edges"
     edges: Edges = Field(..., description="edges: list of [i, j] robot pairs")
 
 
 class RandomGraph(_Model):
+    """Each pair talks with probability p, redrawn until connected (G(n, p), seeded)."""
+
     kind: Literal["random"] = "random"
     p: float | None = num(None, "random: edge probability", gt=0.0, le=1.0)
     seed: Int | None = integer(None, "random: graph seed", ge=0, le=_SEED_MAX)
@@ -279,11 +299,15 @@ Graph = Annotated[
 
 
 class Sensors(_Model):
+    """Each robot's measurement of its own contact velocity (world frame)."""
+
     sigma: float = num(0.0, "velocity noise std per component", "m/s", ge=0.0)
     period_steps: Int = integer(1, "control steps per sensor sample", ge=1)
 
 
 class Network(_Model):
+    """Message delivery between neighbours (rounds, loss)."""
+
     latency: Int = integer(1, "rounds before a message is seen", ge=1)
     period_steps: Int = integer(1, "control steps per communication round", ge=1)
     loss: float = num(0.0, "i.i.d. packet loss probability", ge=0.0, lt=1.0)
@@ -360,6 +384,8 @@ class Knowledge(_Model):
 
 
 class Controller(_Model):
+    """The control law and its gains (Prop. III.1 partial, Prop. IV.1 robust)."""
+
     type: Literal["partial", "robust", "none"] = Field(
         "partial", description="control law: Prop. III.1 or Prop. IV.1"
     )
@@ -444,6 +470,8 @@ class Estimator(_Model):
 
 
 class Friction(_Model):
+    """Floor friction of the MuJoCo backend."""
+
     model: Literal["joint"] = Field("joint", description="floor friction model")
     coulomb: float = num(0.0, "Coulomb floor friction per axis", "N", ge=0.0)
     coulomb_rot: float = num(0.0, "Coulomb floor friction torque", "N m", ge=0.0)
@@ -484,6 +512,8 @@ class Mujoco(_Model):
 
 
 class Physics(_Model):
+    """The physics backend."""
+
     engine: Literal["builtin", "mujoco"] = Field("builtin", description="physics backend")
     substeps: Int = integer(
         1, "RK4 substeps of the rotation (mujoco: mj_steps) per step", ge=1, le=1000
@@ -492,6 +522,8 @@ class Physics(_Model):
 
 
 class Log(_Model):
+    """What the run keeps."""
+
     every: Int = integer(10, "steps between logged samples", ge=1)
 
 
@@ -579,11 +611,27 @@ def _plain(v: Any) -> Any:
     return v
 
 
-#: tagged unions of the scenario: (section, tag field) -> allowed tags
-KIND_TAGS: dict[tuple[str, str], tuple[str, ...]] = {
-    ("load", "shape"): ("rectangle", "polygon", "disk"),
+#: tagged unions of the scenario: (section, tag field) -> one model per kind
+KIND_MODELS: dict[tuple[str, str], tuple[type[_Model], ...]] = {
+    ("load", "shape"): (RectangleLoad, PolygonLoad, DiskLoad),
     ("graph", "kind"): (
-        "line", "ring", "star", "complete", "grid", "disk", "edges", "random",
+        LineGraph, RingGraph, StarGraph, CompleteGraph, GridGraph, DiskGraph, EdgesGraph,
+        RandomGraph,
     ),
-    ("reference", "type"): ("constant", "sinusoid", "table", "sum"),
+    ("reference", "type"): (ConstantRef, SinusoidRef, TableRef, SumRef),
 }  # fmt: skip
+#: (section, tag field) -> allowed tags, in the order messages list them
+KIND_TAGS: dict[tuple[str, str], tuple[str, ...]] = {
+    key: tuple(str(m.model_fields[key[1]].default) for m in models)
+    for key, models in KIND_MODELS.items()
+}
+
+
+def kind_fields(section: str, tag: str) -> dict[str, tuple[str, ...]]:
+    """Tag -> the fields that belong to that kind only (not to every kind of the union)."""
+    models = KIND_MODELS[(section, tag)]
+    common = set.intersection(*(set(m.model_fields) for m in models))
+    return {
+        str(m.model_fields[tag].default): tuple(f for f in m.model_fields if f not in common)
+        for m in models
+    }
