@@ -70,7 +70,8 @@ def _error(run, t_from: float, t_to: float = math.inf) -> np.ndarray:
 
 
 def test_schema_defaults_and_engine_choice():
-    s = load_scenario("paper-n4", [PARTIAL]).as_dict()
+    typed = load_scenario("paper-n4", [PARTIAL])
+    s = typed.as_dict()
     assert s["physics"]["engine"] == "builtin"
     mj = s["physics"]["mujoco"]
     assert mj["integrator"] == "RK4" and mj["apply"] == "xfrc" and mj["actuator_lag"] == 0.0
@@ -83,7 +84,7 @@ def test_schema_defaults_and_engine_choice():
     }
     assert mj["payload_change"] == {}
     assert load_scenario("paper-n4", [PARTIAL, *MJ]).physics.engine == "mujoco"
-    assert options_from_scenario(s) == MujocoOptions()
+    assert options_from_scenario(typed) == MujocoOptions()
 
 
 @pytest.mark.parametrize(

@@ -392,7 +392,7 @@ def run_world(
         spec, transport, ident, session=session, mode=mode, rate=rate, timeout=timeout,
         budget=budget,
     )  # fmt: skip
-    if scenario.get("physics", {}).get("engine") == "mujoco":
+    if scenario.physics.engine == "mujoco":
         from coopmanip.sim.mjcf import options_from_scenario
         from coopmanip.sim.mujoco_backend import MujocoRun
 
