@@ -159,13 +159,11 @@ def test_every_exception_the_cli_prints_on_one_line_is_a_coopmanip_error():
     # every error class the package defines for user input belongs to that family
     classes = []
     for info in pkgutil.walk_packages([str(PKG)], "coopmanip."):
-        if info.name.startswith(("coopmanip.viz.", "coopmanip.runtime.")) or info.name.endswith(
-            ("mujoco_backend", "__main__")
-        ):
-            mod = importlib.import_module(info.name) if _importable(info.name) else None
-        else:
+        if info.name.endswith("__main__"):
+            continue
+        try:
             mod = importlib.import_module(info.name)
-        if mod is None:
+        except ImportError:  # an optional dependency (e.g. mujoco) is missing
             continue
         for _, obj in inspect.getmembers(mod, inspect.isclass):
             if obj.__module__ == mod.__name__ and issubclass(obj, ValueError):
@@ -175,14 +173,6 @@ def test_every_exception_the_cli_prints_on_one_line_is_a_coopmanip_error():
     assert all(issubclass(c, CoopmanipError) for c in classes), [
         c for c in classes if not issubclass(c, CoopmanipError)
     ]
-
-
-def _importable(name: str) -> bool:
-    try:
-        importlib.import_module(name)
-    except ImportError:
-        return False
-    return True
 
 
 def test_pydantic_text_never_reaches_the_user(capsys):

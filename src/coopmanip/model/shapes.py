@@ -258,7 +258,8 @@ def _disk(radius: object, segments: object, prefix: str) -> Shape:
 class Shape:
     """A planar load outline in the shape frame.
 
-    Build it with :func:`rectangle`, :func:`polygon`, :func:`disk` or :func:`shape_from_dict`
+    Build it with :func:`rectangle`, :func:`polygon`, :func:`disk` or
+    ``coopmanip.scenario.raw.shape_from_dict``
     rather than directly; direct construction checks only array shape, finiteness, the kind
     and counter-clockwise orientation (not simplicity).
 
@@ -273,7 +274,8 @@ class Shape:
     params : dict
         What built it, in the keys of :data:`SHAPE_KEYS` (``length``/``width``; ``vertices``
         as CCW ``[[x, y], ...]``; ``radius``/``segments``). ``{"shape": kind, **params}``
-        (see :meth:`to_dict`) rebuilds the same shape through :func:`shape_from_dict`.
+        (see :meth:`to_dict`) rebuilds the same shape through
+        ``coopmanip.scenario.raw.shape_from_dict``.
     """
 
     outline: NDArray[np.float64]
@@ -366,7 +368,8 @@ class Shape:
         return float(np.sum(_edge_lengths(self.outline)))
 
     def to_dict(self) -> dict[str, Any]:
-        """``{"shape": kind, **params}``: the TOML-ready form read by :func:`shape_from_dict`."""
+        """``{"shape": kind, **params}``: the TOML-ready form read by
+        ``coopmanip.scenario.raw.shape_from_dict``."""
         return {"shape": self.kind, **self.params}
 
 

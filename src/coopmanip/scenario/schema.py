@@ -89,7 +89,6 @@ class _Where:
         self.tag: tuple[str, str] | None = None  # (tag key, tag value) of the member
         self.union: tuple[type[BaseModel], ...] = ()  # members of that tagged union
         self.value: Any = None
-        self.present = True
         self.inner: Any = None  # annotation at the loc (after the field)
         self.index_depth = 0
         self.whole: Any = None  # the raw value of the whole field
@@ -157,7 +156,7 @@ def _locate(loc: tuple[Any, ...], raw: Any) -> _Where:
             if isinstance(value, dict) and name in value:
                 value = value[name]
             else:
-                value, w.present = None, False
+                value = None
             w.whole = value
             tp = w.field.annotation if w.field is not None else Any
             if w.field is not None and tp is not None:
