@@ -35,6 +35,7 @@ from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.checks import divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
+from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import SimSpec, simulate
 
 if TYPE_CHECKING:
@@ -58,7 +59,7 @@ STATUS_INTERRUPTED = "interrupted"
 STATUS_DIVERGED = "diverged"
 
 
-def check_run(scenario: dict[str, Any]) -> SimSpec:
+def check_run(scenario: Scenario) -> SimSpec:
     """Everything :func:`run_scenario` checks before simulating, without simulating:
     resources and known instabilities (:func:`coopmanip.scenario.checks.preflight`), then
     the load, grasp and graph (:func:`coopmanip.scenario.build.build_spec`). Returns the
@@ -67,9 +68,9 @@ def check_run(scenario: dict[str, Any]) -> SimSpec:
     return build_spec(scenario)
 
 
-def _simulate(scenario: dict[str, Any], progress: Callable[[int, int], None] | None):
+def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     spec = build_spec(scenario)
-    if scenario.get("physics", {}).get("engine") == "mujoco":
+    if scenario.physics.engine == "mujoco":
         from coopmanip.sim.mujoco_backend import simulate_mujoco
 
         return simulate_mujoco(spec, mujoco_options(scenario), progress=progress)
@@ -84,7 +85,7 @@ def _interrupt_reason(t_end: float) -> str:
 
 
 def run_scenario(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     out_dir: str | Path | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
@@ -151,7 +152,7 @@ def run_scenario(
 
 
 def finish_run(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     arrays: dict[str, Any],
     completed: bool,
     out_dir: str | Path | None = None,
@@ -195,7 +196,7 @@ def finish_run(
     metrics["status"] = status
     if reason is not None:
         metrics["stop_reason"] = reason
-    metrics["scenario"] = scenario.get("name", "")
+    metrics["scenario"] = scenario.name
     if extra_metrics:
         metrics.update(extra_metrics)
     metrics["provenance"] = provenance(
@@ -224,31 +225,31 @@ def _staged(out_dir: str | Path, overwrite: bool, need_bytes: int):
 # ----------------------------------------------------------------------------------------
 
 
-def mujoco_options(s: dict[str, Any]) -> MujocoOptions:
+def mujoco_options(s: Scenario) -> MujocoOptions:
     """The :class:`coopmanip.sim.mjcf.MujocoOptions` of a resolved scenario
     (``physics.mujoco``)."""
     from coopmanip.sim.mjcf import MujocoOptions
 
-    mj = s["physics"]["mujoco"]
-    fr = mj["friction"]
-    pc = mj["payload_change"]
-    lag = mj["actuator_lag"]
+    mj = s.physics.mujoco
+    fr = mj.friction
+    pc = mj.payload_change
+    lag = mj.actuator_lag
     return MujocoOptions(
-        integrator=mj["integrator"],
-        apply=mj["apply"],
-        coulomb=fr["coulomb"],
-        coulomb_rot=fr["coulomb_rot"],
-        viscous=fr["viscous"],
-        viscous_rot=fr["viscous_rot"],
-        friction_model=fr["model"],
-        actuator_lag=tuple(lag) if isinstance(lag, list) else float(lag),
-        payload_time=pc.get("time"),
-        payload_mass=pc.get("mass"),
-        payload_inertia=pc.get("inertia"),
+        integrator=mj.integrator,
+        apply=mj.apply,
+        coulomb=fr.coulomb,
+        coulomb_rot=fr.coulomb_rot,
+        viscous=fr.viscous,
+        viscous_rot=fr.viscous_rot,
+        friction_model=fr.model,
+        actuator_lag=tuple(lag) if isinstance(lag, tuple) else float(lag),
+        payload_time=pc.time,
+        payload_mass=pc.mass,
+        payload_inertia=pc.inertia,
     )
 
 
-def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> str:
+def scenario_mjcf(s: Scenario, options: MujocoOptions | None = None) -> str:
     """The MJCF text (:func:`coopmanip.sim.mjcf.load_mjcf`) of a resolved scenario's load,
     with its ``physics.mujoco`` options unless ``options`` are given."""
     import numpy as np
@@ -257,8 +258,8 @@ def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> st
     from coopmanip.sim.mjcf import load_mjcf
 
     built = build_load(s)
-    ini = s["load"]["initial"]
-    q0 = np.array([*ini["position"], ini["theta"], *ini["velocity"], ini["omega"]])
+    ini = s.load.initial
+    q0 = np.array([*ini.position, ini.theta, *ini.velocity, ini.omega])
     disk = None
     radius = built.shape.radius
     if built.shape.kind == "disk" and radius is not None:
@@ -266,15 +267,15 @@ def scenario_mjcf(s: dict[str, Any], options: MujocoOptions | None = None) -> st
     return load_mjcf(
         built.model,
         q0,
-        s["dt"],
+        s.dt,
         options or mujoco_options(s),
-        substeps=s["physics"]["substeps"],
+        substeps=s.physics.substeps,
         disk=disk,
-        name=s.get("name") or "coopmanip_load",
+        name=s.name or "coopmanip_load",
     )
 
 
-def tune_problem(s: dict[str, Any]) -> TuneProblem:
+def tune_problem(s: Scenario) -> TuneProblem:
     """The :class:`coopmanip.control.tuning.TuneProblem` of a resolved scenario: its load
     at the initial attitude, the robots' nominal knowledge (estimator off: the records
     :func:`coopmanip.scenario.build.build_robot_cfg` writes), the reference over
@@ -285,42 +286,42 @@ def tune_problem(s: dict[str, Any]) -> TuneProblem:
     from coopmanip.scenario.build import (
         build_graph_for,
         build_load,
+        build_reference,
         build_robot_cfg,
         control_start,
     )
-    from coopmanip.sim.reference import reference_from_dict
 
     built = build_load(s)
-    ini = s["load"]["initial"]
-    c = s["controller"]
-    estimator = bool(s["estimator"]["enabled"])
+    ini = s.load.initial
+    c = s.controller
+    estimator = bool(s.estimator.enabled)
     cfg = None
     if not estimator:
         cfg = build_robot_cfg(s, built, build_graph_for(s, built.contacts_shape))
-    knowledge = tuple(k for k in ("mass", "inertia", "com") if k in c.get("knowledge", {}))
+    knowledge = tuple(k for k in ("mass", "inertia", "com") if getattr(c.knowledge, k) is not None)
     geometry = geometry_from_load(
         built.model.contacts_body,
         built.model.mass,
         built.model.inertia,
-        float(ini["theta"]),
+        float(ini.theta),
         robot_cfg=cfg,
         knowledge=knowledge,
     )
     t0 = control_start(s)
     return TuneProblem(
-        name=str(s.get("name", "")),
+        name=str(s.name or ""),
         geometry=geometry,
-        reference=reference_from_dict(s["reference"]),
-        window=(t0, max(t0, float(s["duration"]))),
-        x0=np.array([*ini["velocity"], ini["omega"]], dtype=np.float64),
-        dt=float(s["dt"]),
-        controller_type=str(c["type"]),
-        rho=float(c["rho"]),
-        rho_xd=float(c["rho_xd"]),
-        force_limit=float(c["force_limit"]),
-        twist_source=str(c["twist_source"]),
-        xhat_tau=float(c["xhat_tau"]),
+        reference=build_reference(s.reference),
+        window=(t0, max(t0, float(s.duration))),
+        x0=np.array([*ini.velocity, ini.omega], dtype=np.float64),
+        dt=float(s.dt),
+        controller_type=str(c.type),
+        rho=float(c.rho),
+        rho_xd=float(c.rho_xd),
+        force_limit=float(c.force_limit),
+        twist_source=str(c.twist_source),
+        xhat_tau=float(c.xhat_tau),
         estimator=estimator,
-        sensor_sigma=float(s["sensors"]["sigma"]),
-        sensor_period_steps=int(s["sensors"]["period_steps"]),
+        sensor_sigma=float(s.sensors.sigma),
+        sensor_period_steps=int(s.sensors.period_steps),
     )

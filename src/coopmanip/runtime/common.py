@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from coopmanip.robot.layout import layout_hash
 from coopmanip.runtime.wire import hash_to_int
 from coopmanip.scenario.loader import scenario_hash
+from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import SimSpec
 
 __all__ = ["Identity", "MODES", "RobotFault", "identity", "log_index"]
@@ -41,7 +41,7 @@ class Identity:
         return hash_to_int(self.scenario)
 
 
-def identity(scenario: dict[str, Any], spec: SimSpec) -> Identity:
+def identity(scenario: Scenario, spec: SimSpec) -> Identity:
     """The :class:`Identity` of this program running ``scenario``."""
     return Identity(layout_hash(), scenario_hash(scenario, int(spec.seed)))
 

@@ -22,7 +22,6 @@ message leaves the slot with the last one received (last value held).
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 
@@ -33,6 +32,7 @@ from coopmanip.runtime import keys, wire
 from coopmanip.runtime.common import MODES, identity, log_index
 from coopmanip.runtime.transport import Transport
 from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.models import Scenario
 from coopmanip.sim.reference import eval_reference
 
 __all__ = ["RobotNode", "Refused"]
@@ -55,7 +55,7 @@ class RobotNode:
 
     def __init__(
         self,
-        scenario: dict[str, Any],
+        scenario: Scenario,
         robot_id: int,
         transport: Transport | None,
         *,

@@ -40,6 +40,7 @@ from coopmanip.runtime.common import (
 )
 from coopmanip.runtime.transport import Transport, zenoh_version
 from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import EngineRun, SimSpec, _log_step, _sense_step, run_in_chunks
 
 __all__ = ["RemoteTeamRun", "WorldResult", "run_world"]
@@ -356,7 +357,7 @@ class WorldResult:
 
 
 def run_world(
-    scenario: dict[str, Any],
+    scenario: Scenario,
     transport: Transport,
     out_dir: str | Path | None,
     *,
@@ -392,7 +393,7 @@ def run_world(
         spec, transport, ident, session=session, mode=mode, rate=rate, timeout=timeout,
         budget=budget,
     )  # fmt: skip
-    if scenario.get("physics", {}).get("engine") == "mujoco":
+    if scenario.physics.engine == "mujoco":
         from coopmanip.runner import mujoco_options
         from coopmanip.sim.mujoco_backend import MujocoRun
 
