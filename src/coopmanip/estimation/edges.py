@@ -54,7 +54,7 @@ from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.robot import layout as L
 
-__all__ = ["probe_step", "step1_agree", "step1_excitation", "step1_update"]
+__all__ = ["fit_length", "probe_step", "step1_agree", "step1_excitation", "step1_update"]
 
 FIT_START = 0.3  #: t_a as a fraction of the excitation profile [t_0, T1]
 FIT_END = 0.8  #: t_b alike
@@ -68,6 +68,7 @@ PROBE_AIM = 4.0  #: when adapting up, aim at this x the needed power
 PROBE_AIM_STRONG = 10.0  #: when adapting down, this x (keep the arc the fit needs)
 PROBE_STEP = 10.0  #: gain step when the probe could not resolve the rotation
 PROBE_ROUNDS = 2  #: at most this many probe decisions
+SETTLE = 6.0  #: the fit's filtered integral starts this many time constants before t_a
 
 
 @njit
@@ -213,6 +214,39 @@ def probe_step(cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int,
 
 
 @njit
+def fit_length(state: np.ndarray, b: int, d_f: float, tau: float, noise: float) -> float:
+    """The edge length ``d`` (m) from the slope ``d_f`` of the filtered fit of the edge
+    block at ``state[b:]``, unbiased to second order in the filter's lag and axis noise.
+
+    ``tau`` is the filter's time constant (s), ``noise`` the filtered noise power of
+    ``w_f`` (m^2/s^2, both components). The LS slope with intercept is the mean of the
+    radius ``r(t)`` of the fitted curve with the weights ``u = |w_f|^2 (1 - a_bar . a)``
+    (``a_bar`` the weighted mean axis). At a rate ``omega`` the first-order low-pass turns
+    the edge's circle ``z = d e^(i theta)`` into one of radius
+    ``d / sqrt(1 + (omega tau)^2)`` (the axis ``a`` lags by the same angle as the filtered
+    integral, so the fit sees the smaller radius), so ``d = d_f sqrt(1 + tau^2 <omega^2>_u)``
+    with ``omega = |w_f| / d_f`` (exact for the filtered pair). The noisy axis projects the
+    integral with ``cos(delta)``, ``delta`` its angle error, of variance
+    ``(noise / 2) / |w_f|^2``: ``<1 - delta^2 / 2>_u`` is divided out. Exact (``d_f``)
+    without filter and noise.
+    """
+    sw = state[b + E.E_SW]
+    nn = state[b + E.E_N]
+    if not (d_f > 0.0 and sw > 0.0):
+        return d_f
+    abx = state[b + E.E_SA] / sw
+    aby = state[b + E.E_SA + 1] / sw
+    su = sw * (1.0 - abx * abx - aby * aby)  # sum of the weights u
+    if not su > 0.0:
+        return d_f
+    su2 = state[b + E.E_SW2] - abx * state[b + E.E_SW2A] - aby * state[b + E.E_SW2A + 1]
+    om2 = su2 / su / (d_f * d_f)
+    # sum of u delta^2 ~ (noise / 2) sum (1 - a_bar . a)
+    sd2 = 0.5 * noise * (nn - abx * state[b + E.E_SA0] - aby * state[b + E.E_SA0 + 1])
+    return d_f * np.sqrt(1.0 + tau * tau * om2) / (1.0 - 0.5 * sd2 / su)
+
+
+@njit
 def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: float) -> None:
     """Feed the fresh pairs (time ``ts``) into each edge's filters and LS sums; at
     ``t_b`` finish the fit and define frame B and ``psi_hat``."""
@@ -224,6 +258,9 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         return
     tau = cfg[E.C_FTAU]
     alpha = dt / (tau + dt)
+    # the fit's integral and its filter start SETTLE filter time constants before t_a,
+    # once the profile is final, so the filter's start-up transient has died out by t_a
+    ts0 = max(ta - SETTLE * tau, t0) if state[E.S_PROBE_DONE] == 2.0 else ta
     for sl in range(n_in):
         b = E.S_EDGE + sl * E.EW
         if state[b + E.E_FRESH] <= 0.0:
@@ -233,8 +270,8 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         # the axis filter runs from the start of Step 1 so it has settled by t_a
         state[b + E.E_WF] += alpha * (wx - state[b + E.E_WF])
         state[b + E.E_WF + 1] += alpha * (wy - state[b + E.E_WF + 1])
-        if ts < ta:
-            # raw integral since the start (the probe's signal); restarted at t_a
+        if ts < ts0:
+            # raw integral since the start (the probe's signal); restarted at t_s
             if state[b + E.E_TLAST] >= 0.0:
                 h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
                 state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
@@ -245,6 +282,9 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
             state[b + E.E_IR + 1] = 0.0
             state[b + E.E_IF] = 0.0
             state[b + E.E_IF + 1] = 0.0
+            for q in range(2):  # slots shared with the consensus: clear before use
+                state[b + E.E_SW2A + q] = 0.0
+                state[b + E.E_SA0 + q] = 0.0
             state[b + E.E_HAVE] = 1.0
         else:
             h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
@@ -255,13 +295,18 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         fx = state[b + E.E_WF]
         fy = state[b + E.E_WF + 1]
         w2 = fx * fx + fy * fy
-        if w2 <= 0.0:
+        if w2 <= 0.0 or ts < ta:
             continue
         nf = np.sqrt(w2)
         ax = fy / nf  # a = -w_hat^perp
         ay = -fx / nf
         # weighted LS with intercept: I_f = d a + c, weights |w_f|^2 (noisy axes count less)
         state[b + E.E_SW] += w2
+        state[b + E.E_SW2] += w2 * w2
+        state[b + E.E_SW2A] += w2 * w2 * ax
+        state[b + E.E_SW2A + 1] += w2 * w2 * ay
+        state[b + E.E_SA0] += ax
+        state[b + E.E_SA0 + 1] += ay
         state[b + E.E_N] += 1.0
         state[b + E.E_SA] += w2 * ax
         state[b + E.E_SA + 1] += w2 * ay
@@ -307,7 +352,7 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
             )
             if not sxx > 1e-12 * sw:
                 continue
-            d = sxy / sxx
+            d = fit_length(state, b, sxy / sxx, tau, noise)
             state[b + E.E_D] = d
             # frame B = the load at t_a: z_ij(t_a) = -c, the LS intercept (it is a constant,
             # so it passes the filter unlagged); scaled to the fitted length d

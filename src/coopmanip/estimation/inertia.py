@@ -15,11 +15,12 @@
   therefore apply local torques ``tau_J cos(...)`` instead (``C_JTAU > 0``), whose team
   torque ``n tau_J cos(...)`` is known exactly. ``J`` is then fitted on the *attitude*,
   ``psi(t) = psi_0 + omega_0 (t - t_0) + Phi2(t) / J`` with the zero-order-hold double
-  integral ``Phi2`` of the team torque: the attitude comes from edge directions and has
-  no length scale, whereas ``omega_hat`` inherits the relative error of the edge lengths
-  (measured: 0.25 % in J from ``omega_hat``).
-  ``1/J`` is the least-squares slope of ``omega_hat`` on ``Phi`` (with intercept); then
-  static average consensus of the local ``J_i``.
+  integral ``Phi2`` of the team torque, the attitude measured sample by sample from the
+  edges' velocity directions (``attitude_sample``): it has no length scale, whereas
+  ``omega_hat`` and its integral inherit the relative error of the edge lengths one for
+  one. ``1/J`` is the weighted least-squares coefficient of ``Phi2``; the team agrees on
+  the information-weighted average of the local ``1/J_i`` (weights: the residual
+  weighted spread of ``Phi2``, the information each robot's fit holds).
 """
 
 from __future__ import annotations
@@ -28,10 +29,17 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import metropolis
+from coopmanip.estimation.common import edge_sums, metropolis, own_get
 from coopmanip.robot import layout as L
 
-__all__ = ["centroid_step", "spin_excitation", "spin_torque", "whole_periods"]
+__all__ = [
+    "attitude_sample",
+    "centroid_step",
+    "ls3w_add",
+    "spin_excitation",
+    "spin_torque",
+    "whole_periods",
+]
 
 
 @njit
@@ -111,3 +119,57 @@ def _spin_forces(state: np.ndarray, g: float, c: float, s: float, wrench: np.nda
     wrench[0] += -g * zy
     wrench[1] += g * zx
     return g * state[L.S_S_HAT]
+
+
+@njit
+def ls3w_add(state: np.ndarray, base: int, w: float, px: float, py: float, y: float) -> None:
+    """Weighted ``com.ls3_add``: the 9 sums of ``y = c0 + z . p`` with weight ``w``."""
+    state[base] += w
+    state[base + 1] += w * px
+    state[base + 2] += w * py
+    state[base + 3] += w * px * px
+    state[base + 4] += w * px * py
+    state[base + 5] += w * py * py
+    state[base + 6] += w * y
+    state[base + 7] += w * y * px
+    state[base + 8] += w * y * py
+
+
+@njit
+def attitude_sample(
+    cfg: np.ndarray, state: np.ndarray, n_in: int, stamp: int, ts: float, t0: float
+) -> None:
+    """Add one Step 2.3 sample (pair time ``ts``) to the attitude regression of ``J``.
+
+    The regressand is the attitude *measured by the edge directions*, not the integral of
+    ``omega_hat`` (which inherits the relative error of the Step 1 edge lengths one for
+    one): with ``psi_p`` the attitude predicted from the previous pair and ``omega_p``
+    its rate, every fresh edge's velocity must be ``omega R(psi) z_ij^B perp``, so
+    ``y = psi_p - sum z_ij . w_ij / (omega_p sum |z_ij|^2)`` equals ``psi`` to first order
+    in ``psi - psi_p`` (whatever the scale of ``z_ij``) plus noise of variance
+    ``~ 2 sigma^2 / (omega^2 sum |z_ij|^2)``; it is weighted by the inverse,
+    ``omega_p^2 sum |z_ij|^2``. ``psi_p`` and ``omega_p`` come from earlier samples only,
+    so weight and regressand are independent of this sample's noise (a weight that shares
+    it biases the fit). ``omega_p`` is the pair rate low-passed (time constant
+    ``C_FTAU``) with its lag compensated (``2 LPF - LPF^2``, exact to O(tau^2)): a noisy
+    ``omega_p`` would give weight to samples near the rate's zero crossings, where ``y``
+    only repeats ``psi_p`` (the integral of ``omega_hat``, with its drift and length
+    scale). Model: ``y = psi_0 + omega_0 (ts - t0) + Phi2(ts) / J``.
+    """
+    wp = state[E.S_WPAIR]
+    psi = state[E.S_PSI] + wp * (ts - state[E.S_TPSI])
+    dt = cfg[L.C_DT]
+    alpha = dt / (cfg[E.C_FTAU] + dt)
+    f = E.S_WJF
+    if np.isnan(state[f]):
+        state[f] = wp
+        state[f + 1] = wp
+    state[f] += alpha * (wp - state[f])
+    state[f + 1] += alpha * (state[f] - state[f + 1])
+    w = 2.0 * state[f] - state[f + 1]
+    _cross, dot, zz, _cnt = edge_sums(state, n_in, psi)
+    wt = w * w * zz
+    if not wt > 0.0:
+        return
+    y = psi - dot / (w * zz)
+    ls3w_add(state, E.S_REG, wt, ts - t0, own_get(state, stamp, E.OWN_P), y)

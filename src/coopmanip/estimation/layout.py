@@ -92,6 +92,10 @@ E_FRESH = 20  #: 1 if E_W was updated this step
 E_SA = 21  #: LS sum w a (2)
 E_SI = 23  #: LS sum w I_f (2)
 E_N = 31  #: number of samples in the fit
+E_SW2 = 30  #: LS sum w^2 = |w_f|^4 (the filter's lag correction, edges.py)
+# Step 1 only (stage 0), in the slots of E_RHOY: avg_start clears them before their use
+E_SW2A = 25  #: LS sum w^2 a (2)
+E_SA0 = 27  #: unweighted sum of the axis a (2)
 E_RHOY = 25  #: last running sum of mass received from this neighbour (4)
 E_RHOZ = 29  #: last running sum of weight received
 EW = 32
@@ -110,7 +114,8 @@ S_BRAKE0 = S_PROBE_ROUND + 1  #: start of the profile being mirrored to brake (s
 S_BRAKE_T = S_PROBE_ROUND + 2  #: time the brake started, s
 S_BRAKE_G = S_PROBE_ROUND + 3  #: gain of the profile being mirrored
 S_GAINL = S_PROBE_ROUND + 4  #: excitation gain of Steps 2-4 (nominal-profile equivalent)
-NSTATE_EST = S_GAINL + 1
+S_WJF = S_GAINL + 1  #: Step 2.3: omega_hat low-passed once and twice (2), rad/s
+NSTATE_EST = S_WJF + 2
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE

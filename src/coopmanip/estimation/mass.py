@@ -1,11 +1,15 @@
 """Step 4 of Sec. IV-A: the CoM velocity ``v_C`` and the mass ``m``.
 
 ``v_C_hat = v~_i - omega_hat (z_i_hat + z_C_hat)^perp`` (docs/paper-notes.md,
-"Correction 2"). With the
+"Correction 2") is each robot's CoM velocity estimate (for the controller). With the
 common force ``f_bar(t)`` applied by every robot, ``m v_C(t) = m v_C(t_0) + P(t)`` with the
 noise-free regressor ``P = n sum f_bar(t_l) dt`` (zero-order-hold impulse, world frame).
-``1/m`` is the least-squares slope of ``v_C_hat`` on ``P``, common to both components
-(each with its own intercept); then static average consensus of the local ``m_i``.
+``1/m`` is the least-squares slope on ``P``, common to both components (each with its own
+intercept), of the *team mean* of ``u_i = v~_i - omega_hat_i z_C_hat^perp``: since
+``mean(z_i) = 0``, ``mean(v_i) = v_C + omega z_C^perp``, so the long lever arms ``z_i``
+(and the noise ``omega_hat`` carries along them) drop out. The regression is linear in
+``u``: each robot sums its own ``u_i`` over the same samples (``mass_sample``) and the team
+averages the four velocity sums by consensus; the sums of ``P`` are the same everywhere.
 """
 
 from __future__ import annotations
@@ -13,8 +17,27 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.estimation import layout as E
+from coopmanip.estimation.common import own_get
 
-__all__ = ["reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
+__all__ = ["mass_sample", "reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
+
+
+@njit
+def mass_sample(state: np.ndarray, q: int, tq: float) -> None:
+    """Add step ``q`` (time ``tq``, s) to this robot's Step 4 sums: its own measured
+    velocity and impulse regressor of that step (ring buffer) and
+    ``u = v~ - omega_hat (R(psi_hat) z_C^B)^perp`` with the attitude and rate
+    extrapolated from the newest pair (world frame, m/s)."""
+    w = state[E.S_WPAIR]
+    psi = state[E.S_PSI] + w * (tq - state[E.S_TPSI])
+    c = np.cos(psi)
+    s = np.sin(psi)
+    zx = c * state[E.S_ZCB] - s * state[E.S_ZCB + 1]
+    zy = s * state[E.S_ZCB] + c * state[E.S_ZCB + 1]
+    ux = own_get(state, q, E.OWN_VX) + w * zy
+    uy = own_get(state, q, E.OWN_VX + 1) - w * zx
+    reg_mass_add(state, E.S_REG, own_get(state, q, E.OWN_P), own_get(state, q, E.OWN_P + 1), ux, uy)
 
 
 @njit

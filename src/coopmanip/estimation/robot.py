@@ -12,8 +12,8 @@ information (the clock) alone::
     stage 4  [T2-W, T2)         Step 2.3 average consensus -> J
     stage 5  [T2, T3-W)         Step 3   spin + common force, LS warm start + observer
     stage 6  [T3-W, T3)         Step 3   average consensus -> z_C^B
-    stage 7  [T3, T4-W)         Step 4   common force, regression -> m_i
-    stage 8  [T4-W, T4)         Step 4   average consensus -> m
+    stage 7  [T3, T4-W)         Step 4   common force, regression sums of the robot
+    stage 8  [T4-W, T4)         Step 4   average consensus of the sums -> m (team mean)
     stage 9  [T4, ...)          tracking: psi, omega, v_C, z_i(t), z_C(t) keep updating
 
 Step 1 starts with a probe that adapts the excitation to the load (``edges.py``); the gain
@@ -44,11 +44,12 @@ from coopmanip.estimation.edges import (
     step1_update,
 )
 from coopmanip.estimation.inertia import (
+    attitude_sample,
     centroid_step,
     spin_excitation,
     spin_torque,
 )
-from coopmanip.estimation.mass import reg_mass_add, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -213,6 +214,7 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
         state[E.S_PHI + 1] = 0.0
+        state[E.S_WJF] = np.nan  # the rate filter of Step 2.3 starts at its first pair
     elif stage == 4:
         sol = state[E.S_REG + 10 : E.S_REG + 12]
         ok = ls3_solve(state, E.S_REG, sol)
@@ -230,9 +232,13 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         _info(state, 2, swing, needed)
         if not (jl > 0.0 and swing > needed):
             _flag(state, E.DIAG_J_DEGENERATE)
-        avg_start(state, 2, jl, 0.0, 0.0, 0.0)
+        # information-weighted average of 1/J_i: the weight is the residual weighted
+        # spread of Phi2 (sample weights are inverse noise variances up to a common factor)
+        info = max(var, 0.0) * nn if ok else 0.0
+        avg_start(state, 2, info * sol[1] if ok else 0.0, info, 0.0, 0.0)
     elif stage == 5:
-        state[L.S_J_HAT] = avg_value(state, 0)
+        inv = avg_value(state, 0)
+        state[L.S_J_HAT] = avg_value(state, 1) / inv if inv > 0.0 else np.nan
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
@@ -251,16 +257,24 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_PHI + 1] = 0.0
         state[E.S_PHI + 2] = 0.0
     elif stage == 8:
-        slope = reg_mass_slope(state, E.S_REG)
+        # the team-mean regression: average the sums of the contact velocities (the
+        # impulse sums are the same on every robot: same samples, same schedule)
+        r = E.S_REG
+        avg_start(state, 4, state[r + 3], state[r + 4], state[r + 7], state[r + 8])
+    elif stage == 9:
+        r = E.S_REG
+        state[r + 3] = avg_value(state, 0)
+        state[r + 4] = avg_value(state, 1)
+        state[r + 7] = avg_value(state, 2)
+        state[r + 8] = avg_value(state, 3)
+        slope = reg_mass_slope(state, r)
         ml = 1.0 / slope if slope > 0.0 else np.nan
-        speed = reg_mass_speed(state, E.S_REG, slope)
+        speed = reg_mass_speed(state, r, slope)
         needed = E.STEP4_SPEED_NEEDED * cfg[E.C_SIG] + 1e-9
         _info(state, 4, speed, needed)
         if not (ml > 0.0 and speed > needed):
             _flag(state, E.DIAG_M_DEGENERATE)
-        avg_start(state, 4, ml, 0.0, 0.0, 0.0)
-    elif stage == 9:
-        state[L.S_M_HAT] = avg_value(state, 0)
+        state[L.S_M_HAT] = ml
         failed = int(state[E.S_DIAGT]) != 0 or int(state[E.S_DIAG]) != 0
         state[L.S_EST_OK] = 0.0 if failed else 1.0
         if failed:
@@ -346,6 +360,9 @@ def estimator_step(
             if stage == 0:
                 step1_update(cfg, state, n_in, ts, dt)
         else:
+            if int(state[E.S_STAGE]) >= 3 and stage_of(ts, cfg) == 3:
+                # before the attitude update: the sample must not share its own noise
+                attitude_sample(cfg, state, n_in, stamp, ts, cfg[E.C_T1] + 2 * cfg[E.C_WIN])
             propagate_attitude(cfg, state, inbox, n_in, ts)
     if stage != int(state[E.S_STAGE]):
         for s_ in range(int(state[E.S_STAGE]) + 1, stage + 1):
@@ -402,8 +419,10 @@ def estimator_step(
         centroid_step(cfg, state, inbox, n_in, k)
     elif stage == 2:
         avg_step(cfg, state, inbox, n_in, 3)
-    elif stage == 4 or stage == 8:
-        avg_step(cfg, state, inbox, n_in, 1)
+    elif stage == 4:
+        avg_step(cfg, state, inbox, n_in, 2)
+    elif stage == 8:
+        avg_step(cfg, state, inbox, n_in, 4)
     elif stage == 6:
         avg_step(cfg, state, inbox, n_in, 2)
     elif stage == 3:
@@ -413,10 +432,7 @@ def estimator_step(
             rate = spin_torque(cfg, t, t0, t1, wrench, state[E.S_GAINL])
         else:
             rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench, state[E.S_GAINF])
-        if in_stage:
-            # J from the attitude: psi(t) = psi_0 + omega_0 (t - t0) + Phi2(t) / J, with the
-            # zero-order-hold double integral Phi2 of the team torque (no length scale)
-            ls3_add(state, E.S_REG, ts - t0, own_get(state, stamp, E.OWN_P), state[E.S_PSI])
+        # J from the attitude (inertia.attitude_sample, fed with each pair above)
         state[E.S_PHI + 1] += state[E.S_PHI] * dt + 0.5 * rate * dt * dt
         state[E.S_PHI] += rate * dt
     elif stage == 5:
@@ -439,11 +455,11 @@ def estimator_step(
         fx, fy = common_force(
             cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
         )
-        if in_stage:
-            reg_mass_add(
-                state, E.S_REG, own_get(state, stamp, E.OWN_P), own_get(state, stamp, E.OWN_P + 1),
-                state[E.S_VLOC], state[E.S_VLOC + 1],
-            )  # fmt: skip
+        # every robot samples the same steps (own data, C_LAT rounds old, so the newest
+        # pair's attitude and rate apply), so only the velocity sums need a consensus
+        q = k - int(cfg[E.C_LAT])
+        if q * dt >= cfg[E.C_T3] - 1e-9 * dt:
+            mass_sample(state, q, q * dt)
         state[E.S_PHI + 1] += n * fx * dt
         state[E.S_PHI + 2] += n * fy * dt
 
