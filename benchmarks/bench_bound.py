@@ -6,7 +6,8 @@ and prints, per quantity, the bias and std of the estimates over seeds (robot 0;
 team agrees to consensus precision), the bound (``coopmanip.estimation.bound``) of the
 estimator's own window and of the whole schedule, and the **efficiency** = std / bound
 of the window. Quantities: m (Step 4 window), J (Step 2.3 window, geometry re-fitted),
-the median edge length of Step 1's fit window, and z_C (Step 3, per component).
+the median edge length of Step 1's fit window, z_C (Step 3, per component) and the worst
+z_i error. The last column gives the Part B targets (``TARGETS``), marked MISS when not met.
 
 Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick]`` (quick: 8 seeds instead
 of 32; about 1.5 minutes on 2 cores).
@@ -34,6 +35,30 @@ CASES = {
                                      "load.com=[0.2, -0.1]"]),
 }  # fmt: skip
 EST = ["estimator.enabled=true", 'controller.type="none"', "log.every=1000"]
+#: Part B targets (issue: estimation at the bound): per case and quantity, the largest
+#: allowed std, |bias| (relative) and efficiency; worst z_i error (m)
+TARGETS = {
+    "paper-n10": {"m": {"std": 0.00075, "bias": 0.0003, "eff": 1.5},
+                  "J": {"std": 0.0011, "bias": 0.0003, "eff": 1.5}, "z_i": 0.03},
+    "paper-n4": {"m": {"std": 0.0033, "eff": 1.5}, "J": {"std": 0.0056, "eff": 1.5}},
+    "n6-ring-3x1.5": {"m": {"eff": 1.5}, "J": {"eff": 1.5}},
+}  # fmt: skip
+
+
+def _target_text(case: str, q: str, bias: float, sd: float, eff: float) -> str:
+    """The targets of ``q`` as text, each marked MISS when not met."""
+    t = TARGETS.get(case, {}).get(q)
+    if not t:
+        return "-"
+    out = []
+    if "std" in t:
+        out.append(f"std <= {100 * t['std']:.3g} %" + (" MISS" if sd > t["std"] else ""))
+    if "bias" in t:
+        out.append(f"abs(bias) <= {100 * t['bias']:.3g} %"
+                   + (" MISS" if abs(bias) > t["bias"] else ""))  # fmt: skip
+    if "eff" in t:
+        out.append(f"eff <= {t['eff']:g}" + (" MISS" if eff > t["eff"] else ""))
+    return "; ".join(out)
 
 
 def _run(preset: str, over: list[str], seed: int) -> dict[str, np.ndarray]:
@@ -56,7 +81,7 @@ def main(quick: bool = False) -> dict:
         scen = load_scenario(preset, [*EST, *over])
         b = bound_for_scenario(scen)
         edges = np.asarray(b["edges"])
-        m_err, J_err, e_err, zc_err, failed = [], [], [], [], 0
+        m_err, J_err, e_err, zc_err, zi_worst, failed = [], [], [], [], [], 0
         for sd in seeds:
             a = _run(preset, over, sd)
             if np.any(a["est_diag"][-1] != 0):
@@ -69,6 +94,7 @@ def main(quick: bool = False) -> dict:
             Lt = _edge_lengths(zt, edges)
             Lh = _edge_lengths(a["z_i_hat"][-1], edges)
             e_err.append(np.median(np.abs(Lh - Lt) / Lt))
+            zi_worst.append(float(np.max(np.linalg.norm(a["z_i_hat"][-1] - zt, axis=-1))))
             # z_C in the body frame: rotate the error back with the true attitude
             th = a["theta"][-1]
             c, s = np.cos(th), np.sin(th)
@@ -94,6 +120,7 @@ def main(quick: bool = False) -> dict:
         out["cases"][name] = {
             "failed": failed,
             "seconds": time.perf_counter() - t0,
+            "z_i_worst_max": float(np.max(zi_worst)) if zi_worst else float("nan"),
             **{k: {"bias": float(v[0]), "std": float(v[1]), "bound_window": float(v[2]),
                    "bound_schedule": float(v[3]), "efficiency": float(v[1] / v[2])}
                for k, v in stats.items()},
@@ -106,16 +133,23 @@ def main(quick: bool = False) -> dict:
             kn = f"{f(known[k])} ({sd / known[k]:.2f})" if k in known else "-"
             rows.append(
                 f"| {name} | {k} | {'-' if np.isnan(bias) else f(bias)} | {f(sd)} | {f(bw)} | "
-                f"{f(bs)} | {sd / bw:.2f} | {kn} |"
+                f"{f(bs)} | {sd / bw:.2f} | {kn} | {_target_text(name, k, bias, sd, sd / bw)} |"
             )
+        zt_ = TARGETS.get(name, {}).get("z_i")
+        zw = out["cases"][name]["z_i_worst_max"]
+        rows.append(
+            f"| {name} | z_i worst (m), max over seeds | - | {zw:.4f} | - | - | - | - | "
+            + (f"<= {zt_:g}" + (" MISS" if zw > zt_ else "") if zt_ else "-")
+            + " |"
+        )
         print(f"{name}: {len(seeds) - failed}/{len(seeds)} seeds estimated", file=sys.stderr)
     table = [
         f"sigma = 0.2 m/s, {len(seeds)} seeds, robot 0's estimates at t4; efficiency = std / "
         "bound of the estimator's window",
         "",
         "| scenario | quantity | bias | std | bound (window) | bound (schedule) | efficiency "
-        "| bound (window, geometry known) (efficiency) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| bound (window, geometry known) (efficiency) | target |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     out["table"] = table
