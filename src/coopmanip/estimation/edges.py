@@ -10,7 +10,8 @@ Fit (docs/paper-notes.md, "Step 1"): with ``w_ij = v~_i - v~_j = omega z_ij^perp
 unit axis of the edge is ``a = -w_hat^perp`` and ``z_ij(t) = d_ij a(t)`` with a constant
 ``d_ij = |z_ij|``. Integrating, ``I(t) = int w_ij = d_ij a(t) - z_ij(t_a)``. Both sides go
 through the *same* first-order low-pass (time constant ``C_FTAU``; none when 0), so they
-carry the same lag, and ``d_ij`` is the least-squares slope of ``I_f`` on ``a`` with a
+carry the same lag; the filter's shrink of the circle and the axis noise are corrected
+afterwards (``fit_length``). ``d_ij`` is the least-squares slope of ``I_f`` on ``a`` with a
 constant intercept over ``[t_a, t_b]`` = ``[0.3, 0.8] T1``, each sample weighted by
 ``|w_f|^2`` (the axis of a slowly turning edge is noisy). The slow start is left out: it
 adds integrated noise and little signal (measured at sigma = 0.2: median |z_i error|
@@ -18,7 +19,9 @@ adds integrated noise and little signal (measured at sigma = 0.2: median |z_i er
 so it has settled at ``t_a``. The integral is a trapezoid sum of the same-time samples,
 so the noise-free fit is exact to O(dt^2).
 
-Frame B is the load's attitude at ``t_a``: the fit's intercept is ``-z_ij(t_a)`` (a
+Frame B is the load's attitude at ``t_s = t_a - SETTLE tau`` (``t_a`` without filter),
+where the filtered integral starts, so its start-up transient has died out by ``t_a``:
+the fit's intercept is ``-z_ij(t_s)`` (a
 constant, so it passes the filter without lag), scaled to the fitted length ``d_ij``; its
 error is the window-averaged random walk of the integrated noise, far smaller than the
 noise on one axis sample. ``psi_hat(t_b)`` is the circular mean over the robot's edges of

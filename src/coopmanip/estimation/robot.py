@@ -215,6 +215,8 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_PHI] = 0.0
         state[E.S_PHI + 1] = 0.0
         state[E.S_WJF] = np.nan  # the rate filter of Step 2.3 starts at its first pair
+        for q in range(9):
+            state[E.S_REGI + q] = 0.0
     elif stage == 4:
         sol = state[E.S_REG + 10 : E.S_REG + 12]
         ok = ls3_solve(state, E.S_REG, sol)
@@ -233,12 +235,17 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         if not (jl > 0.0 and swing > needed):
             _flag(state, E.DIAG_J_DEGENERATE)
         # information-weighted average of 1/J_i: the weight is the residual weighted
-        # spread of Phi2 (sample weights are inverse noise variances up to a common factor)
+        # spread of Phi2 (sample weights are inverse noise variances up to 2 sigma^2)
         info = max(var, 0.0) * nn if ok else 0.0
-        avg_start(state, 2, info * sol[1] if ok else 0.0, info, 0.0, 0.0)
+        # the second estimate: J on the integrated psi_hat, which carries the length scale
+        # of Step 1 (its error: the predicted relative error of the edge lengths)
+        soli = state[E.S_REG + 12 : E.S_REG + 14]
+        oki = ls3_solve(state, E.S_REGI, soli)
+        bi = soli[1] if oki and soli[1] > 0.0 else np.nan
+        eps = state[E.S_INFO]
+        avg_start(state, 2, info * sol[1] if ok else 0.0, info, bi, eps * eps)
     elif stage == 5:
-        inv = avg_value(state, 0)
-        state[L.S_J_HAT] = avg_value(state, 1) / inv if inv > 0.0 else np.nan
+        state[L.S_J_HAT] = _fuse_inertia(cfg, state)
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
@@ -280,6 +287,34 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         if failed:
             _void(state)
         state[E.S_AVGWIN] = 0
+
+
+@njit
+def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
+    """The team's ``J`` (kg m^2) from the averages of Step 2.3's window (stage 4).
+
+    Two independent estimates of ``1/J``: from the direction-measured attitude (no length
+    scale; information ``n avg(I_i) / (2 sigma^2)``, each edge counted at both ends) and
+    from the integrated ``psi_hat``, whose error is the team's edge-length scale error of
+    Step 1 (variance ``avg(eps_i^2) / (n - 1)``, ``eps_i`` the predicted relative error
+    of robot i's weakest edge, over at least ``n - 1`` edges). Fused by inverse variance:
+    with many edges the directions dominate, with few (paper-n4) the carried-over scale.
+    Noise-free (``sigma = 0``): the directions alone.
+    """
+    n = cfg[L.C_N]
+    a = avg_value(state, 1)
+    if not a > 0.0:
+        return np.nan
+    bd = avg_value(state, 0) / a
+    sig = cfg[E.C_SIG]
+    bi = avg_value(state, 2)
+    e2 = avg_value(state, 3) / max(n - 1.0, 1.0)
+    if not (sig > 0.0 and bi > 0.0 and e2 > 0.0 and np.isfinite(bi)):
+        return 1.0 / bd if bd > 0.0 else np.nan
+    i_d = n * a / (4.0 * sig * sig)
+    i_i = 1.0 / (bi * bi * e2)
+    b = (i_d * bd + i_i * bi) / (i_d + i_i)
+    return 1.0 / b if b > 0.0 else np.nan
 
 
 @njit
@@ -420,7 +455,7 @@ def estimator_step(
     elif stage == 2:
         avg_step(cfg, state, inbox, n_in, 3)
     elif stage == 4:
-        avg_step(cfg, state, inbox, n_in, 2)
+        avg_step(cfg, state, inbox, n_in, 4)
     elif stage == 8:
         avg_step(cfg, state, inbox, n_in, 4)
     elif stage == 6:
@@ -432,7 +467,10 @@ def estimator_step(
             rate = spin_torque(cfg, t, t0, t1, wrench, state[E.S_GAINL])
         else:
             rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench, state[E.S_GAINF])
-        # J from the attitude (inertia.attitude_sample, fed with each pair above)
+        # J from the attitude (inertia.attitude_sample, fed with each pair above), and
+        # from the integrated psi_hat, for the fusion of the two (_fuse_inertia)
+        if in_stage:
+            ls3_add(state, E.S_REGI, ts - t0, own_get(state, stamp, E.OWN_P), state[E.S_PSI])
         state[E.S_PHI + 1] += state[E.S_PHI] * dt + 0.5 * rate * dt * dt
         state[E.S_PHI] += rate * dt
     elif stage == 5:
