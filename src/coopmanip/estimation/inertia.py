@@ -29,13 +29,14 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import edge_sums, metropolis, own_get
+from coopmanip.estimation.common import metropolis, omega_from_edges, own_get
 from coopmanip.robot import layout as L
 
 __all__ = [
     "attitude_sample",
     "centroid_step",
-    "ls3w_add",
+    "reg5_add",
+    "reg5_solve",
     "spin_excitation",
     "spin_torque",
     "whole_periods",
@@ -121,55 +122,118 @@ def _spin_forces(state: np.ndarray, g: float, c: float, s: float, wrench: np.nda
     return g * state[L.S_S_HAT]
 
 
+NR5 = 5  #: regressors of the Step 2.3 attitude fit: 1, t, Phi2, and v_C (2)
+
+
 @njit
-def ls3w_add(state: np.ndarray, base: int, w: float, px: float, py: float, y: float) -> None:
-    """Weighted ``com.ls3_add``: the 9 sums of ``y = c0 + z . p`` with weight ``w``."""
-    state[base] += w
-    state[base + 1] += w * px
-    state[base + 2] += w * py
-    state[base + 3] += w * px * px
-    state[base + 4] += w * px * py
-    state[base + 5] += w * py * py
-    state[base + 6] += w * y
-    state[base + 7] += w * y * px
-    state[base + 8] += w * y * py
+def _r5_index(a: int, b: int) -> int:
+    """Index of entry ``(a, b)``, ``a <= b``, of the packed upper triangle (5 x 5)."""
+    return a * NR5 - a * (a - 1) // 2 + (b - a)
+
+
+@njit
+def reg5_add(
+    state: np.ndarray, base: int, w: float,
+    x0: float, x1: float, x2: float, x3: float, x4: float, y: float,
+) -> None:  # fmt: skip
+    """Add ``w x x^T`` (packed upper triangle, 15 floats) and ``w x y`` (5 floats) at
+    ``state[base:]``, ``x = (x0, ..., x4)``."""
+    for a in range(NR5):
+        xa = x0 if a == 0 else x1 if a == 1 else x2 if a == 2 else x3 if a == 3 else x4
+        for b in range(a, NR5):
+            xb = x0 if b == 0 else x1 if b == 1 else x2 if b == 2 else x3 if b == 3 else x4
+            state[base + _r5_index(a, b)] += w * xa * xb
+        state[base + 15 + a] += w * xa * y
+
+
+@njit
+def reg5_solve(state: np.ndarray, base: int, scratch: int) -> bool:
+    """Solve the weighted normal equations at ``state[base:]`` in place (symmetric
+    Gaussian elimination; the matrix is positive definite): afterwards
+    ``state[base + 15 + a]`` holds coefficient ``a`` and ``state[scratch + 2]`` the entry
+    of ``(X^T W X)^-1`` of regressor 2 (``Phi2``), with ``state[scratch:scratch + 5]`` as
+    work space. False if the matrix is singular (the sums are then garbage)."""
+    for a in range(NR5):
+        state[scratch + a] = 1.0 if a == 2 else 0.0
+    scale = 0.0
+    for a in range(NR5):
+        scale = max(scale, abs(state[base + _r5_index(a, a)]))
+    if not scale > 0.0:
+        return False
+    for c in range(NR5):
+        piv = state[base + _r5_index(c, c)]
+        if not piv > 1e-14 * scale:
+            return False
+        for r in range(c + 1, NR5):
+            f = state[base + _r5_index(c, r)] / piv
+            for k in range(r, NR5):
+                state[base + _r5_index(r, k)] -= f * state[base + _r5_index(c, k)]
+            state[base + 15 + r] -= f * state[base + 15 + c]
+            state[scratch + r] -= f * state[scratch + c]
+    for c in range(NR5 - 1, -1, -1):
+        piv = state[base + _r5_index(c, c)]
+        for k in range(c + 1, NR5):
+            u = state[base + _r5_index(c, k)]
+            state[base + 15 + c] -= u * state[base + 15 + k]
+            state[scratch + c] -= u * state[scratch + k]
+        state[base + 15 + c] /= piv
+        state[scratch + c] /= piv
+    return True
 
 
 @njit
 def attitude_sample(
-    cfg: np.ndarray, state: np.ndarray, n_in: int, stamp: int, ts: float, t0: float
+    cfg: np.ndarray, state: np.ndarray, n_in: int, stamp: int, ts: float, tm: float
 ) -> None:
     """Add one Step 2.3 sample (pair time ``ts``) to the attitude regression of ``J``.
 
-    The regressand is the attitude *measured by the edge directions*, not the integral of
-    ``omega_hat`` (which inherits the relative error of the Step 1 edge lengths one for
-    one): with ``psi_p`` the attitude predicted from the previous pair and ``omega_p``
-    its rate, every fresh edge's velocity must be ``omega R(psi) z_ij^B perp``, so
-    ``y = psi_p - sum z_ij . w_ij / (omega_p sum |z_ij|^2)`` equals ``psi`` to first order
-    in ``psi - psi_p`` (whatever the scale of ``z_ij``) plus noise of variance
-    ``~ 2 sigma^2 / (omega^2 sum |z_ij|^2)``; it is weighted by the inverse,
-    ``omega_p^2 sum |z_ij|^2``. ``psi_p`` and ``omega_p`` come from earlier samples only,
-    so weight and regressand are independent of this sample's noise (a weight that shares
-    it biases the fit). ``omega_p`` is the pair rate low-passed (time constant
-    ``C_FTAU``) with its lag compensated (``2 LPF - LPF^2``, exact to O(tau^2)): a noisy
-    ``omega_p`` would give weight to samples near the rate's zero crossings, where ``y``
-    only repeats ``psi_p`` (the integral of ``omega_hat``, with its drift and length
-    scale). Model: ``y = psi_0 + omega_0 (ts - t0) + Phi2(ts) / J``.
+    The regressand is the attitude *measured by the direction of the robot's own contact
+    velocity*, not the integral of ``omega_hat`` (which inherits the relative error of
+    the Step 1 edge lengths one for one). During Step 2.3 ``v~_i = v_C + omega
+    (R(psi) r_i)^perp + noise`` with ``r_i = z_i + z_C`` and ``v_C`` constant (no net
+    force). With ``psi_p`` the attitude predicted from the previous pair, ``omega_p`` its
+    rate and ``z = R(psi_p) z_i^B``,
+    ``y = psi_p - z . v~_i / (omega_p |z|^2) = psi + c_i + v_C . x_v + noise`` to first order
+    in ``psi - psi_p``, whatever the length scale of ``z_i``: ``c_i`` is a constant (the
+    angle from ``z_i`` to ``r_i``), ``x_v = -z / (omega_p |z|^2)`` and the noise has the
+    variance ``sigma^2 / (omega^2 |z|^2)``; the sample is weighted by the inverse (up to
+    ``sigma^2``), ``omega_p^2 |z|^2``. The lever arm is the contact's distance from the
+    centroid (metres), and every robot's own noise is independent of the others'.
+    Model: ``y = c + omega_0 (ts - tm) + Phi2(ts) / J + v_C . x_v`` (``reg5_*``).
+
+    ``psi_p`` and ``omega_p`` come from earlier samples only, so weight and regressand
+    are independent of this sample's noise (a weight that shares it biases the fit).
+    ``omega_p`` is the pair rate low-passed (time constant ``C_FTAU``) with its lag
+    compensated (``2 LPF - LPF^2``, exact to O(tau^2)): a noisy ``omega_p`` would give
+    weight to samples near the rate's zero crossings, where ``y`` only repeats ``psi_p``
+    (the integral of ``omega_hat``, with its drift and length scale). Without noise the
+    rate is this pair's own edge rate, exact.
     """
     wp = state[E.S_WPAIR]
     psi = state[E.S_PSI] + wp * (ts - state[E.S_TPSI])
-    dt = cfg[L.C_DT]
-    alpha = dt / (cfg[E.C_FTAU] + dt)
-    f = E.S_WJF
-    if np.isnan(state[f]):
-        state[f] = wp
-        state[f + 1] = wp
-    state[f] += alpha * (wp - state[f])
-    state[f + 1] += alpha * (state[f] - state[f + 1])
-    w = 2.0 * state[f] - state[f + 1]
-    _cross, dot, zz, _cnt = edge_sums(state, n_in, psi)
+    if cfg[E.C_SIG] > 0.0:
+        dt = cfg[L.C_DT]
+        alpha = dt / (cfg[E.C_FTAU] + dt)
+        f = E.S_WJF
+        if np.isnan(state[f]):
+            state[f] = wp
+            state[f + 1] = wp
+        state[f] += alpha * (wp - state[f])
+        state[f + 1] += alpha * (state[f] - state[f + 1])
+        w = 2.0 * state[f] - state[f + 1]
+    else:
+        w = omega_from_edges(state, n_in, psi)
+        if np.isnan(w):
+            return
+    c = np.cos(psi)
+    s = np.sin(psi)
+    zx = c * state[E.S_ZIB] - s * state[E.S_ZIB + 1]
+    zy = s * state[E.S_ZIB] + c * state[E.S_ZIB + 1]
+    zz = zx * zx + zy * zy
     wt = w * w * zz
     if not wt > 0.0:
         return
+    dot = zx * own_get(state, stamp, E.OWN_VX) + zy * own_get(state, stamp, E.OWN_VX + 1)
     y = psi - dot / (w * zz)
-    ls3w_add(state, E.S_REG, wt, ts - t0, own_get(state, stamp, E.OWN_P), y)
+    p2 = own_get(state, stamp, E.OWN_P)
+    reg5_add(state, E.S_REG5, wt, 1.0, ts - tm, p2, -zx / (w * zz), -zy / (w * zz), y)

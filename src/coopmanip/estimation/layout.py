@@ -116,7 +116,8 @@ S_BRAKE_G = S_PROBE_ROUND + 3  #: gain of the profile being mirrored
 S_GAINL = S_PROBE_ROUND + 4  #: excitation gain of Steps 2-4 (nominal-profile equivalent)
 S_WJF = S_GAINL + 1  #: Step 2.3: omega_hat low-passed once and twice (2), rad/s
 S_REGI = S_WJF + 2  #: Step 2.3: sums of the fit of J on the integrated psi_hat (9)
-NSTATE_EST = S_REGI + 9
+S_REG5 = S_REGI + 9  #: Step 2.3: weighted normal equations of the attitude fit (20)
+NSTATE_EST = S_REG5 + 20
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE

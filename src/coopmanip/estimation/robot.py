@@ -46,6 +46,7 @@ from coopmanip.estimation.edges import (
 from coopmanip.estimation.inertia import (
     attitude_sample,
     centroid_step,
+    reg5_solve,
     spin_excitation,
     spin_torque,
 )
@@ -217,33 +218,29 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_WJF] = np.nan  # the rate filter of Step 2.3 starts at its first pair
         for q in range(9):
             state[E.S_REGI + q] = 0.0
+        for q in range(20):
+            state[E.S_REG5 + q] = 0.0
     elif stage == 4:
-        sol = state[E.S_REG + 10 : E.S_REG + 12]
-        ok = ls3_solve(state, E.S_REG, sol)
-        jl = 1.0 / sol[1] if ok and sol[1] > 0.0 else np.nan
-        # attitude swing the torque explains: (1/J) x the spread of Phi2 left after
-        # removing the (psi_0, omega_0) terms, rad
-        r = E.S_REG
-        nn = max(state[r], 1.0)
-        axx = state[r + 3] - state[r + 1] ** 2 / nn
-        axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
-        ayy = state[r + 5] - state[r + 2] ** 2 / nn
-        var = (ayy - axy * axy / axx) / nn if axx > 0.0 else 0.0
-        swing = abs(sol[1]) * np.sqrt(max(var, 0.0)) if ok else 0.0
+        sw = state[E.S_REG5]  # sum of the weights (entry (0, 0), before the solve)
+        ok = reg5_solve(state, E.S_REG5, E.S_REG) and state[E.S_REG + 2] > 0.0
+        b = state[E.S_REG5 + 17] if ok else np.nan  # coefficient of Phi2: 1/J
+        jl = 1.0 / b if ok and b > 0.0 else np.nan
+        # information of the local 1/J (up to 1/sigma^2): the residual weighted spread of
+        # Phi2 left by the other regressors; the attitude swing the torque explains is
+        # (1/J) x that spread per unit weight, rad
+        info = 1.0 / state[E.S_REG + 2] if ok else 0.0
+        swing = abs(b) * np.sqrt(info / sw) if ok and sw > 0.0 else 0.0
         needed = E.STEP2_SWING_PER_SIGMA * cfg[E.C_SIG] + 1e-9
         _info(state, 2, swing, needed)
         if not (jl > 0.0 and swing > needed):
             _flag(state, E.DIAG_J_DEGENERATE)
-        # information-weighted average of 1/J_i: the weight is the residual weighted
-        # spread of Phi2 (sample weights are inverse noise variances up to 2 sigma^2)
-        info = max(var, 0.0) * nn if ok else 0.0
         # the second estimate: J on the integrated psi_hat, which carries the length scale
         # of Step 1 (its error: the predicted relative error of the edge lengths)
         soli = state[E.S_REG + 12 : E.S_REG + 14]
         oki = ls3_solve(state, E.S_REGI, soli)
         bi = soli[1] if oki and soli[1] > 0.0 else np.nan
         eps = state[E.S_INFO]
-        avg_start(state, 2, info * sol[1] if ok else 0.0, info, bi, eps * eps)
+        avg_start(state, 2, info * b if ok else 0.0, info, bi, eps * eps)
     elif stage == 5:
         state[L.S_J_HAT] = _fuse_inertia(cfg, state)
         for q in range(E.NREG):
@@ -294,7 +291,7 @@ def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
     """The team's ``J`` (kg m^2) from the averages of Step 2.3's window (stage 4).
 
     Two independent estimates of ``1/J``: from the direction-measured attitude (no length
-    scale; information ``n avg(I_i) / (2 sigma^2)``, each edge counted at both ends) and
+    scale; information ``n avg(I_i) / sigma^2``, each robot's own measurements) and
     from the integrated ``psi_hat``, whose error is the team's edge-length scale error of
     Step 1 (variance ``avg(eps_i^2) / (n - 1)``, ``eps_i`` the predicted relative error
     of robot i's weakest edge, over at least ``n - 1`` edges). Fused by inverse variance:
@@ -311,7 +308,7 @@ def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
     e2 = avg_value(state, 3) / max(n - 1.0, 1.0)
     if not (sig > 0.0 and bi > 0.0 and e2 > 0.0 and np.isfinite(bi)):
         return 1.0 / bd if bd > 0.0 else np.nan
-    i_d = n * a / (4.0 * sig * sig)
+    i_d = n * a / (sig * sig)
     i_i = 1.0 / (bi * bi * e2)
     b = (i_d * bd + i_i * bi) / (i_d + i_i)
     return 1.0 / b if b > 0.0 else np.nan
@@ -397,7 +394,8 @@ def estimator_step(
         else:
             if int(state[E.S_STAGE]) >= 3 and stage_of(ts, cfg) == 3:
                 # before the attitude update: the sample must not share its own noise
-                attitude_sample(cfg, state, n_in, stamp, ts, cfg[E.C_T1] + 2 * cfg[E.C_WIN])
+                tm = 0.5 * (cfg[E.C_T1] + cfg[E.C_WIN] + cfg[E.C_T2])  # window middle
+                attitude_sample(cfg, state, n_in, stamp, ts, tm)
             propagate_attitude(cfg, state, inbox, n_in, ts)
     if stage != int(state[E.S_STAGE]):
         for s_ in range(int(state[E.S_STAGE]) + 1, stage + 1):
