@@ -48,7 +48,7 @@ def test_step1_filter_leaves_edge_lengths_and_J_unbiased():
 def test_noisy_m_and_J_near_their_bounds(seeds):
     # sigma = 0.2 m/s, paper-n10: bounds 0.050 % (m) and 0.076 % (J) in their windows.
     # Before the team-mean mass regression and the direction-attitude J fit the RMS errors
-    # over seeds were about 0.09 % (m, bias +0.07 %) and 0.34 % (J, std 0.29 %).
+    # over these seeds were 0.086 % (m, bias +0.07 %) and about 0.34 % (J, std 0.29 %).
     m_err, J_err = [], []
     for sd in seeds:
         a, _ = _run(["sensors.sigma=0.2", f"seed={sd}"])
@@ -59,4 +59,4 @@ def test_noisy_m_and_J_near_their_bounds(seeds):
         J_err.append((a["J_hat"][-1, 0] - J) / J)
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     assert rms(m_err) < 0.00075, m_err
-    assert rms(J_err) < 0.0025, J_err
+    assert rms(J_err) < 0.002, J_err

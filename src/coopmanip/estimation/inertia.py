@@ -16,11 +16,12 @@
   torque ``n tau_J cos(...)`` is known exactly. ``J`` is then fitted on the *attitude*,
   ``psi(t) = psi_0 + omega_0 (t - t_0) + Phi2(t) / J`` with the zero-order-hold double
   integral ``Phi2`` of the team torque, the attitude measured sample by sample from the
-  edges' velocity directions (``attitude_sample``): it has no length scale, whereas
-  ``omega_hat`` and its integral inherit the relative error of the edge lengths one for
-  one. ``1/J`` is the weighted least-squares coefficient of ``Phi2``; the team agrees on
-  the information-weighted average of the local ``1/J_i`` (weights: the residual
-  weighted spread of ``Phi2``, the information each robot's fit holds).
+  direction of the robot's own contact velocity (``attitude_sample``): it has no length
+  scale, whereas ``omega_hat`` and its integral inherit the relative error of the edge
+  lengths one for one. ``1/J`` is the weighted least-squares coefficient of ``Phi2``;
+  the team agrees on the information-weighted average of the local ``1/J_i`` (weights:
+  the residual weighted spread of ``Phi2``, the information each robot's fit holds),
+  fused with the fit on the integrated ``psi_hat`` (``robot.py``).
 """
 
 from __future__ import annotations
