@@ -10,7 +10,7 @@ the median edge length of Step 1's fit window, z_C (Step 3, per component) and t
 z_i error. The last column gives the Part B targets (``TARGETS``), marked MISS when not met.
 
 Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick]`` (quick: 8 seeds instead
-of 32; about 1.5 minutes on 2 cores).
+of 32; about 1 minute on 2 idle cores, the full run about 4).
 """
 
 from __future__ import annotations
