@@ -222,6 +222,9 @@ def attitude_sample(
         state[f] += alpha * (wp - state[f])
         state[f + 1] += alpha * (state[f] - state[f + 1])
         w = 2.0 * state[f] - state[f + 1]
+        # spread of the pair rate about its low-passed value (robot._walk_variance)
+        state[E.S_REG + 6] += (wp - w) ** 2
+        state[E.S_REG + 7] += 1.0
     else:
         w = omega_from_edges(state, n_in, psi)
         if np.isnan(w):

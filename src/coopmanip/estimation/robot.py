@@ -49,6 +49,7 @@ from coopmanip.estimation.inertia import (
     reg5_solve,
     spin_excitation,
     spin_torque,
+    whole_periods,
 )
 from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
@@ -240,7 +241,8 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         oki = ls3_solve(state, E.S_REGI, soli)
         bi = soli[1] if oki and soli[1] > 0.0 else np.nan
         eps = state[E.S_INFO]
-        avg_start(state, 2, info * b if ok else 0.0, info, bi, eps * eps)
+        var_i = eps * eps / max(n - 1.0, 1.0) + _walk_variance(cfg, state, bi)
+        avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
     elif stage == 5:
         state[L.S_J_HAT] = _fuse_inertia(cfg, state)
         for q in range(E.NREG):
@@ -294,7 +296,8 @@ def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
     scale; information ``n avg(I_i) / sigma^2``, each robot's own measurements) and
     from the integrated ``psi_hat``, whose error is the team's edge-length scale error of
     Step 1 (variance ``avg(eps_i^2) / (n - 1)``, ``eps_i`` the predicted relative error
-    of robot i's weakest edge, over at least ``n - 1`` edges). Fused by inverse variance:
+    of robot i's weakest edge, over at least ``n - 1`` edges) plus the random walk of the
+    integrated rate noise (``_walk_variance``). Fused by inverse variance:
     with many edges the directions dominate, with few (paper-n4) the carried-over scale.
     Noise-free (``sigma = 0``): the directions alone.
     """
@@ -305,13 +308,44 @@ def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
     bd = avg_value(state, 0) / a
     sig = cfg[E.C_SIG]
     bi = avg_value(state, 2)
-    e2 = avg_value(state, 3) / max(n - 1.0, 1.0)
+    e2 = avg_value(state, 3)
     if not (sig > 0.0 and bi > 0.0 and e2 > 0.0 and np.isfinite(bi)):
         return 1.0 / bd if bd > 0.0 else np.nan
     i_d = n * a / (sig * sig)
     i_i = 1.0 / (bi * bi * e2)
     b = (i_d * bd + i_i * bi) / (i_d + i_i)
     return 1.0 / b if b > 0.0 else np.nan
+
+
+@njit
+def _walk_variance(cfg: np.ndarray, state: np.ndarray, b: float) -> float:
+    """Relative variance of the fit of ``1/J`` (``b``) on the integrated ``psi_hat`` due
+    to the random walk of the integrated rate noise.
+
+    With white rate noise of variance ``s^2`` per sample (measured in the window: the
+    spread of the pair rate about its low-passed value) and the regressor ``Phi2``
+    residualised to ``x`` (``-A cos(nu t)`` over whole periods), the coefficient's
+    variance is ``s^2 / (nu^2 sum x^2)``, times ``nu^2 / (nu^2 + 1 / t_c^2)``: the pull
+    towards the edge directions (time constant ``t_c``) removes the slower part of the
+    walk. 0 without noise or data.
+    """
+    cnt = state[E.S_REG + 7]
+    r = E.S_REGI
+    nn = state[r]
+    if not (cnt > 0.0 and nn > 3.0 and b > 0.0):
+        return 0.0
+    s2 = state[E.S_REG + 6] / cnt
+    axx = state[r + 3] - state[r + 1] ** 2 / nn
+    axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+    ayy = state[r + 5] - state[r + 2] ** 2 / nn
+    sxx = ayy - axy * axy / axx if axx > 0.0 else 0.0
+    t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
+    nu = whole_periods(cfg[E.C_NU], cfg[E.C_T2] - cfg[E.C_WIN] - t0)
+    if not (sxx > 0.0 and nu > 0.0):
+        return 0.0
+    tc = 4.0 * cfg[E.C_PSI_TAU]  # the lock of Step 2.3 (common.propagate_attitude)
+    lock = nu * nu / (nu * nu + 1.0 / (tc * tc)) if tc > 0.0 else 1.0
+    return lock * s2 / (nu * nu * sxx) / (b * b)
 
 
 @njit
