@@ -222,24 +222,31 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         for q in range(20):
             state[E.S_REG5 + q] = 0.0
     elif stage == 4:
-        sw = state[E.S_REG5]  # sum of the weights (entry (0, 0), before the solve)
         ok = reg5_solve(state, E.S_REG5, E.S_REG) and state[E.S_REG + 2] > 0.0
         b = state[E.S_REG5 + 17] if ok else np.nan  # coefficient of Phi2: 1/J
-        jl = 1.0 / b if ok and b > 0.0 else np.nan
+        ok = ok and b > 0.0
         # information of the local 1/J (up to 1/sigma^2): the residual weighted spread of
-        # Phi2 left by the other regressors; the attitude swing the torque explains is
-        # (1/J) x that spread per unit weight, rad
+        # Phi2 left by the other regressors (0: this robot's directions do not count)
         info = 1.0 / state[E.S_REG + 2] if ok else 0.0
-        swing = abs(b) * np.sqrt(info / sw) if ok and sw > 0.0 else 0.0
-        needed = E.STEP2_SWING_PER_SIGMA * cfg[E.C_SIG] + 1e-9
-        _info(state, 2, swing, needed)
-        if not (jl > 0.0 and swing > needed):
-            _flag(state, E.DIAG_J_DEGENERATE)
         # the second estimate: J on the integrated psi_hat, which carries the length scale
         # of Step 1 (its error: the predicted relative error of the edge lengths)
+        r = E.S_REGI
         soli = state[E.S_REG + 12 : E.S_REG + 14]
-        oki = ls3_solve(state, E.S_REGI, soli)
+        oki = ls3_solve(state, r, soli)
         bi = soli[1] if oki and soli[1] > 0.0 else np.nan
+        # attitude swing the torque explains: (1/J) x the spread of Phi2 left after
+        # removing the (psi_0, omega_0) terms, rad (a property of the excitation)
+        nn = max(state[r], 1.0)
+        axx = state[r + 3] - state[r + 1] ** 2 / nn
+        axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+        ayy = state[r + 5] - state[r + 2] ** 2 / nn
+        var = (ayy - axy * axy / axx) / nn if axx > 0.0 else 0.0
+        bs = bi if bi > 0.0 else (b if ok else 0.0)
+        swing = bs * np.sqrt(max(var, 0.0))
+        needed = E.STEP2_SWING_PER_SIGMA * cfg[E.C_SIG] + 1e-9
+        _info(state, 2, swing, needed)
+        if not (swing > needed):
+            _flag(state, E.DIAG_J_DEGENERATE)
         eps = state[E.S_INFO]
         var_i = eps * eps / max(n - 1.0, 1.0) + _walk_variance(cfg, state, bi)
         avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
@@ -303,17 +310,22 @@ def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
     """
     n = cfg[L.C_N]
     a = avg_value(state, 1)
-    if not a > 0.0:
-        return np.nan
-    bd = avg_value(state, 0) / a
+    bd = avg_value(state, 0) / a if a > 0.0 else np.nan
     sig = cfg[E.C_SIG]
     bi = avg_value(state, 2)
     e2 = avg_value(state, 3)
-    if not (sig > 0.0 and bi > 0.0 and e2 > 0.0 and np.isfinite(bi)):
-        return 1.0 / bd if bd > 0.0 else np.nan
-    i_d = n * a / (sig * sig)
-    i_i = 1.0 / (bi * bi * e2)
-    b = (i_d * bd + i_i * bi) / (i_d + i_i)
+    have_d = bd > 0.0
+    have_i = bi > 0.0 and e2 > 0.0 and sig > 0.0
+    if have_d and have_i:
+        i_d = n * a / (sig * sig)
+        i_i = 1.0 / (bi * bi * e2)
+        b = (i_d * bd + i_i * bi) / (i_d + i_i)
+    elif have_d:
+        b = bd
+    elif bi > 0.0:
+        b = bi
+    else:
+        return np.nan
     return 1.0 / b if b > 0.0 else np.nan
 
 
