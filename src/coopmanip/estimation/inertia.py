@@ -15,11 +15,13 @@
   therefore apply local torques ``tau_J cos(...)`` instead (``C_JTAU > 0``), whose team
   torque ``n tau_J cos(...)`` is known exactly. ``J`` is then fitted on the *attitude*,
   ``psi(t) = psi_0 + omega_0 (t - t_0) + Phi2(t) / J`` with the zero-order-hold double
-  integral ``Phi2`` of the team torque: the attitude comes from edge directions and has
-  no length scale, whereas ``omega_hat`` inherits the relative error of the edge lengths
-  (measured: 0.25 % in J from ``omega_hat``).
-  ``1/J`` is the least-squares slope of ``omega_hat`` on ``Phi`` (with intercept); then
-  static average consensus of the local ``J_i``.
+  integral ``Phi2`` of the team torque, the attitude measured sample by sample from the
+  direction of the robot's own contact velocity (``attitude_sample``): it has no length
+  scale, whereas ``omega_hat`` and its integral inherit the relative error of the edge
+  lengths one for one. ``1/J`` is the weighted least-squares coefficient of ``Phi2``;
+  the team agrees on the information-weighted average of the local ``1/J_i`` (weights:
+  the residual weighted spread of ``Phi2``, the information each robot's fit holds),
+  fused with the fit on the integrated ``psi_hat`` (``robot.py``).
 """
 
 from __future__ import annotations
@@ -28,10 +30,18 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import metropolis
+from coopmanip.estimation.common import metropolis, omega_from_edges, own_get
 from coopmanip.robot import layout as L
 
-__all__ = ["centroid_step", "spin_excitation", "spin_torque", "whole_periods"]
+__all__ = [
+    "attitude_sample",
+    "centroid_step",
+    "reg5_add",
+    "reg5_solve",
+    "spin_excitation",
+    "spin_torque",
+    "whole_periods",
+]
 
 
 @njit
@@ -111,3 +121,123 @@ def _spin_forces(state: np.ndarray, g: float, c: float, s: float, wrench: np.nda
     wrench[0] += -g * zy
     wrench[1] += g * zx
     return g * state[L.S_S_HAT]
+
+
+NR5 = 5  #: regressors of the Step 2.3 attitude fit: 1, t, Phi2, and v_C (2)
+
+
+@njit
+def _r5_index(a: int, b: int) -> int:
+    """Index of entry ``(a, b)``, ``a <= b``, of the packed upper triangle (5 x 5)."""
+    return a * NR5 - a * (a - 1) // 2 + (b - a)
+
+
+@njit
+def reg5_add(
+    state: np.ndarray, base: int, w: float,
+    x0: float, x1: float, x2: float, x3: float, x4: float, y: float,
+) -> None:  # fmt: skip
+    """Add ``w x x^T`` (packed upper triangle, 15 floats) and ``w x y`` (5 floats) at
+    ``state[base:]``, ``x = (x0, ..., x4)``."""
+    for a in range(NR5):
+        xa = x0 if a == 0 else x1 if a == 1 else x2 if a == 2 else x3 if a == 3 else x4
+        for b in range(a, NR5):
+            xb = x0 if b == 0 else x1 if b == 1 else x2 if b == 2 else x3 if b == 3 else x4
+            state[base + _r5_index(a, b)] += w * xa * xb
+        state[base + 15 + a] += w * xa * y
+
+
+@njit
+def reg5_solve(state: np.ndarray, base: int, scratch: int) -> bool:
+    """Solve the weighted normal equations at ``state[base:]`` in place (symmetric
+    Gaussian elimination; the matrix is positive definite): afterwards
+    ``state[base + 15 + a]`` holds coefficient ``a`` and ``state[scratch + 2]`` the entry
+    of ``(X^T W X)^-1`` of regressor 2 (``Phi2``), with ``state[scratch:scratch + 5]`` as
+    work space. False if the matrix is singular (the sums are then garbage)."""
+    for a in range(NR5):
+        state[scratch + a] = 1.0 if a == 2 else 0.0
+    scale = 0.0
+    for a in range(NR5):
+        scale = max(scale, abs(state[base + _r5_index(a, a)]))
+    if not scale > 0.0:
+        return False
+    for c in range(NR5):
+        piv = state[base + _r5_index(c, c)]
+        if not piv > 1e-14 * scale:
+            return False
+        for r in range(c + 1, NR5):
+            f = state[base + _r5_index(c, r)] / piv
+            for k in range(r, NR5):
+                state[base + _r5_index(r, k)] -= f * state[base + _r5_index(c, k)]
+            state[base + 15 + r] -= f * state[base + 15 + c]
+            state[scratch + r] -= f * state[scratch + c]
+    for c in range(NR5 - 1, -1, -1):
+        piv = state[base + _r5_index(c, c)]
+        for k in range(c + 1, NR5):
+            u = state[base + _r5_index(c, k)]
+            state[base + 15 + c] -= u * state[base + 15 + k]
+            state[scratch + c] -= u * state[scratch + k]
+        state[base + 15 + c] /= piv
+        state[scratch + c] /= piv
+    return True
+
+
+@njit
+def attitude_sample(
+    cfg: np.ndarray, state: np.ndarray, n_in: int, stamp: int, ts: float, tm: float
+) -> None:
+    """Add one Step 2.3 sample (pair time ``ts``) to the attitude regression of ``J``.
+
+    The regressand is the attitude *measured by the direction of the robot's own contact
+    velocity*, not the integral of ``omega_hat`` (which inherits the relative error of
+    the Step 1 edge lengths one for one). During Step 2.3 ``v~_i = v_C + omega
+    (R(psi) r_i)^perp + noise`` with ``r_i = z_i + z_C`` and ``v_C`` constant (no net
+    force). With ``psi_p`` the attitude predicted from the previous pair, ``omega_p`` its
+    rate and ``z = R(psi_p) z_i^B``,
+    ``y = psi_p - z . v~_i / (omega_p |z|^2) = psi + c_i + v_C . x_v + noise`` to first order
+    in ``psi - psi_p``, whatever the length scale of ``z_i``: ``c_i`` is a constant (the
+    angle from ``z_i`` to ``r_i``), ``x_v = -z / (omega_p |z|^2)`` and the noise has the
+    variance ``sigma^2 / (omega^2 |z|^2)``; the sample is weighted by the inverse (up to
+    ``sigma^2``), ``omega_p^2 |z|^2``. The lever arm is the contact's distance from the
+    centroid (metres), and every robot's own noise is independent of the others'.
+    Model: ``y = c + omega_0 (ts - tm) + Phi2(ts) / J + v_C . x_v`` (``reg5_*``).
+
+    ``psi_p`` and ``omega_p`` come from earlier samples only, so weight and regressand
+    are independent of this sample's noise (a weight that shares it biases the fit).
+    ``omega_p`` is the pair rate low-passed (time constant ``C_FTAU``) with its lag
+    compensated (``2 LPF - LPF^2``, exact to O(tau^2)): a noisy ``omega_p`` would give
+    weight to samples near the rate's zero crossings, where ``y`` only repeats ``psi_p``
+    (the integral of ``omega_hat``, with its drift and length scale). Without noise the
+    rate is this pair's own edge rate, exact.
+    """
+    wp = state[E.S_WPAIR]
+    psi = state[E.S_PSI] + wp * (ts - state[E.S_TPSI])
+    if cfg[E.C_SIG] > 0.0:
+        dt = cfg[L.C_DT]
+        alpha = dt / (cfg[E.C_FTAU] + dt)
+        f = E.S_WJF
+        if np.isnan(state[f]):
+            state[f] = wp
+            state[f + 1] = wp
+        state[f] += alpha * (wp - state[f])
+        state[f + 1] += alpha * (state[f] - state[f + 1])
+        w = 2.0 * state[f] - state[f + 1]
+        # spread of the pair rate about its low-passed value (robot._walk_variance)
+        state[E.S_REG + 6] += (wp - w) ** 2
+        state[E.S_REG + 7] += 1.0
+    else:
+        w = omega_from_edges(state, n_in, psi)
+        if np.isnan(w):
+            return
+    c = np.cos(psi)
+    s = np.sin(psi)
+    zx = c * state[E.S_ZIB] - s * state[E.S_ZIB + 1]
+    zy = s * state[E.S_ZIB] + c * state[E.S_ZIB + 1]
+    zz = zx * zx + zy * zy
+    wt = w * w * zz
+    if not wt > 0.0:
+        return
+    dot = zx * own_get(state, stamp, E.OWN_VX) + zy * own_get(state, stamp, E.OWN_VX + 1)
+    y = psi - dot / (w * zz)
+    p2 = own_get(state, stamp, E.OWN_P)
+    reg5_add(state, E.S_REG5, wt, 1.0, ts - tm, p2, -zx / (w * zz), -zy / (w * zz), y)

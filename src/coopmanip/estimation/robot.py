@@ -12,8 +12,8 @@ information (the clock) alone::
     stage 4  [T2-W, T2)         Step 2.3 average consensus -> J
     stage 5  [T2, T3-W)         Step 3   spin + common force, LS warm start + observer
     stage 6  [T3-W, T3)         Step 3   average consensus -> z_C^B
-    stage 7  [T3, T4-W)         Step 4   common force, regression -> m_i
-    stage 8  [T4-W, T4)         Step 4   average consensus -> m
+    stage 7  [T3, T4-W)         Step 4   common force, regression sums of the robot
+    stage 8  [T4-W, T4)         Step 4   average consensus of the sums -> m (team mean)
     stage 9  [T4, ...)          tracking: psi, omega, v_C, z_i(t), z_C(t) keep updating
 
 Step 1 starts with a probe that adapts the excitation to the load (``edges.py``); the gain
@@ -44,11 +44,14 @@ from coopmanip.estimation.edges import (
     step1_update,
 )
 from coopmanip.estimation.inertia import (
+    attitude_sample,
     centroid_step,
+    reg5_solve,
     spin_excitation,
     spin_torque,
+    whole_periods,
 )
-from coopmanip.estimation.mass import reg_mass_add, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -213,26 +216,42 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
         state[E.S_PHI + 1] = 0.0
+        state[E.S_WJF] = np.nan  # the rate filter of Step 2.3 starts at its first pair
+        for q in range(9):
+            state[E.S_REGI + q] = 0.0
+        for q in range(20):
+            state[E.S_REG5 + q] = 0.0
     elif stage == 4:
-        sol = state[E.S_REG + 10 : E.S_REG + 12]
-        ok = ls3_solve(state, E.S_REG, sol)
-        jl = 1.0 / sol[1] if ok and sol[1] > 0.0 else np.nan
+        ok = reg5_solve(state, E.S_REG5, E.S_REG) and state[E.S_REG + 2] > 0.0
+        b = state[E.S_REG5 + 17] if ok else np.nan  # coefficient of Phi2: 1/J
+        ok = ok and b > 0.0
+        # information of the local 1/J (up to 1/sigma^2): the residual weighted spread of
+        # Phi2 left by the other regressors (0: this robot's directions do not count)
+        info = 1.0 / state[E.S_REG + 2] if ok else 0.0
+        # the second estimate: J on the integrated psi_hat, which carries the length scale
+        # of Step 1 (its error: the predicted relative error of the edge lengths)
+        r = E.S_REGI
+        soli = state[E.S_REG + 12 : E.S_REG + 14]
+        oki = ls3_solve(state, r, soli)
+        bi = soli[1] if oki and soli[1] > 0.0 else np.nan
         # attitude swing the torque explains: (1/J) x the spread of Phi2 left after
-        # removing the (psi_0, omega_0) terms, rad
-        r = E.S_REG
+        # removing the (psi_0, omega_0) terms, rad (a property of the excitation)
         nn = max(state[r], 1.0)
         axx = state[r + 3] - state[r + 1] ** 2 / nn
         axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
         ayy = state[r + 5] - state[r + 2] ** 2 / nn
         var = (ayy - axy * axy / axx) / nn if axx > 0.0 else 0.0
-        swing = abs(sol[1]) * np.sqrt(max(var, 0.0)) if ok else 0.0
+        bs = bi if bi > 0.0 else (b if ok else 0.0)
+        swing = bs * np.sqrt(max(var, 0.0))
         needed = E.STEP2_SWING_PER_SIGMA * cfg[E.C_SIG] + 1e-9
         _info(state, 2, swing, needed)
-        if not (jl > 0.0 and swing > needed):
+        if not (swing > needed):
             _flag(state, E.DIAG_J_DEGENERATE)
-        avg_start(state, 2, jl, 0.0, 0.0, 0.0)
+        eps = state[E.S_INFO]
+        var_i = eps * eps / max(n - 1.0, 1.0) + _walk_variance(cfg, state, bi)
+        avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
     elif stage == 5:
-        state[L.S_J_HAT] = avg_value(state, 0)
+        state[L.S_J_HAT] = _fuse_inertia(cfg, state)
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
         state[E.S_PHI] = 0.0
@@ -251,21 +270,94 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_PHI + 1] = 0.0
         state[E.S_PHI + 2] = 0.0
     elif stage == 8:
-        slope = reg_mass_slope(state, E.S_REG)
+        # the team-mean regression: average the sums of the contact velocities (the
+        # impulse sums are the same on every robot: same samples, same schedule)
+        r = E.S_REG
+        avg_start(state, 4, state[r + 3], state[r + 4], state[r + 7], state[r + 8])
+    elif stage == 9:
+        r = E.S_REG
+        state[r + 3] = avg_value(state, 0)
+        state[r + 4] = avg_value(state, 1)
+        state[r + 7] = avg_value(state, 2)
+        state[r + 8] = avg_value(state, 3)
+        slope = reg_mass_slope(state, r)
         ml = 1.0 / slope if slope > 0.0 else np.nan
-        speed = reg_mass_speed(state, E.S_REG, slope)
+        speed = reg_mass_speed(state, r, slope)
         needed = E.STEP4_SPEED_NEEDED * cfg[E.C_SIG] + 1e-9
         _info(state, 4, speed, needed)
         if not (ml > 0.0 and speed > needed):
             _flag(state, E.DIAG_M_DEGENERATE)
-        avg_start(state, 4, ml, 0.0, 0.0, 0.0)
-    elif stage == 9:
-        state[L.S_M_HAT] = avg_value(state, 0)
+        state[L.S_M_HAT] = ml
         failed = int(state[E.S_DIAGT]) != 0 or int(state[E.S_DIAG]) != 0
         state[L.S_EST_OK] = 0.0 if failed else 1.0
         if failed:
             _void(state)
         state[E.S_AVGWIN] = 0
+
+
+@njit
+def _fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
+    """The team's ``J`` (kg m^2) from the averages of Step 2.3's window (stage 4).
+
+    Two independent estimates of ``1/J``: from the direction-measured attitude (no length
+    scale; information ``n avg(I_i) / sigma^2``, each robot's own measurements) and
+    from the integrated ``psi_hat``, whose error is the team's edge-length scale error of
+    Step 1 (variance ``avg(eps_i^2) / (n - 1)``, ``eps_i`` the predicted relative error
+    of robot i's weakest edge, over at least ``n - 1`` edges) plus the random walk of the
+    integrated rate noise (``_walk_variance``). Fused by inverse variance:
+    with many edges the directions dominate, with few (paper-n4) the carried-over scale.
+    Noise-free (``sigma = 0``): the directions alone.
+    """
+    n = cfg[L.C_N]
+    a = avg_value(state, 1)
+    bd = avg_value(state, 0) / a if a > 0.0 else np.nan
+    sig = cfg[E.C_SIG]
+    bi = avg_value(state, 2)
+    e2 = avg_value(state, 3)
+    have_d = bd > 0.0
+    have_i = bi > 0.0 and e2 > 0.0 and sig > 0.0
+    if have_d and have_i:
+        i_d = n * a / (sig * sig)
+        i_i = 1.0 / (bi * bi * e2)
+        b = (i_d * bd + i_i * bi) / (i_d + i_i)
+    elif have_d:
+        b = bd
+    elif bi > 0.0:
+        b = bi
+    else:
+        return np.nan
+    return 1.0 / b if b > 0.0 else np.nan
+
+
+@njit
+def _walk_variance(cfg: np.ndarray, state: np.ndarray, b: float) -> float:
+    """Relative variance of the fit of ``1/J`` (``b``) on the integrated ``psi_hat`` due
+    to the random walk of the integrated rate noise.
+
+    With white rate noise of variance ``s^2`` per sample (measured in the window: the
+    spread of the pair rate about its low-passed value) and the regressor ``Phi2``
+    residualised to ``x`` (``-A cos(nu t)`` over whole periods), the coefficient's
+    variance is ``s^2 / (nu^2 sum x^2)``, times ``nu^2 / (nu^2 + 1 / t_c^2)``: the pull
+    towards the edge directions (time constant ``t_c``) removes the slower part of the
+    walk. 0 without noise or data.
+    """
+    cnt = state[E.S_REG + 7]
+    r = E.S_REGI
+    nn = state[r]
+    if not (cnt > 0.0 and nn > 3.0 and b > 0.0):
+        return 0.0
+    s2 = state[E.S_REG + 6] / cnt
+    axx = state[r + 3] - state[r + 1] ** 2 / nn
+    axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+    ayy = state[r + 5] - state[r + 2] ** 2 / nn
+    sxx = ayy - axy * axy / axx if axx > 0.0 else 0.0
+    t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
+    nu = whole_periods(cfg[E.C_NU], cfg[E.C_T2] - cfg[E.C_WIN] - t0)
+    if not (sxx > 0.0 and nu > 0.0):
+        return 0.0
+    tc = 4.0 * cfg[E.C_PSI_TAU]  # the lock of Step 2.3 (common.propagate_attitude)
+    lock = nu * nu / (nu * nu + 1.0 / (tc * tc)) if tc > 0.0 else 1.0
+    return lock * s2 / (nu * nu * sxx) / (b * b)
 
 
 @njit
@@ -346,6 +438,10 @@ def estimator_step(
             if stage == 0:
                 step1_update(cfg, state, n_in, ts, dt)
         else:
+            if int(state[E.S_STAGE]) >= 3 and stage_of(ts, cfg) == 3:
+                # before the attitude update: the sample must not share its own noise
+                tm = 0.5 * (cfg[E.C_T1] + cfg[E.C_WIN] + cfg[E.C_T2])  # window middle
+                attitude_sample(cfg, state, n_in, stamp, ts, tm)
             propagate_attitude(cfg, state, inbox, n_in, ts)
     if stage != int(state[E.S_STAGE]):
         for s_ in range(int(state[E.S_STAGE]) + 1, stage + 1):
@@ -402,8 +498,10 @@ def estimator_step(
         centroid_step(cfg, state, inbox, n_in, k)
     elif stage == 2:
         avg_step(cfg, state, inbox, n_in, 3)
-    elif stage == 4 or stage == 8:
-        avg_step(cfg, state, inbox, n_in, 1)
+    elif stage == 4:
+        avg_step(cfg, state, inbox, n_in, 4)
+    elif stage == 8:
+        avg_step(cfg, state, inbox, n_in, 4)
     elif stage == 6:
         avg_step(cfg, state, inbox, n_in, 2)
     elif stage == 3:
@@ -413,10 +511,10 @@ def estimator_step(
             rate = spin_torque(cfg, t, t0, t1, wrench, state[E.S_GAINL])
         else:
             rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench, state[E.S_GAINF])
+        # J from the attitude (inertia.attitude_sample, fed with each pair above), and
+        # from the integrated psi_hat, for the fusion of the two (_fuse_inertia)
         if in_stage:
-            # J from the attitude: psi(t) = psi_0 + omega_0 (t - t0) + Phi2(t) / J, with the
-            # zero-order-hold double integral Phi2 of the team torque (no length scale)
-            ls3_add(state, E.S_REG, ts - t0, own_get(state, stamp, E.OWN_P), state[E.S_PSI])
+            ls3_add(state, E.S_REGI, ts - t0, own_get(state, stamp, E.OWN_P), state[E.S_PSI])
         state[E.S_PHI + 1] += state[E.S_PHI] * dt + 0.5 * rate * dt * dt
         state[E.S_PHI] += rate * dt
     elif stage == 5:
@@ -439,11 +537,11 @@ def estimator_step(
         fx, fy = common_force(
             cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
         )
-        if in_stage:
-            reg_mass_add(
-                state, E.S_REG, own_get(state, stamp, E.OWN_P), own_get(state, stamp, E.OWN_P + 1),
-                state[E.S_VLOC], state[E.S_VLOC + 1],
-            )  # fmt: skip
+        # every robot samples the same steps (own data, C_LAT rounds old, so the newest
+        # pair's attitude and rate apply), so only the velocity sums need a consensus
+        q = k - int(cfg[E.C_LAT])
+        if q * dt >= cfg[E.C_T3] - 1e-9 * dt:
+            mass_sample(state, q, q * dt)
         state[E.S_PHI + 1] += n * fx * dt
         state[E.S_PHI + 2] += n * fy * dt
 
