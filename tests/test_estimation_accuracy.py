@@ -19,7 +19,7 @@ EST = ["estimator.enabled=true", 'controller.type="none"', "log.every=1000"]
 
 def _run(over: list[str], until: str = "t4") -> tuple[dict, np.ndarray]:
     s = load_scenario("paper-n10", [*EST, *over])
-    s["duration"] = s["estimator"][until] + 0.5
+    s = load_scenario("paper-n10", [*EST, *over, f"duration={getattr(s.estimator, until) + 0.5}"])
     spec = build_spec(s)
     a, _ = simulate(spec)
     return a, np.asarray(spec.graph.edges, dtype=np.int64).reshape(-1, 2)
