@@ -8,6 +8,7 @@ import signal
 import sys
 from pathlib import Path
 
+from coopmanip.errors import CoopmanipError
 from coopmanip.runtime.common import MODES
 
 __all__ = ["add_parser"]
@@ -36,6 +37,16 @@ def _node_process() -> None:
     packet arriving on a Zenoh thread waits less for the main loop (measured: p99 one-way
     latency 1.7 ms -> 0.27 ms on a loaded 2-core machine)."""
     sys.setswitchinterval(1e-4)
+
+
+def _freeze_gc() -> None:
+    """Everything a node built before its run lives to the end: move it out of the
+    collector's reach (``gc.freeze``), so no collection during the run walks the
+    interpreter's whole heap (tens of ms with numba loaded: a missed real-time tick)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def _positive(kind: type, what: str):
@@ -79,11 +90,19 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     node = RobotNode(  # checks --id before anything waits on the network
         scenario, args.id, None, session=args.session, mode=args.mode, timeout=args.timeout
     )
+    links = node.neighbour_links(args.neighbour)  # checks every --neighbour J=ENDPOINT
+    if args.listen is None and links:
+        raise CoopmanipError("--neighbour needs --listen (this robot's own endpoint)")
     node.warm()
-    tr = Transport("client", connect=[ep], connect_timeout=args.connect_timeout)
+    if args.listen is None:  # a client of the world: messages go through its router
+        tr = Transport("client", connect=[ep], connect_timeout=args.connect_timeout)
+    else:  # a peer: messages go straight to and from the neighbours
+        own = check_endpoint(args.listen, "--listen")
+        tr = Transport("peer", listen=[own], connect=[ep, *links])
     node.t = tr
     try:
         node.subscribe()
+        _freeze_gc()  # before the handshake: the world's step 0 follows it at once
         node.handshake(args.connect_timeout)
         code = node.run()
         if not args.quiet:
@@ -122,7 +141,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
             scenario, tr, Path(args.out), session=args.session, mode=args.mode,
             rate=args.rate, timeout=args.timeout, budget=args.budget,
             connect_timeout=args.connect_timeout, progress=update, plots=not args.no_plots,
-            overwrite=args.overwrite, log=log,
+            overwrite=args.overwrite, log=log, on_ready=_freeze_gc,
         )  # fmt: skip
     finally:
         close()
@@ -176,6 +195,17 @@ def add_parser(sub) -> None:
     r.add_argument(
         "--connect", required=True, metavar="ENDPOINT",
         help="the world's Zenoh endpoint, e.g. tcp/192.168.1.10:7447",
+    )  # fmt: skip
+    r.add_argument(
+        "--listen", metavar="ENDPOINT", default=None,
+        help="this robot's own endpoint, e.g. tcp/192.168.1.11:7448: its neighbours "
+        "connect to it and its messages go straight to them (default: none; messages "
+        "then go through the world)",
+    )  # fmt: skip
+    r.add_argument(
+        "--neighbour", action="append", default=[], metavar="J=ENDPOINT",
+        help="neighbour J's --listen endpoint (repeatable); the robot connects to the "
+        "neighbours with a lower id, the others connect to it",
     )  # fmt: skip
     _common(r)
     r.add_argument(

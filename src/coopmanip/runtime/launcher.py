@@ -1,11 +1,12 @@
 """``coopmanip launch``: the world and n robot processes on loopback, started and stopped.
 
-The launcher picks a free port, starts ``coopmanip world --listen tcp/127.0.0.1:PORT``
-and ``coopmanip robot --id i --connect tcp/127.0.0.1:PORT`` for every robot (each in its
-own process group, each dying with the launcher through ``PR_SET_PDEATHSIG`` on Linux),
-shows the world's progress, and returns the world's exit status. Whatever happens - a run
-that ends, a robot that dies, Ctrl-C, SIGTERM - every process it started is stopped
-before it returns.
+The launcher picks free ports, starts ``coopmanip world --listen tcp/127.0.0.1:PORT``
+and ``coopmanip robot --id i --connect tcp/127.0.0.1:PORT --listen tcp/127.0.0.1:PORT_i
+--neighbour j=tcp/127.0.0.1:PORT_j ...`` for every robot (messages go straight between
+neighbours; each process in its own process group, each dying with the launcher through
+``PR_SET_PDEATHSIG`` on Linux), shows the world's progress, and returns the world's exit
+status. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
+process it started is stopped before it returns.
 """
 
 from __future__ import annotations
@@ -34,6 +35,17 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def _free_endpoints(n: int, taken: set[int]) -> list[str]:
+    """``n`` loopback TCP endpoints on distinct free ports (none of ``taken``)."""
+    eps = []
+    while len(eps) < n:
+        p = free_port()
+        if p not in taken:
+            taken.add(p)
+            eps.append(f"tcp/127.0.0.1:{p}")
+    return eps
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
@@ -109,6 +121,11 @@ def launch(
     session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+
+    g = build_spec(load_scenario(scenario, list(overrides))).graph
+    robot_eps = _free_endpoints(n, {port})
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
     for item in overrides:
         common += ["--set", item]
@@ -157,7 +174,21 @@ def launch(
         for i in range(n):
             procs.robots.append(
                 subprocess.Popen(
-                    _child_cmd("robot", *common, "--id", str(i), "--connect", ep, "--child"),
+                    _child_cmd(
+                        "robot",
+                        *common,
+                        "--id",
+                        str(i),
+                        "--connect",
+                        ep,
+                        "--child",
+                        "--listen",
+                        robot_eps[i],
+                        *(
+                            f"--neighbour={j}={robot_eps[j]}"
+                            for j in g.indices[g.indptr[i] : g.indptr[i + 1]]
+                        ),
+                    ),  # fmt: skip
                     stdout=subprocess.DEVNULL,
                     preexec_fn=_die_with_parent,
                 )  # fmt: skip

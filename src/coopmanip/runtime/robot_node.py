@@ -94,16 +94,22 @@ class RobotNode:
         self.task = np.zeros(L.NTASK)
         self.ref_terms, self.ref_tt, self.ref_tx = spec.reference.to_arrays()
         self.log_idx = log_index(spec)
-        self.out = np.zeros(4 + len(self.log_idx))  # wrench, age, logged fields
+        lay, scn = self.ident.layout_int, self.ident.scenario_int
+        # the two packets sent every step, built once; the wrench packet's values are
+        # the wrench, the age, then the logged fields
+        self.pk_msg = wire.PacketBuffer(wire.K_MSG, lay, scn, i, w)
+        self.pk_wrench = wire.PacketBuffer(wire.K_WRENCH, lay, scn, i, 4 + len(self.log_idx))
+        self.out = self.pk_wrench.values
+        self.logged = np.zeros(len(self.log_idx))
         self.t0 = float(spec.t0)
         self.dt = float(spec.dt)
         self.n_steps = int(spec.n_steps)
         self.latency = int(spec.latency)
         self.period = int(spec.round_period)
-        # received, not yet used: per slot, round -> message
-        self.pending: list[dict[int, np.ndarray]] = [{} for _ in range(self.deg)]
-        self.slot_round = np.full(self.deg, -1, dtype=np.int64)  # round held in each slot
-        self.sensors: dict[int, np.ndarray] = {}
+        # received, not yet used: per slot, round -> message packet (bytes)
+        self.pending: list[dict[int, bytes]] = [{} for _ in range(self.deg)]
+        self.slot_round = [-1] * self.deg  # round held in each slot
+        self.sensors: dict[int, np.ndarray] = {}  # tick -> sensor payload
         self.stop_code: int | None = None
         self.acked = False
         self.refusal: str | None = None
@@ -119,14 +125,41 @@ class RobotNode:
 
     # -- set-up --------------------------------------------------------------------------
 
+    def neighbour_links(self, items: list[str]) -> list[str]:
+        """Endpoints this robot connects to, from ``--neighbour J=ENDPOINT`` items: those
+        of the neighbours with a lower id (a higher one connects to this robot). Raises
+        CoopmanipError for a malformed item or a robot that is not a neighbour."""
+        from coopmanip.runtime.transport import check_endpoint
+
+        links = []
+        for item in items:
+            j_text, sep, ep = item.partition("=")
+            try:
+                j = int(j_text)
+            except ValueError:
+                j = -1
+            if not sep or j < 0:
+                raise CoopmanipError(
+                    f"--neighbour {item!r}: expected J=ENDPOINT, e.g. 3=tcp/192.168.1.13:7448"
+                )
+            if j not in self.slot_of:
+                raise CoopmanipError(
+                    f"--neighbour {item!r}: robot {j} is not a neighbour of robot {self.i} "
+                    f"(its neighbours: {self.neighbours})"
+                )
+            check_endpoint(ep, "--neighbour")
+            if j < self.i:
+                links.append(ep)
+        return links
+
     def subscribe(self) -> None:
         """Subscribe to exactly: own sensor key, each neighbour's message key, control."""
         self.t.subscribe(self.k_sensor)
         for key in self.k_neigh:
             self.t.subscribe(key)
         self.t.subscribe(self.k_control)
-        for key in (self.k_msg, self.k_wrench):
-            self.t.publisher(key)
+        self.pub_msg = self.t.publisher(self.k_msg)
+        self.pub_wrench = self.t.publisher(self.k_wrench)
 
     def warm(self) -> None:
         """Call the compiled kernels once on copies (load them from the on-disk cache)."""
@@ -144,7 +177,29 @@ class RobotNode:
             ),
         )
 
+    def _on_sensor(self, data: bytes) -> None:
+        """A packet received on the own sensor key."""
+        kind, _, _, tick = wire.peek(data)
+        if kind == wire.K_SENSOR:
+            self.sensors[tick] = wire.payload(data)
+        else:
+            self._dispatch(self.k_sensor, data)
+
+    def _on_msg(self, s: int, data: bytes) -> None:
+        """A packet received on the message key of inbox slot ``s``'s neighbour."""
+        kind, robot, _, tick = wire.peek(data)
+        j = self.neighbours[s]
+        if robot != j:  # the id field must match the key it came on
+            return
+        if kind == wire.K_MSG:
+            self.pending[s][tick] = data
+        elif kind == wire.K_PROBE:
+            self.heard.add(j)
+
     def _dispatch(self, key: str, data: bytes) -> None:
+        if key in self.k_neigh:
+            self._on_msg(self.slot_of[self.k_neigh[key]], data)
+            return
         p = wire.decode(data)
         if key == self.k_sensor:
             if p.kind == wire.K_SENSOR:
@@ -161,14 +216,6 @@ class RobotNode:
                         f"layout hash {wire.int_to_hash(p.layout)}, scenario hash "
                         f"{wire.int_to_hash(p.scenario)}"
                     )
-        elif key in self.k_neigh:
-            j = self.k_neigh[key]
-            if p.robot != j:  # the id field must match the key it came on
-                return
-            if p.kind == wire.K_MSG:
-                self.pending[self.slot_of[j]][p.tick] = p.payload
-            elif p.kind == wire.K_PROBE:
-                self.heard.add(j)
         elif key == self.k_control and p.kind == wire.K_STOP:
             self.stop_code = int(p.payload[0]) if p.payload.size else 0
 
@@ -186,6 +233,18 @@ class RobotNode:
         poll = self.t.poll
         while (item := poll(key)) is not None:
             self._dispatch(*item)
+
+    def _drain_slot(self, s: int) -> None:
+        """Take every packet already received from inbox slot ``s``'s neighbour."""
+        poll = self.t.poll_bytes
+        key = self.k_slot[s]
+        while (data := poll(key)) is not None:
+            self._on_msg(s, data)
+
+    def _drain_sensor(self) -> None:
+        poll = self.t.poll_bytes
+        while (data := poll(self.k_sensor)) is not None:
+            self._on_sensor(data)
 
     def handshake(self, timeout: float = 60.0) -> None:
         """Hello until acked, probe neighbours until the first sensor record; ready once
@@ -219,18 +278,24 @@ class RobotNode:
     def _wait_sensor(self, k: int) -> int | None:
         """Tick to run next (``k`` in lock-step; the newest received in real time), or
         None once the world says stop."""
-        deadline = time.monotonic() + self.timeout
+        deadline = -1.0
+        lockstep = self.mode == "lockstep"
         while True:
             if self.stop_code is not None:
                 return None
-            if self.mode == "lockstep":
+            if lockstep:
                 if k in self.sensors:
                     return k
             else:
-                self._drain(self.k_sensor)  # real time: the newest record received
+                self._drain_sensor()  # real time: the newest record received
                 if self.sensors:
                     return max(self.sensors)
-            if not self._pump(deadline, self.k_sensor) and time.monotonic() >= deadline:
+            if deadline < 0.0:
+                deadline = time.monotonic() + self.timeout
+            data = self.t.recv_bytes(self.k_sensor, deadline)
+            if data is not None:
+                self._on_sensor(data)
+            elif time.monotonic() >= deadline:
                 raise CoopmanipError(
                     f"robot {self.i}: no sensor record from the world for {self.timeout:g} s "
                     f"(waiting for tick {k})"
@@ -241,36 +306,50 @@ class RobotNode:
         q = r - self.latency
         if q < 0:
             return
-        if self.mode != "lockstep":
-            for key in self.k_slot:
-                self._drain(key)
+        lockstep = self.mode == "lockstep"
+        if not lockstep:
+            for s in range(self.deg):
+                self._drain_slot(s)
         for s in range(self.deg):
             pend = self.pending[s]
             if flags[s] > 0.0:
-                if self.mode == "lockstep":
-                    deadline = time.monotonic() + self.timeout
-                    key = self.k_slot[s]
-                    while q not in pend:
-                        # in slices of 0.1 s, looking for the world's stop in between
-                        now = time.monotonic()
-                        if not self._pump(min(deadline, now + 0.1), key):
-                            self._drain(self.k_sensor)
-                            if time.monotonic() >= deadline:
-                                raise CoopmanipError(
-                                    f"robot {self.i}: no message of round {q} from robot "
-                                    f"{self.neighbours[s]} within {self.timeout:g} s"
-                                )
-                        if self.stop_code is not None:
-                            return
+                if lockstep:
+                    if q not in pend:
+                        self._drain_slot(s)
+                        if q not in pend and not self._wait_msg(s, q):
+                            return  # the world stopped the run
                     use = q
                 else:
                     ready = [x for x in pend if x <= q]
                     use = max(ready) if ready else -1
                 if use >= 0:
-                    self.inbox[s, :] = pend[use]
+                    self.inbox[s, :] = wire.payload(pend[use])
                     self.slot_round[s] = use
-            for x in [x for x in pend if x <= q]:
-                del pend[x]
+            if pend:
+                for x in [x for x in pend if x <= q]:
+                    del pend[x]
+
+    def _wait_msg(self, s: int, q: int) -> bool:
+        """Lock-step: wait for slot ``s``'s message of round ``q`` (in slices of 0.1 s,
+        looking for the world's stop in between); False if the world stopped the run."""
+        pend = self.pending[s]
+        deadline = time.monotonic() + self.timeout
+        key = self.k_slot[s]
+        while q not in pend:
+            now = time.monotonic()
+            data = self.t.recv_bytes(key, min(deadline, now + 0.1))
+            if data is not None:
+                self._on_msg(s, data)
+            else:
+                self._drain_sensor()
+                if time.monotonic() >= deadline:
+                    raise CoopmanipError(
+                        f"robot {self.i}: no message of round {q} from robot "
+                        f"{self.neighbours[s]} within {self.timeout:g} s"
+                    )
+            if self.stop_code is not None:
+                return False
+        return True
 
     def step(self, k: int, payload: np.ndarray) -> None:
         """Control step ``k`` with the world's sensor payload (``meas`` + slot flags)."""
@@ -288,26 +367,33 @@ class RobotNode:
             t, self.task, self.cfg, self.state, self.meas, self.inbox, self.n_in,
             self.wrench, out,
         )  # fmt: skip
-        if is_round:
-            self._send(self.k_msg, wire.K_MSG, r, out)
-            held = self.slot_round[: self.deg]
-            age = float(r - held.min()) if self.deg and held.min() >= 0 else -1.0
-            self.out[3] = age
         o = self.out
+        if is_round:
+            pk = self.pk_msg
+            pk.values[:] = out
+            self.pub_msg.put(pk.at(r))
+            if self.deg:
+                held = min(self.slot_round)
+                o[3] = float(r - held) if held >= 0 else -1.0
+            else:
+                o[3] = -1.0
         o[0:3] = self.wrench
-        o[4:] = self.state[self.log_idx]
-        self._send(self.k_wrench, wire.K_WRENCH, k, o)
+        np.take(self.state, self.log_idx, out=self.logged)
+        o[4:] = self.logged
+        self.pub_wrench.put(self.pk_wrench.at(k))
         self.steps += 1
 
     def run(self) -> int:
         """Run until the world stops the run; returns the world's stop code."""
         k = 0
+        sensors = self.sensors
         while True:
             kk = self._wait_sensor(k)
             if kk is None:
                 return int(self.stop_code or 0)
-            payload = self.sensors.pop(kk)
-            for old in [x for x in self.sensors if x < kk]:  # real time: stale, skipped
-                del self.sensors[old]
+            payload = sensors.pop(kk)
+            if sensors:  # real time: older records are stale, skipped
+                for old in [x for x in sensors if x < kk]:
+                    del sensors[old]
             self.step(kk, payload)
             k = kk + 1

@@ -1,10 +1,20 @@
 """Zenoh plumbing shared by the nodes: sessions, publishers and receive channels.
 
-Topology: the world opens a Zenoh **router** session listening on its endpoint; robots
-open **client** sessions connecting to it (a star, like robots on one access point).
-Zenoh peers do not forward for one another, so with peers each robot would also need a
-listening endpoint reachable by its neighbours; a router keeps the command lines to one
-endpoint. Multicast scouting is off: every endpoint is explicit.
+Topology: the world opens a Zenoh **router** session listening on its endpoint. A robot
+opens a **peer** session that listens on an endpoint of its own and connects to the world
+and to its neighbours' endpoints (``coopmanip robot --listen ... --neighbour ...``; the
+launcher passes them): messages then go straight from a robot to its neighbours, and the
+world carries only sensor records and wrenches. A robot given no endpoint of its own
+opens a **client** session to the world instead (a star: the world's router forwards its
+messages). Multicast scouting and gossip are off: every link is one given on a command
+line, and a robot is linked to nothing but the world and its neighbours.
+
+Sessions use Zenoh's low-latency transport (``transport/unicast/lowlatency``: a put is
+written to the socket by the calling thread, no batching pipeline, no QoS priorities;
+every node of a session must use it, and does, through this class), and Zenoh's async
+runtimes share one worker thread per process (:data:`ZENOH_RUNTIME`) unless the
+environment sets ``ZENOH_RUNTIME``: eleven processes on two cores otherwise run about
+six Zenoh threads each, and every sample crosses two of them.
 
 Publishers use congestion control ``BLOCK`` (a put waits rather than drop) and
 ``express`` (no batching). Every subscription has its own Zenoh FIFO channel (Rust side,
@@ -20,6 +30,7 @@ every :data:`WAKE_EVERY` s so that signal handlers run). Waits shorter than
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -41,6 +52,16 @@ SHORT_WAIT = 0.03
 POLL_SLEEP = 2e-4
 #: s slept between polls of :meth:`Transport.get` over several subscriptions (hand-shakes)
 GET_POLL_SLEEP = 2e-3
+#: Zenoh's async runtimes (``ZENOH_RUNTIME``, RON): every one handed over to a single
+#: worker thread, unless the environment already sets it
+ZENOH_RUNTIME = (
+    "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), "
+    "app: (worker_threads: 1))"
+)
+#: receive buffers (of one 64 KiB batch each) Zenoh keeps per link
+RX_BUFFERS = 8
+#: ms between the first attempts of a peer to open a link that is not up yet
+RETRY_MS = 100
 #: samples a subscription's FIFO holds before Zenoh's receive thread waits for the node
 CHANNEL_CAPACITY = 4096
 
@@ -81,8 +102,11 @@ def check_endpoint(ep: str, option: str) -> str:
 class Transport:
     """One Zenoh session of a node and the FIFO channels of its subscriptions.
 
-    ``mode`` is ``"router"`` (the world) or ``"client"`` (a robot; opening waits for the
-    connection, retrying for at most ``connect_timeout`` s). ``subscribe(key)``
+    ``mode`` is ``"router"`` (the world), ``"peer"`` (a robot with its own ``listen``
+    endpoint, connecting to the world and its neighbours; links come up in the
+    background, retried every :data:`RETRY_MS` ms at first) or ``"client"`` (a robot
+    without one; opening waits for the connection, retrying for at most
+    ``connect_timeout`` s). ``subscribe(key)``
     registers ``key`` (robots: exact keys only; the world: one ``*`` chunk for every
     robot's wrench); received samples are returned as ``(key it was published on,
     bytes)`` by :meth:`recv` (one subscription) or :meth:`get` (any of them).
@@ -95,16 +119,27 @@ class Transport:
         connect: Sequence[str] = (),
         connect_timeout: float = 60.0,
     ) -> None:
+        os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         import zenoh
 
         self.zenoh = zenoh
         conf = zenoh.Config()
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+        conf.insert_json5("transport/unicast/qos/enabled", "false")
+        # room for RX_BUFFERS receive buffers per link: with the default (one), every read
+        # while the last sample is still queued allocates and zeroes a fresh 64 KiB buffer
+        conf.insert_json5("transport/link/rx/buffer_size", str(RX_BUFFERS * 65535))
         conf.insert_json5("mode", json.dumps(mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        if connect:  # a client retries until the world is up, at most connect_timeout s
+        if connect and mode == "client":  # retries until the world is up, at most that long
             conf.insert_json5("connect/timeout_ms", str(int(connect_timeout * 1000)))
+        if connect:  # a neighbour (or the world) not up yet: try again soon
+            retry = {"period_init_ms": RETRY_MS, "period_max_ms": 4 * RETRY_MS,
+                     "period_increase_factor": 2}  # fmt: skip
+            conf.insert_json5("connect/retry", json.dumps(retry))
         try:
             self.session = zenoh.open(conf)
         except Exception as exc:  # zenoh.ZError: bad endpoint, port in use, ...
@@ -156,6 +191,23 @@ class Transport:
             if data:  # an empty sample is a (stale) wake-up
                 return str(smp.key_expr), data
         return None
+
+    def poll_bytes(self, key: str) -> bytes | None:
+        """:meth:`poll` without the key: the payload only (robots' exact-key channels)."""
+        try_recv = self._chans[key].sub.try_recv
+        while (smp := try_recv()) is not None:
+            data = smp.payload.to_bytes()
+            if data:
+                return data
+        return None
+
+    def recv_bytes(self, key: str, deadline: float) -> bytes | None:
+        """:meth:`recv` without the key: the payload only, or None past ``deadline``."""
+        data = self.poll_bytes(key)
+        if data is not None:
+            return data
+        item = self.recv(key, deadline)
+        return None if item is None else item[1]
 
     def recv(self, key: str, deadline: float) -> tuple[str, bytes] | None:
         """The next sample on subscription ``key``, or None once ``time.monotonic()``

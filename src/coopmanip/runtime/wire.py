@@ -42,9 +42,11 @@ __all__ = [
     "HEADER",
     "MAGIC",
     "Packet",
+    "PacketBuffer",
     "WireError",
     "decode",
     "encode",
+    "peek",
     "hash_to_int",
     "int_to_hash",
 ]
@@ -54,6 +56,9 @@ FORMAT_VERSION = 1
 #: magic, version, kind, layout hash, scenario hash, robot id, flags, tick, count
 HEADER = struct.Struct("<4sHHQQiiqI")
 _unpack = HEADER.unpack_from
+#: byte offset of the ``tick`` field in the header
+TICK_OFFSET = 32
+_TICK = struct.Struct("<q")
 
 K_HELLO = 1  #: robot -> world: "I am robot i with these hashes" (repeated until acked)
 K_ACK = 2  #: world -> robot: accepted (flags 1) or refused (flags 0); world's hashes
@@ -140,3 +145,43 @@ def decode(buf: bytes | bytearray | memoryview) -> Packet:
         )
     payload = np.frombuffer(buf, dtype="<f8", count=count, offset=HEADER.size)
     return Packet(kind, layout, scenario, robot, flags, tick, payload)
+
+
+def peek(buf: bytes | bytearray | memoryview) -> tuple[int, int, int, int]:
+    """``(kind, robot, flags, tick)`` of a packet, checked as by :func:`decode` but without
+    building the payload view (nodes read the payload in place, see :func:`payload`)."""
+    n = len(buf)
+    if n < HEADER.size:
+        raise WireError(f"packet of {n} bytes is shorter than the {HEADER.size}-byte header")
+    magic, version, kind, _, _, robot, flags, tick, count = _unpack(buf)
+    if magic != MAGIC or version != FORMAT_VERSION or n != HEADER.size + 8 * count:
+        decode(buf)  # raises the precise error
+    return kind, robot, flags, tick
+
+
+def payload(buf: bytes | bytearray | memoryview) -> np.ndarray:
+    """The float64 values of a packet :func:`peek` accepted (a read-only view)."""
+    return np.frombuffer(buf, dtype="<f8", offset=HEADER.size)
+
+
+class PacketBuffer:
+    """One outgoing packet kept for a whole run: the header is packed once, then per send
+    only the tick (:meth:`at`) and the float64 values (written into :attr:`values`, a
+    view of the buffer) change, so sending makes no new array or bytes object."""
+
+    __slots__ = ("buf", "values")
+
+    def __init__(
+        self, kind: int, layout: int, scenario: int, robot: int, count: int, flags: int = 0
+    ) -> None:
+        self.buf = bytearray(HEADER.size + 8 * int(count))
+        HEADER.pack_into(
+            self.buf, 0, MAGIC, FORMAT_VERSION, kind, layout, scenario, robot, flags, -1,
+            int(count),
+        )  # fmt: skip
+        self.values = np.frombuffer(self.buf, dtype="<f8", offset=HEADER.size)
+
+    def at(self, tick: int) -> bytearray:
+        """The packet with ``tick`` written into its header (the buffer itself)."""
+        _TICK.pack_into(self.buf, TICK_OFFSET, tick)
+        return self.buf

@@ -91,11 +91,16 @@ class RemoteTeamRun(EngineRun):
         self.k_control = keys.control(session)
         # one subscription for every robot's wrench key: one channel to wait on
         transport.subscribe(f"{keys.prefix(session)}/robot/*/wrench")
-        for key in (*self.k_sensor, self.k_control):
-            transport.publisher(key)
+        self.pub_sensor = [transport.publisher(key) for key in self.k_sensor]
+        transport.publisher(self.k_control)
         deg = np.diff(self.indptr)
         self.slots = [(int(self.indptr[i]), int(deg[i])) for i in range(n)]
-        self.out = [np.zeros(L.NMEAS + int(deg[i])) for i in range(n)]
+        # robot i's sensor packet, built once: meas, then its inbox slots' delivery flags
+        lay, scn = ident.layout_int, ident.scenario_int
+        self.pk_sensor = [
+            wire.PacketBuffer(wire.K_SENSOR, lay, scn, i, L.NMEAS + int(deg[i])) for i in range(n)
+        ]
+        self.out = [pk.values for pk in self.pk_sensor]
         for o in self.out:
             o[L.NMEAS :] = 1.0
         total = spec.n_steps + 1
@@ -210,18 +215,15 @@ class RemoteTeamRun(EngineRun):
             delivered = (self.loss_buf[j % self.loss_buf.shape[0]] >= s.loss).astype(np.float64)
         else:
             delivered = None
-        lay, scn = self.ident.layout_int, self.ident.scenario_int
-        put = self.tr.put
         t_sent = time.monotonic()
+        meas, out, pks, pubs = self.meas, self.out, self.pk_sensor, self.pub_sensor
         for i in range(n):
-            o = self.out[i]
-            o[: L.NMEAS] = self.meas[i]
-            a, d = self.slots[i]
+            o = out[i]
+            o[: L.NMEAS] = meas[i]
             if delivered is not None:
-                o[L.NMEAS :] = delivered[a : a + d]
-            elif d:
-                o[L.NMEAS :] = 1.0
-            put(self.k_sensor[i], wire.encode(wire.K_SENSOR, lay, scn, i, k, o))
+                a, d = self.slots[i]
+                o[L.NMEAS :] = delivered[a : a + d]  # else: all 1.0 since __init__
+            pubs[i].put(pks[i].at(k))
         self._collect(k, t_sent, deadline)
         _log_step(
             k, s.n_steps, float(s.t0), float(s.dt), q, self.wrench, self.meas, self.state,
@@ -249,22 +251,22 @@ class RemoteTeamRun(EngineRun):
             i = self.k_wrench.get(key)
             if i is None:
                 continue
-            p = wire.decode(data)
-            if p.kind != wire.K_WRENCH or p.robot != i:
+            kind, robot, _, tick = wire.peek(data)
+            if kind != wire.K_WRENCH or robot != i:
                 continue
             now = time.monotonic()
             self.last_seen[i] = now
-            if p.tick <= self.last_tick[i]:
+            if tick <= self.last_tick[i]:
                 continue
-            if p.tick != k:  # an answer to an earlier step: late, but newer than held
+            pl = wire.payload(data)
+            if tick != k:  # an answer to an earlier step: late, but newer than held
                 self.late[i] += 1
             else:
                 got[i] = True
                 remaining -= 1
                 self.resp[k, i] = now - t_sent
-                self.age[k, i] = p.payload[3] if p.payload[3] >= 0 else np.nan
-            self.last_tick[i] = p.tick
-            pl = p.payload
+                self.age[k, i] = pl[3] if pl[3] >= 0 else np.nan
+            self.last_tick[i] = tick
             self.wrench[i, :] = pl[0:3]
             self.state[i, idx] = pl[4:]
         self.on_time += got
@@ -370,6 +372,7 @@ def run_world(
     plots: bool = True,
     overwrite: bool = False,
     log: Callable[[str], None] | None = None,
+    on_ready: Callable[[], None] | None = None,
 ) -> WorldResult:
     """Connect the robots, run the scenario, write the run directory, stop the robots.
 
@@ -377,7 +380,8 @@ def run_world(
     unless ``overwrite``) and written through a staging sibling, as by ``coopmanip run``.
     A robot fault or an interrupt ends the run early: the partial results are written
     (``metrics["completed"] = False``; figures only for completed runs) and the status
-    says why.
+    says why. ``on_ready()`` is called once every robot is connected, before the first
+    step.
     """
     from coopmanip.runner import finish_run  # imported now: a fault must write fast
 
@@ -411,6 +415,8 @@ def run_world(
     except CoopmanipError:
         remote.stop(2)
         raise
+    if on_ready is not None:
+        on_ready()
     if progress is not None:
         progress(0, spec.n_steps + 1)
     if log:
