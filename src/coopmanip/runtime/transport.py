@@ -22,9 +22,9 @@ no Python callback per sample); the node takes samples out with ``try_recv`` or 
 blocking ``recv`` that releases the GIL. ``recv`` has no timeout, so a waiting node is
 woken by a watchdog thread that publishes an empty sample, local to the session
 (``Locality.SESSION_LOCAL``: it never leaves the process), on the key being waited on
-once the wait's deadline has passed (checked every :data:`WATCHDOG_PERIOD` s, also
-every :data:`WAKE_EVERY` s so that signal handlers run). Waits shorter than
-:data:`SHORT_WAIT` s (a real-time deadline) poll ``try_recv`` with short sleeps instead.
+when the wait's deadline comes (the watchdog sleeps until then on a condition variable,
+so a real-time deadline costs one wake-up, not a polling loop), and every
+:data:`WAKE_EVERY` s of a long wait so that signal handlers run.
 """
 
 from __future__ import annotations
@@ -42,14 +42,8 @@ __all__ = ["Endpoint", "Transport", "check_endpoint", "zenoh_version"]
 
 Endpoint = str
 
-#: s between the watchdog's checks of a blocked wait
-WATCHDOG_PERIOD = 0.02
 #: s after which a blocked wait is woken anyway (lets Python run pending signal handlers)
 WAKE_EVERY = 0.1
-#: waits shorter than this (s) poll instead of blocking
-SHORT_WAIT = 0.03
-#: s slept between polls of a short wait
-POLL_SLEEP = 2e-4
 #: s slept between polls of :meth:`Transport.get` over several subscriptions (hand-shakes)
 GET_POLL_SLEEP = 2e-3
 #: Zenoh's async runtimes (``ZENOH_RUNTIME``, RON): every one handed over to a single
@@ -151,8 +145,10 @@ class Transport:
         self._order: list[_Channel] = []
         self._next = 0  # round-robin start of get()
         self._pubs: dict[str, Any] = {}
-        # the wait in progress: (channel, deadline, since) or None; read by the watchdog
+        # the wait in progress: (channel, deadline, since) or None; guarded by _cv
         self._armed: tuple[_Channel, float, float] | None = None
+        self._cv = threading.Condition()
+        self._wd_until = 0.0  # monotonic time the watchdog sleeps until
         self._watchdog: threading.Thread | None = None
 
     def subscribe(self, key: str) -> None:
@@ -217,21 +213,21 @@ class Transport:
             return item
         ch = self._chans[key]
         now = time.monotonic()
-        if deadline - now < SHORT_WAIT:
-            while now < deadline:
-                time.sleep(min(POLL_SLEEP, deadline - now))
-                if (item := self.poll(key)) is not None:
-                    return item
-                now = time.monotonic()
+        if now >= deadline:
             return None
         self._start_watchdog()
         sub = ch.sub
+        cv = self._cv
         while True:
-            self._armed = (ch, deadline, now)
+            with cv:
+                self._armed = (ch, deadline, now)
+                if min(deadline, now + WAKE_EVERY) < self._wd_until:
+                    cv.notify()  # the watchdog sleeps past this wait's wake-up time
             try:
                 smp = sub.recv()
             finally:
-                self._armed = None
+                with cv:
+                    self._armed = None
             data = smp.payload.to_bytes()
             if data:
                 return str(smp.key_expr), data
@@ -264,16 +260,25 @@ class Transport:
             self._watchdog.start()
 
     def _watch(self) -> None:
-        """Wake a blocked :meth:`recv` past its deadline (or every WAKE_EVERY s)."""
+        """Wake a blocked :meth:`recv` at its deadline (or every WAKE_EVERY s)."""
         loc = self.zenoh.Locality.SESSION_LOCAL
-        while self.session is not None:
-            time.sleep(WATCHDOG_PERIOD)
-            armed = self._armed
-            if armed is None:
-                continue
-            ch, deadline, since = armed
-            now = time.monotonic()
-            if now >= deadline or now - since >= WAKE_EVERY:
+        cv = self._cv
+        fired = None  # the wait last woken (not woken twice)
+        with cv:
+            while self.session is not None:
+                armed = self._armed
+                now = time.monotonic()
+                if armed is None or armed is fired:
+                    self._wd_until = now + WAKE_EVERY
+                    cv.wait(WAKE_EVERY)
+                    continue
+                ch, deadline, since = armed
+                wake_at = min(deadline, since + WAKE_EVERY)
+                if now < wake_at:
+                    self._wd_until = wake_at
+                    cv.wait(wake_at - now)  # or until woken for an earlier wait
+                    continue
+                fired = armed
                 try:
                     if ch.wake_pub is None:
                         ch.wake_pub = self.session.declare_publisher(
@@ -289,6 +294,8 @@ class Transport:
         if s is None:
             return
         self.session = None
+        with self._cv:
+            self._cv.notify()
         try:
             s.close()
         except Exception:  # pragma: no cover - closing a broken session
