@@ -5,7 +5,10 @@
 - real time at 100 Hz, n = 10: missed deadlines (fraction of robot-ticks) over 60 s;
 - per-message latency on loopback: half the round trip of a 300-byte packet (the size of
   an estimator message) world -> robot -> world through the same Transport and wire code,
-  median and p99 over 5000 round trips.
+  median and p99 over 5000 round trips;
+- the transport's floor: the same processes and packets as a lock-step paper-n10 tick
+  (world router, 10 peer robots on a line graph linked to their neighbours), doing nothing
+  but the Zenoh traffic of each tick: ticks/s and CPU per tick of all processes.
 
 Run: ``.venv/bin/python benchmarks/bench_runtime.py [--quick]`` (quick: 10 s of real time,
 shorter lock-step runs).
@@ -36,7 +39,7 @@ ECHO = """
 import sys, time
 sys.setswitchinterval(1e-4)  # as the node processes do
 from coopmanip.runtime.transport import Transport
-t = Transport("client", connect=[sys.argv[1]])
+t = Transport("peer", listen=[sys.argv[2]], connect=[sys.argv[1]])
 t.subscribe("bench/ping")
 t.publisher("bench/pong")
 while (item := t.get(time.monotonic() + 5.0)) is not None:
@@ -49,7 +52,7 @@ def latency(n_msgs: int = 5000) -> dict:
     sys.setswitchinterval(1e-4)  # as the node processes do
     ep = f"tcp/127.0.0.1:{free_port()}"
     tr = Transport("router", listen=[ep])
-    child = subprocess.Popen([sys.executable, "-c", ECHO, ep])
+    child = subprocess.Popen([sys.executable, "-c", ECHO, ep, f"tcp/127.0.0.1:{free_port()}"])
     try:
         tr.subscribe("bench/pong")
         payload = np.zeros(35)  # 44 + 280 bytes
@@ -78,6 +81,105 @@ def latency(n_msgs: int = 5000) -> dict:
         "one_way_us_p99": float(np.quantile(one_way, 0.99)),
         "rtt_us_median": float(np.median(rtt) * 1e6),
     }
+
+
+FLOOR_ROBOT = """
+import json, sys, time
+sys.setswitchinterval(1e-4)
+from coopmanip.runtime.transport import Transport
+i, n, world, eps = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], json.loads(sys.argv[4])
+nb = [j for j in (i - 1, i + 1) if 0 <= j < n]
+t = Transport("peer", listen=[eps[i]], connect=[world] + [eps[j] for j in nb if j < i])
+for key in [f"floor/{i}/s"] + [f"floor/{j}/m" for j in nb]:
+    t.subscribe(key)
+pm, pw = t.publisher(f"floor/{i}/m"), t.publisher(f"floor/{i}/w")
+msg, wrench = bytes(44 + 8 * 54), bytes(44 + 8 * 20)  # an estimator message; a wrench
+heard = set()
+while True:  # hello + probe until the world's first tick
+    pw.put(b"h")
+    pm.put(b"p")
+    if t.recv_bytes(f"floor/{i}/s", time.monotonic() + 0.05) is not None:
+        break
+k = 0
+while True:
+    if k:
+        data = t.recv_bytes(f"floor/{i}/s", time.monotonic() + 10.0)
+        if data is None or data == b"stop":
+            break
+    for j in nb:  # the neighbours' messages of the previous tick (latency 1)
+        while k and len(t.recv_bytes(f"floor/{j}/m", time.monotonic() + 10.0) or b"") < 100:
+            pass
+    pm.put(msg)
+    pw.put(wrench)
+    k += 1
+t.close()
+"""
+
+
+def _proc_cpu(pid: int) -> float:
+    """CPU seconds (user + system, every thread) of a running process (Linux /proc)."""
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def floor(n: int = 10, ticks: int = 2000) -> dict:
+    """The transport's floor for a lock-step tick of n robots (see the module docstring):
+    no robot_step, no physics, no logging; world sensor packet of 44 + 8 x 30 bytes."""
+    import json as _json
+
+    sys.setswitchinterval(1e-4)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    eps = [f"tcp/127.0.0.1:{free_port()}" for _ in range(n)]
+    tr = Transport("router", listen=[ep])
+    tr.subscribe("floor/*/w")
+    pubs = [tr.publisher(f"floor/{i}/s") for i in range(n)]
+    kids = [
+        subprocess.Popen(
+            [sys.executable, "-c", FLOOR_ROBOT, str(i), str(n), ep, _json.dumps(eps)]
+        )  # fmt: skip
+        for i in range(n)
+    ]
+    try:
+        seen: set[str] = set()
+        end = time.monotonic() + 120.0
+        while len(seen) < n:  # every robot's hello
+            item = tr.get(end)
+            if item is None:
+                raise RuntimeError("floor: robots did not connect")
+            seen.add(item[0])
+        time.sleep(1.0)  # every neighbour link up (probes flowing)
+        body = bytes(44 + 8 * 30)
+
+        def tick() -> None:
+            for p in pubs:
+                p.put(body)
+            got = 0
+            while got < n:
+                item = tr.get(time.monotonic() + 10.0)
+                if item is None:
+                    raise RuntimeError("floor: a robot stopped answering")
+                got += len(item[1]) > 100
+
+        for _ in range(50):
+            tick()
+        cpu0 = time.process_time() + sum(_proc_cpu(p.pid) for p in kids)
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            tick()
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() + sum(_proc_cpu(p.pid) for p in kids) - cpu0
+        for p in pubs:
+            p.put(b"stop")
+        for p in kids:
+            p.wait(timeout=10)
+    finally:
+        for p in kids:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        tr.close()
+    return {"n": n, "ticks": ticks, "ticks_per_second": ticks / wall,
+            "cpu_ms_per_tick": cpu / ticks * 1e3}  # fmt: skip
 
 
 def _children_cpu() -> float:
@@ -125,6 +227,7 @@ def main(quick: bool = False) -> dict:
            "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
     warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
     out: dict = {"latency": latency(2000 if quick else 5000)}
+    out["floor_n10"] = floor(10, 1000 if quick else 2000)
     dur = 3.0 if quick else 10.0
     out["load_avg_1min_start"] = os.getloadavg()[0]
     for preset in ("paper-n4", "paper-n10"):
@@ -156,6 +259,11 @@ def report(out: dict) -> str:
         f"| one-way latency, 300-byte packet, median | {lat['one_way_us_median']:.0f} us | |",
         f"| one-way latency, p99 | {lat['one_way_us_p99']:.0f} us | |",
     ]
+    fl = out["floor_n10"]
+    lines.append(
+        f"| transport floor, n = 10 ({fl['ticks']} ticks, no computation): ticks/s / CPU "
+        f"per tick | {fl['ticks_per_second']:.0f} / {fl['cpu_ms_per_tick']:.2f} ms | |"
+    )
     for preset in ("paper-n4", "paper-n10"):
         r = out[f"lockstep_{preset}"]
         target = ">= 500" if preset == "paper-n10" else ""

@@ -28,12 +28,17 @@ PARTIAL = ['controller.type="partial"', "dt=0.01", "duration=1.5", "network.loss
 
 @pytest.fixture
 def net():
-    """A router (the world's session) and a factory of client sessions; all closed after."""
+    """A router (the world's session) and a factory of client sessions (``peer=True``: a
+    peer session with its own endpoint, linked to the router); all closed after."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     opened = [Transport("router", listen=[ep])]
 
-    def client() -> Transport:
-        opened.append(Transport("client", connect=[ep]))
+    def client(peer: bool = False) -> Transport:
+        if peer:
+            own = f"tcp/127.0.0.1:{free_port()}"
+            opened.append(Transport("peer", listen=[own], connect=[ep]))
+        else:
+            opened.append(Transport("client", connect=[ep]))
         return opened[-1]
 
     yield opened[0], client, "t" + secrets.token_hex(4)
@@ -41,10 +46,11 @@ def net():
         t.close()
 
 
-def test_robot_subscribes_only_to_its_neighbours_and_never_sees_another(net):
+@pytest.mark.parametrize("peer", [False, True], ids=["client", "peer"])
+def test_robot_subscribes_only_to_its_neighbours_and_never_sees_another(net, peer):
     router, client, session = net
     sc = load_scenario("paper-n4", ["dt=0.01", "duration=0.1"])  # line graph 0-1-2-3
-    node = RobotNode(sc, 1, client(), session=session)
+    node = RobotNode(sc, 1, client(peer), session=session)
     node.subscribe()
     assert set(node.t.subscribed) == {
         keys.sensor(session, 1), keys.msg(session, 0), keys.msg(session, 2),
@@ -77,6 +83,19 @@ def test_robot_subscribes_only_to_its_neighbours_and_never_sees_another(net):
         node._dispatch(*item)
     assert keys.msg(session, 3) not in seen  # never delivered to this process
     assert node.pending[1] == {}  # the spoofed id on a neighbour's key is dropped
+
+
+def test_neighbour_endpoints_are_checked_and_only_lower_ids_are_dialled():
+    sc = load_scenario("paper-n4", ["dt=0.01", "duration=0.1"])  # line graph 0-1-2-3
+    node = RobotNode(sc, 1, None)
+    a, b = "tcp/127.0.0.1:7001", "tcp/127.0.0.1:7002"
+    assert node.neighbour_links([f"0={a}", f"2={b}"]) == [a]  # 2 dials robot 1
+    with pytest.raises(ValueError, match="robot 3 is not a neighbour of robot 1"):
+        node.neighbour_links([f"3={a}"])
+    with pytest.raises(ValueError, match="expected J=ENDPOINT"):
+        node.neighbour_links([a])
+    with pytest.raises(ValueError, match="--neighbour"):
+        node.neighbour_links(["0=localhost"])
 
 
 def test_a_robot_with_another_scenario_is_refused_naming_both_hashes(net):
