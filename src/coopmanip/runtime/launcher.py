@@ -39,7 +39,7 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 def _free_endpoints(n: int, taken: set[int]) -> list[str]:
     """``n`` loopback TCP endpoints on distinct free ports (none of ``taken``)."""
-    eps = []
+    eps: list[str] = []
     while len(eps) < n:
         p = free_port()
         if p not in taken:
