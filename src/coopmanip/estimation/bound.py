@@ -219,7 +219,7 @@ def _variance(info: np.ndarray, g: np.ndarray) -> float:
     tol = lam.max() * 1e-12
     c = U.T @ gs
     small = lam <= tol
-    if np.any(np.abs(c[small]) > 1e-6 * max(np.linalg.norm(gs), 1e-300)):
+    if np.any(np.abs(c[small]) > 1e-6 * max(float(np.linalg.norm(gs)), 1e-300)):
         return math.inf
     return float(np.sum(c[~small] ** 2 / lam[~small]))
 

@@ -114,7 +114,7 @@ class RobotNode:
         self.acked = False
         self.refusal: str | None = None
         self.heard: set[int] = set()  # neighbours whose probe arrived
-        self.t = transport
+        self._t = transport
         self.k_sensor = keys.sensor(self.session, i)
         self.k_msg = keys.msg(self.session, i)
         self.k_wrench = keys.wrench(self.session, i)
@@ -151,6 +151,17 @@ class RobotNode:
             if j < self.i:
                 links.append(ep)
         return links
+
+    @property
+    def t(self) -> Transport:
+        """The attached transport (raises a one-line error if none is attached yet)."""
+        if self._t is None:
+            raise CoopmanipError(f"robot {self.i}: no transport attached")
+        return self._t
+
+    @t.setter
+    def t(self, transport: Transport) -> None:
+        self._t = transport
 
     def subscribe(self) -> None:
         """Subscribe to exactly: own sensor key, each neighbour's message key, control."""

@@ -135,7 +135,7 @@ class Transport:
                      "period_increase_factor": 2}  # fmt: skip
             conf.insert_json5("connect/retry", json.dumps(retry))
         try:
-            self.session = zenoh.open(conf)
+            self.session: Any = zenoh.open(conf)
         except Exception as exc:  # zenoh.ZError: bad endpoint, port in use, ...
             where = ", ".join([*listen, *connect])
             why = str(exc).split(" at /")[0]  # drop the Rust source location
