@@ -8,13 +8,15 @@ OUT    ?= results
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -e .
+	$(PY) -m pip install -q --no-compile --disable-pip-version-check -e .
 	touch $@
 
-# one pip run for the package and the test extras (a fresh clone needs no second pass)
+# one pip run for the package and the test extras (a fresh clone needs no second pass);
+# --no-compile: modules are byte-compiled when first imported, not all at install (half
+# the install time)
 $(VENV)/.installed-test: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	$(PY) -m pip install -q --no-compile --disable-pip-version-check -e '.[test]'
 	touch $@ $(VENV)/.installed
 
 venv: $(VENV)/.installed
