@@ -61,6 +61,9 @@ __all__ = ["fit_length", "probe_step", "step1_agree", "step1_excitation", "step1
 
 FIT_START = 0.3  #: t_a as a fraction of the excitation profile [t_0, T1]
 FIT_END = 0.8  #: t_b alike
+#: frame B's instant t_m alike: the weighted median of the fit's weights (1 - cos)^2 over
+#: [FIT_START, FIT_END], where the edge's position is best known from the window
+FIT_MID = 0.51
 PROBE_AT = 0.175  #: probe time after the profile's start, / T1: own value from the edges
 PROBE_END = 0.2  #: decision time after the profile's start, / T1 (after a min-flood)
 #: mean over [FIT_START, FIT_END] of the squared normalised rate ((1 - cos)/2)^2
@@ -257,6 +260,7 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
     t0 = state[E.S_G1START]
     ta = t0 + FIT_START * (t1 - t0)
     tb = t0 + FIT_END * (t1 - t0)
+    tm = t0 + FIT_MID * (t1 - t0)
     if state[E.S_PSI_OK] > 0.0:
         return
     tau = cfg[E.C_FTAU]
@@ -288,6 +292,7 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
             for q in range(2):  # slots shared with the consensus: clear before use
                 state[b + E.E_SW2A + q] = 0.0
                 state[b + E.E_SA0 + q] = 0.0
+            state[b + E.E_TM] = -1.0
             state[b + E.E_HAVE] = 1.0
         else:
             h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
@@ -295,6 +300,11 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
             state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
             state[b + E.E_IF] += alpha * (state[b + E.E_IR] - state[b + E.E_IF])
             state[b + E.E_IF + 1] += alpha * (state[b + E.E_IR + 1] - state[b + E.E_IF + 1])
+        if state[b + E.E_TM] < 0.0 and ts >= tm:
+            # frame B's instant: keep the raw (unlagged) integral, z_ij(t_m) - z_ij(t_s)
+            state[b + E.E_IM] = state[b + E.E_IR]
+            state[b + E.E_IM + 1] = state[b + E.E_IR + 1]
+            state[b + E.E_TM] = ts
         fx = state[b + E.E_WF]
         fy = state[b + E.E_WF + 1]
         w2 = fx * fx + fy * fy
@@ -357,10 +367,16 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
                 continue
             d = fit_length(state, b, sxy / sxx, tau, noise)
             state[b + E.E_D] = d
-            # frame B = the load at t_a: z_ij(t_a) = -c, the LS intercept (it is a constant,
-            # so it passes the filter unlagged); scaled to the fitted length d
+            # the LS intercept is c = -z_ij(t_s) (a constant, so it passes the filter
+            # unlagged) plus the window mean of the integrated noise. Frame B = the load at
+            # t_m: z_ij(t_m) = I(t_m) - c, the raw integral at t_m less the intercept, whose
+            # noise is the integrated noise between t_m and the window's samples (about
+            # 0.4x the intercept's own, referred to t_s); scaled to the fitted length d
             cx = (state[b + E.E_SI] - d * state[b + E.E_SA]) / sw
             cy = (state[b + E.E_SI + 1] - d * state[b + E.E_SA + 1]) / sw
+            if state[b + E.E_TM] >= 0.0:
+                cx -= state[b + E.E_IM]
+                cy -= state[b + E.E_IM + 1]
             nc = np.sqrt(cx * cx + cy * cy)
             if nc > 0.0:
                 state[b + E.E_ZB] = -cx * d / nc

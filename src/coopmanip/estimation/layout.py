@@ -98,6 +98,11 @@ E_SW2A = 25  #: LS sum w^2 a (2)
 E_SA0 = 27  #: unweighted sum of the axis a (2)
 E_RHOY = 25  #: last running sum of mass received from this neighbour (4)
 E_RHOZ = 29  #: last running sum of weight received
+#: Step 1 only, before the fit ends: the raw integral at the frame-B instant (2, in the
+#: slots of E_ZB, which the fit fills at t_b) and the stamp time it was taken at (in the
+#: slot of E_RHOZ, which the consensus uses only from Step 2 on; < 0: not taken yet)
+E_IM = E_ZB
+E_TM = E_RHOZ
 EW = 32
 # adaptive excitation, team diagnosis and information record (after the edge blocks)
 _x = S_EDGE + DMAX * EW
