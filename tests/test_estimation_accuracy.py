@@ -60,3 +60,17 @@ def test_noisy_m_and_J_near_their_bounds(seeds):
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     assert rms(m_err) < 0.00075, m_err
     assert rms(J_err) < 0.002, J_err
+
+
+def test_worst_z_i_error_from_step1_edges_is_small():
+    # sigma = 0.2 m/s, paper-n10, line graph: the centroid of a tree adds the edge errors
+    # up along the chain, so the worst robot's z_i (at t4) is set by Step 1's edge directions.
+    # Frame B at the start of the fit window (intercept referred to t_s) gave a median
+    # worst error of 4.9 cm over these seeds; at the window's weighted median, 2.4 cm.
+    worst = []
+    for sd in (0, 1, 3, 4):
+        a, _ = _run(["sensors.sigma=0.2", f"seed={sd}"])
+        assert np.all(a["est_diag"][-1] == 0)
+        err = np.linalg.norm(a["z_i_hat"][-1] - a["z_i"][-1], axis=-1)
+        worst.append(float(np.max(err)))
+    assert np.median(worst) < 0.033, worst

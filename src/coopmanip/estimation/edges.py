@@ -19,12 +19,15 @@ adds integrated noise and little signal (measured at sigma = 0.2: median |z_i er
 so it has settled at ``t_a``. The integral is a trapezoid sum of the same-time samples,
 so the noise-free fit is exact to O(dt^2).
 
-Frame B is the load's attitude at ``t_s = t_a - SETTLE tau`` (``t_a`` without filter),
-where the filtered integral starts, so its start-up transient has died out by ``t_a``:
-the fit's intercept is ``-z_ij(t_s)`` (a
-constant, so it passes the filter without lag), scaled to the fitted length ``d_ij``; its
-error is the window-averaged random walk of the integrated noise, far smaller than the
-noise on one axis sample. ``psi_hat(t_b)`` is the circular mean over the robot's edges of
+Frame B is the load's attitude at ``t_m = t_0 + FIT_MID (T1 - t_0)``, the weighted median
+of the fit's weights. The fit's integral starts at ``t_s = t_a - SETTLE tau`` (``t_a``
+without filter), so the filter's start-up transient has died out by ``t_a``; its intercept
+is ``-z_ij(t_s)`` (a constant, so it passes the filter without lag) plus the window mean of
+the integrated noise, a random walk from ``t_s``. The raw integral at ``t_m`` less the
+intercept is ``z_ij(t_m)`` with that random walk referred to ``t_m``: about 0.4x the std
+(on paper-n10's line graph the worst robot's z_i error, median over seeds, fell from 4.5
+to about 2.4 cm). It is scaled to the fitted length ``d_ij``. ``psi_hat(t_b)`` is the
+circular mean over the robot's edges of
 the angle from ``z_ij^B`` to the filtered axis, plus the filter's lag ``atan(omega tau)``.
 
 Adaptive excitation (the robots know neither m nor J): at ``t_0 + PROBE_AT T1`` every

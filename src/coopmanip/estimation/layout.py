@@ -5,9 +5,9 @@ cfg ``C_EST_BASE ..``: the schedule agreed before the start and the gains; state
 Outputs (``S_PHASE``, ``S_M_HAT``, ...) are in ``robot/layout.py`` because the
 controllers read them.
 
-Frame B: the estimator's body frame is the load's attitude at ``t_snap`` (end of Step 1's
-fit window), the same instant for every robot. Body-frame estimates are constants in B;
-``psi_hat = theta - theta(t_snap)`` is each robot's attitude estimate (rad).
+Frame B: the estimator's body frame is the load's attitude at ``t_m`` (``edges.FIT_MID``
+inside Step 1's fit window), the same instant for every robot. Body-frame estimates
+are constants in B; ``psi_hat = theta - theta(t_m)`` is each robot's attitude estimate (rad).
 """
 
 from __future__ import annotations
