@@ -5,9 +5,9 @@ cfg ``C_EST_BASE ..``: the schedule agreed before the start and the gains; state
 Outputs (``S_PHASE``, ``S_M_HAT``, ...) are in ``robot/layout.py`` because the
 controllers read them.
 
-Frame B: the estimator's body frame is the load's attitude at ``t_snap`` (end of Step 1's
-fit window), the same instant for every robot. Body-frame estimates are constants in B;
-``psi_hat = theta - theta(t_snap)`` is each robot's attitude estimate (rad).
+Frame B: the estimator's body frame is the load's attitude at ``t_m`` (``edges.FIT_MID``
+inside Step 1's fit window), the same instant for every robot. Body-frame estimates
+are constants in B; ``psi_hat = theta - theta(t_m)`` is each robot's attitude estimate (rad).
 """
 
 from __future__ import annotations
@@ -98,6 +98,11 @@ E_SW2A = 25  #: LS sum w^2 a (2)
 E_SA0 = 27  #: unweighted sum of the axis a (2)
 E_RHOY = 25  #: last running sum of mass received from this neighbour (4)
 E_RHOZ = 29  #: last running sum of weight received
+#: Step 1 only, before the fit ends: the raw integral at the frame-B instant (2, in the
+#: slots of E_ZB, which the fit fills at t_b) and the stamp time it was taken at (in the
+#: slot of E_RHOZ, which the consensus uses only from Step 2 on; < 0: not taken yet)
+E_IM = E_ZB
+E_TM = E_RHOZ
 EW = 32
 # adaptive excitation, team diagnosis and information record (after the edge blocks)
 _x = S_EDGE + DMAX * EW
