@@ -48,14 +48,15 @@ def test_mjcf_does_not_import_the_scenario():
     assert not _scenario_imports([PKG / "sim" / "mjcf.py"])
 
 
-def test_viz_imports_no_private_helper():
+def test_no_module_imports_another_modules_private_names():
+    """What one module shares with another has a public name (viz/ included)."""
     bad = [
         f"{p.relative_to(PKG)}: {mod}.{name}"
-        for p in _modules("viz")
+        for p in sorted(PKG.rglob("*.py"))
         for mod, names in _imports(p)
         if mod.startswith("coopmanip")
         for name in names
-        if name.startswith("_")
+        if name.startswith("_") and not name.startswith("__")
     ]
     assert not bad
 

@@ -17,8 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
-
 if TYPE_CHECKING:  # pragma: no cover
     from coopmanip.results import RunResult
     from coopmanip.scenario.models import Scenario
@@ -56,3 +54,13 @@ def run(
     else:
         resolved = load_scenario(scenario, overrides)
     return run_scenario(resolved, out, plots=plots, overwrite=overwrite)
+
+
+def __getattr__(name: str) -> Any:
+    """``coopmanip.__version__``: the installed distribution's version (``pyproject.toml``
+    states it once), looked up when first asked."""
+    if name == "__version__":
+        from coopmanip.provenance import package_version
+
+        return package_version()
+    raise AttributeError(f"module 'coopmanip' has no attribute {name!r}")

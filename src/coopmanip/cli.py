@@ -37,7 +37,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-def _progress_bar(desc: str, quiet: bool):
+def progress_bar(desc: str, quiet: bool):
     """A tqdm progress callback that only appears for runs longer than one second."""
     if quiet:
         return None, lambda: None
@@ -120,7 +120,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
     scenario = load_scenario(args.scenario, args.set)
-    update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
+    update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
         run = run_scenario(
             scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
@@ -613,17 +613,10 @@ class _VersionAction(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, **kw)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
-        print(f"coopmanip {_version()}")
+        from coopmanip.provenance import package_version
+
+        print(f"coopmanip {package_version()}")
         parser.exit()
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("coopmanip")
-    except PackageNotFoundError:  # pragma: no cover
-        return "unknown"
 
 
 def _dump_stacks_on_sigusr1() -> None:

@@ -26,6 +26,7 @@ __all__ = [
     "RunDirError",
     "DivergedError",
     "AnimationError",
+    "one_line",
 ]
 
 #: success
@@ -92,3 +93,10 @@ class DivergedError(CoopmanipError):
 class AnimationError(CoopmanipError):
     """A bad animation option (fps, speed, window, output) or a failed video writer.
     The message names the option and the allowed range."""
+
+
+def one_line(exc: BaseException) -> str:
+    """``"TypeName: message"`` of ``exc`` on one line (whitespace runs folded), for tables
+    and messages that quote a caught error."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -88,13 +88,18 @@ def _dist_version(name: str) -> str | None:
         return None
 
 
+def package_version() -> str:
+    """The installed coopmanip's version (``"unknown"`` if it is not installed)."""
+    return _dist_version("coopmanip") or "unknown"
+
+
 def library_versions() -> dict[str, str | None]:
     """Versions of coopmanip, Python, numpy, numba and mujoco (``None``: not installed)."""
     import numba
     import numpy
 
     return {
-        "package_version": _dist_version("coopmanip") or "unknown",
+        "package_version": package_version(),
         "python": sys.version.split()[0],
         "numpy": numpy.__version__,
         "numba": numba.__version__,

@@ -31,7 +31,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from coopmanip.errors import InputFileError
+from coopmanip.errors import InputFileError, one_line
 from coopmanip.model.geometry import rot
 
 __all__ = [
@@ -666,11 +666,6 @@ def save_run(
     return directory
 
 
-def _one_line(exc: BaseException) -> str:
-    msg = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
-
 def load_run(directory: str | os.PathLike) -> RunResult:
     """Read a run directory written by :func:`save_run`.
 
@@ -690,7 +685,7 @@ def load_run(directory: str | os.PathLike) -> RunResult:
     try:
         loaded = np.load(path, allow_pickle=False)
     except Exception as exc:  # BadZipFile, OSError, ValueError, EOFError, ...
-        raise RunFormatError(f"{path}: not a readable .npz archive ({_one_line(exc)})") from None
+        raise RunFormatError(f"{path}: not a readable .npz archive ({one_line(exc)})") from None
     if not isinstance(loaded, np.lib.npyio.NpzFile):
         raise RunFormatError(f"{path}: is a single .npy array, expected an .npz archive")
     raw: dict[str, np.ndarray] = {}
@@ -706,11 +701,11 @@ def load_run(directory: str | os.PathLike) -> RunResult:
                 "pickle can run code when loaded); a coopmanip trajectory holds none"
             ) from None
         raise RunFormatError(
-            f"{path}: corrupt .npz archive, cannot read array '{key}' ({_one_line(exc)})"
+            f"{path}: corrupt .npz archive, cannot read array '{key}' ({one_line(exc)})"
         ) from None
     except Exception as exc:  # truncated member, CRC error, ...
         raise RunFormatError(
-            f"{path}: corrupt .npz archive, cannot read array '{key}' ({_one_line(exc)})"
+            f"{path}: corrupt .npz archive, cannot read array '{key}' ({one_line(exc)})"
         ) from None
 
     version = raw.get("schema_version")
@@ -732,13 +727,13 @@ def load_run(directory: str | os.PathLike) -> RunResult:
         try:
             run.scenario_text = scenario_path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
-            raise RunFormatError(f"{scenario_path}: unreadable ({_one_line(exc)})") from None
+            raise RunFormatError(f"{scenario_path}: unreadable ({one_line(exc)})") from None
     metrics_path = directory / METRICS_FILE
     if metrics_path.is_file():
         try:
             metrics = json.loads(metrics_path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise RunFormatError(f"{metrics_path}: invalid JSON ({_one_line(exc)})") from None
+            raise RunFormatError(f"{metrics_path}: invalid JSON ({one_line(exc)})") from None
         if not isinstance(metrics, dict):
             raise RunFormatError(
                 f"{metrics_path}: expected a JSON object of metrics, got a JSON "

@@ -141,11 +141,12 @@ def _reusable(task: TrialTask, row: dict[str, Any] | None, retry_failed: bool) -
 
 
 def _row(task: TrialTask, outcome: Any, out: Path) -> dict[str, Any]:
-    from coopmanip.campaign.trial import _one_line, _version
+    from coopmanip.errors import one_line
+    from coopmanip.provenance import package_version
 
     if isinstance(outcome, BaseException):
-        outcome = {"status": "failed", "error": _one_line(outcome), "metrics": {},
-                   "version": _version(), "wall_time_s": None}  # fmt: skip
+        outcome = {"status": "failed", "error": one_line(outcome), "metrics": {},
+                   "version": package_version(), "wall_time_s": None}  # fmt: skip
     run_dir = ""
     if task.run_dir is not None and outcome["status"] != "failed":
         run_dir = str(Path(task.run_dir).relative_to(out))
@@ -177,7 +178,7 @@ def _clean_run_temporaries(trials: list[TrialTask]) -> None:
 
 
 def _write_plan(out: Path, campaign: Campaign, trials: list[TrialTask]) -> None:
-    from coopmanip.campaign.trial import _version
+    from coopmanip.provenance import package_version
 
     plan = {
         "name": campaign.name,
@@ -192,7 +193,7 @@ def _write_plan(out: Path, campaign: Campaign, trials: list[TrialTask]) -> None:
         "seeds": len(campaign.seeds),
         "points": len(campaign.points),
         "trial_ids": [t.trial_id for t in trials],
-        "version": _version(),
+        "version": package_version(),
     }
     tmp = out / f".{PLAN}.tmp"
     tmp.write_text(json.dumps(plan, indent=1) + "\n", encoding="utf-8")

@@ -21,6 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip.errors import one_line
+from coopmanip.provenance import package_version
+
 __all__ = ["EXTRA_METRICS", "STATUSES", "collect_metrics", "run_trial"]
 
 STATUSES = ("ok", "failed", "diverged", "estimation-failed")
@@ -126,17 +129,6 @@ def classify(metrics: Mapping[str, Any]) -> tuple[str, str]:
     return "ok", ""
 
 
-def _version() -> str:
-    import coopmanip
-
-    return coopmanip.__version__
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
 def _write_run(task, tmp: Path) -> Any:
     from coopmanip.runner import run_scenario
 
@@ -201,7 +193,7 @@ def run_trial(task) -> dict[str, Any]:
         metrics = {}
         del exc
     except Exception as exc:  # noqa: BLE001 - a failing trial is recorded, not fatal
-        status, error = "failed", _one_line(exc)
+        status, error = "failed", one_line(exc)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -220,7 +212,7 @@ def run_trial(task) -> dict[str, Any]:
         "metrics": collected,
         "metrics_json": json.dumps(metrics, sort_keys=True, default=str) if metrics else "",
         "provenance": prov,
-        "version": _version(),
+        "version": package_version(),
         "host": socket.gethostname(),
         "finished_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }

@@ -113,7 +113,7 @@ def _cmd_robot(args: argparse.Namespace) -> int:
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
-    from coopmanip.cli import _progress_bar
+    from coopmanip.cli import progress_bar
     from coopmanip.runtime.transport import Transport, check_endpoint
     from coopmanip.runtime.world_node import run_world, summary
     from coopmanip.scenario.loader import load_scenario
@@ -134,7 +134,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
         close = lambda: None  # noqa: E731
     else:
-        update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
+        update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
     tr = Transport("router", listen=[ep])
     try:
         res = run_world(
@@ -167,7 +167,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
-    from coopmanip.cli import _progress_bar
+    from coopmanip.cli import progress_bar
     from coopmanip.io.rundir import check_output_dir
     from coopmanip.runtime.launcher import launch
     from coopmanip.scenario.loader import load_scenario
@@ -175,7 +175,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     check_output_dir(args.out, overwrite=args.overwrite)  # before starting any process
     scenario = load_scenario(args.scenario, args.set)  # fail early on a bad scenario
     n = int(scenario.team.n)
-    update, close = _progress_bar(scenario.name or str(args.scenario), args.quiet)
+    update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
         return launch(
             args.scenario, args.set, args.out, n=n, mode=args.mode, rate=args.rate,

@@ -60,18 +60,18 @@ def warm_kernels(spec: SimSpec) -> None:
     from coopmanip.model.load import load_step
     from coopmanip.robot import layout as L
     from coopmanip.robot.step import robot_step
-    from coopmanip.sim.engine import EngineRun, _log_step, _sense_step
+    from coopmanip.sim.engine import EngineRun, log_step, sense_step
     from coopmanip.sim.reference import eval_reference
 
     run = EngineRun(spec)
     s = spec
     run._draws(0)
-    _sense_step(
+    sense_step(
         0, float(s.t0), float(s.dt), run.q, run.contacts_body, run.meas, float(s.sigma),
         int(s.sensor_period), bool(s.oracle), run.noise_buf[0], run.ref_terms, run.ref_tt,
         run.ref_tx, run.task,
     )  # fmt: skip
-    _log_step(
+    log_step(
         0, s.n_steps, float(s.t0), float(s.dt), run.q, run.wrench, run.meas, run.state,
         run.task, int(s.log_every), run.log_pos, run.log_t, run.log_q, run.log_wrench,
         run.log_task, run.log_vmeas, run.log_idx, run.log_state,

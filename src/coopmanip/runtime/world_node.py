@@ -4,11 +4,11 @@ The world owns what the physical world owns: the load state, the sensors and the
 and the radio channel's packet-loss draws (the network model of ``network/rounds.py``,
 seeded as in the in-process engine). Per control step ``k`` it
 
-1. senses (the engine's ``_sense_step``: the same sensor records and noise draws) and sends
+1. senses (the engine's ``sense_step``: the same sensor records and noise draws) and sends
    robot i its own record, with the delivery flags of robot i's inbox slots for this step;
 2. collects every robot's wrench for step ``k`` (lock-step: waits for all, at most
    ``timeout``; real time: until the step's deadline, holding a late robot's last wrench);
-3. logs (the engine's ``_log_step``) and integrates the load over ``[t_k, t_k+1)`` with
+3. logs (the engine's ``log_step``) and integrates the load over ``[t_k, t_k+1)`` with
    the built-in RK4 (``model.load``) or MuJoCo (``physics.engine = "mujoco"``, through
    ``MujocoRun`` exactly as ``coopmanip run`` does).
 
@@ -41,7 +41,7 @@ from coopmanip.runtime.common import (
 from coopmanip.runtime.transport import Transport, zenoh_version
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.models import Scenario
-from coopmanip.sim.engine import EngineRun, SimSpec, _log_step, _sense_step, run_in_chunks
+from coopmanip.sim.engine import EngineRun, SimSpec, log_step, run_in_chunks, sense_step
 
 __all__ = ["RemoteTeamRun", "WorldResult", "run_world"]
 
@@ -206,7 +206,7 @@ class RemoteTeamRun(EngineRun):
             deadline = 0.0
         self._draws(k)
         j = k - self.noise_k0
-        _sense_step(
+        sense_step(
             k, float(s.t0), float(s.dt), q, self.contacts_body, self.meas, float(s.sigma),
             int(s.sensor_period), bool(s.oracle), self.noise_buf[j], self.ref_terms,
             self.ref_tt, self.ref_tx, self.task,
@@ -226,7 +226,7 @@ class RemoteTeamRun(EngineRun):
                 o[L.NMEAS :] = delivered[a : a + d]  # else: all 1.0 since __init__
             pubs[i].put(pks[i].at(k))
         self._collect(k, t_sent, deadline)
-        _log_step(
+        log_step(
             k, s.n_steps, float(s.t0), float(s.dt), q, self.wrench, self.meas, self.state,
             self.task, int(s.log_every), self.log_pos, self.log_t, self.log_q,
             self.log_wrench, self.log_task, self.log_vmeas, self.log_idx, self.log_state,

@@ -165,7 +165,7 @@ class SimSpec:
 
 
 @njit
-def _sense_step(
+def sense_step(
     k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
     ref_terms, ref_tt, ref_tx, task,
 ):  # fmt: skip
@@ -192,7 +192,7 @@ def _team_round(
 
 
 @njit
-def _log_step(
+def log_step(
     k, n_steps, t0, dt, q, wrench, meas, state, task,
     log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
 ):  # fmt: skip
@@ -234,7 +234,7 @@ def _control_step(
     runtime (``coopmanip.runtime``) runs the same three parts, with steps 3-4 split
     across the robot processes.
     """
-    _sense_step(
+    sense_step(
         k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
         ref_terms, ref_tt, ref_tx, task,
     )  # fmt: skip
@@ -242,7 +242,7 @@ def _control_step(
         k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
         indptr, indices, latency, loss, comm_period, lossu, task,
     )  # fmt: skip
-    _log_step(
+    log_step(
         k, n_steps, t0, dt, q, wrench, meas, state, task,
         log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
     )  # fmt: skip
