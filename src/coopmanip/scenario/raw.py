@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import csv
 import math
-import numbers
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,10 @@ from coopmanip.sim.reference import (
     ReferenceError,
     Sinusoid,
     Sum,
+    as_sequence,
+    describe_value,
+    finite_number,
+    vec3,
 )
 
 __all__ = [
@@ -65,44 +68,6 @@ _CSV_COLUMNS = ("t", "vx", "vy", "omega")
 # --------------------------------------------------------------------------------------
 # reference tables
 # --------------------------------------------------------------------------------------
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
-
-
-def _describe(v: Any) -> str:
-    text = repr(v)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(v).__name__} {text}"
-
-
-def _number(v: Any, where: str) -> float:
-    """A finite float, or a ReferenceError naming ``where``."""
-    if not _is_number(v):
-        raise ReferenceError(f"{where}: expected a finite number, got {_describe(v)}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ReferenceError(f"{where}: expected a finite number, got {x!r}")
-    return x
-
-
-def _sequence(v: Any, where: str, what: str) -> Sequence[Any]:
-    if isinstance(v, np.ndarray):
-        return list(v)
-    if isinstance(v, str | bytes) or not isinstance(v, Sequence):
-        raise ReferenceError(f"{where}: expected {what}, got {_describe(v)}")
-    return v
-
-
-def _vec3(v: Any, where: str) -> tuple[float, float, float]:
-    """Three finite floats, or a ReferenceError naming ``where``."""
-    seq = _sequence(v, where, "3 numbers")
-    if len(seq) != 3:
-        raise ReferenceError(f"{where}: expected 3 numbers, got {len(seq)}")
-    a, b, c = (_number(x, f"{where}[{k}]") for k, x in enumerate(seq))
-    return (a, b, c)
 
 
 def read_reference_csv(path: str | Path, smoothing: float = 0.0) -> PiecewiseLinear:
@@ -227,7 +192,7 @@ def reference_from_dict(
         values where there is a choice.
     """
     if not isinstance(d, Mapping):
-        raise ReferenceError(f"{prefix}: expected a table (dict), got {_describe(d)}")
+        raise ReferenceError(f"{prefix}: expected a table (dict), got {describe_value(d)}")
     allowed_types = ", ".join(repr(t) for t in _TYPES)
     if "type" not in d:
         raise ReferenceError(f"{prefix}.type: missing; allowed: {allowed_types}")
@@ -248,12 +213,12 @@ def reference_from_dict(
         return d[key]
 
     if kind == "constant":
-        return Constant(_vec3(need("value"), f"{prefix}.value"))
+        return Constant(vec3(need("value"), f"{prefix}.value"))
     if kind == "sinusoid":
         need("amplitude")
         need("frequency_hz")
         params = {
-            key: _vec3(d[key], f"{prefix}.{key}") if key in d else (0.0, 0.0, 0.0)
+            key: vec3(d[key], f"{prefix}.{key}") if key in d else (0.0, 0.0, 0.0)
             for key in ("amplitude", "frequency_hz", "phase", "offset")
         }
         for k, f in enumerate(params["frequency_hz"]):
@@ -263,7 +228,7 @@ def reference_from_dict(
                 )
         return Sinusoid(**params)
     if kind == "table":
-        smoothing = _number(d.get("smoothing", 0.0), f"{prefix}.smoothing")
+        smoothing = finite_number(d.get("smoothing", 0.0), f"{prefix}.smoothing")
         if smoothing < 0.0:
             raise ReferenceError(f"{prefix}.smoothing: expected a number >= 0 s, got {smoothing!r}")
         if "csv" in d:
@@ -274,7 +239,9 @@ def reference_from_dict(
                     )
             csv = d["csv"]
             if not isinstance(csv, str | Path):
-                raise ReferenceError(f"{prefix}.csv: expected a file path, got {_describe(csv)}")
+                raise ReferenceError(
+                    f"{prefix}.csv: expected a file path, got {describe_value(csv)}"
+                )
             path = Path(csv)
             if base_dir is not None and not path.is_absolute():
                 path = Path(base_dir) / path
@@ -288,22 +255,22 @@ def reference_from_dict(
             raise ReferenceError(
                 f"{prefix}: type 'table' needs either 'csv' or both 'times' and 'values'"
             )
-        times_in = _sequence(need("times"), f"{prefix}.times", "a list of numbers")
-        times = [_number(v, f"{prefix}.times[{k}]") for k, v in enumerate(times_in)]
+        times_in = as_sequence(need("times"), f"{prefix}.times", "a list of numbers")
+        times = [finite_number(v, f"{prefix}.times[{k}]") for k, v in enumerate(times_in)]
         if not times:
             raise ReferenceError(f"{prefix}.times: expected at least 1 time")
-        values_in = _sequence(need("values"), f"{prefix}.values", "a list of [vx, vy, omega]")
+        values_in = as_sequence(need("values"), f"{prefix}.values", "a list of [vx, vy, omega]")
         if len(values_in) != len(times):
             raise ReferenceError(
                 f"{prefix}.values: expected {len(times)} rows (one per time), got {len(values_in)}"
             )
-        values = [_vec3(v, f"{prefix}.values[{k}]") for k, v in enumerate(values_in)]
+        values = [vec3(v, f"{prefix}.values[{k}]") for k, v in enumerate(values_in)]
         try:
             return PiecewiseLinear(np.array(times), np.array(values), smoothing)
         except ReferenceError as exc:
             raise ReferenceError(f"{prefix}.{exc}") from None
     # sum
-    terms_in = _sequence(need("terms"), f"{prefix}.terms", "a list of references")
+    terms_in = as_sequence(need("terms"), f"{prefix}.terms", "a list of references")
     if not terms_in:
         raise ReferenceError(f"{prefix}.terms: expected at least one reference")
     return Sum(

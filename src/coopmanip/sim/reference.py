@@ -45,8 +45,13 @@ __all__ = [
     "ReferenceError",
     "Sinusoid",
     "Sum",
+    "as_sequence",
     "bound_xdot",
+    "describe_value",
     "eval_reference",
+    "finite_number",
+    "is_number",
+    "vec3",
 ]
 
 #: Kind code (column 0 of a term row) of a constant term.
@@ -81,41 +86,45 @@ class ReferenceError(CoopmanipError):
 # --------------------------------------------------------------------------------------
 
 
-def _is_number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
+    """A real number that is not a bool."""
     return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
 
 
-def _number(v: Any, where: str) -> float:
+def finite_number(v: Any, where: str) -> float:
     """A finite float, or a ReferenceError naming ``where``."""
-    if not _is_number(v):
-        raise ReferenceError(f"{where}: expected a finite number, got {_describe(v)}")
+    if not is_number(v):
+        raise ReferenceError(f"{where}: expected a finite number, got {describe_value(v)}")
     x = float(v)
     if not math.isfinite(x):
         raise ReferenceError(f"{where}: expected a finite number, got {x!r}")
     return x
 
 
-def _describe(v: Any) -> str:
+def describe_value(v: Any) -> str:
+    """``"<type> <repr>"`` of a given value, cut to about 60 characters, for messages."""
     text = repr(v)
     if len(text) > 60:
         text = text[:57] + "..."
     return f"{type(v).__name__} {text}"
 
 
-def _sequence(v: Any, where: str, what: str) -> Sequence[Any]:
+def as_sequence(v: Any, where: str, what: str) -> Sequence[Any]:
+    """``v`` as a sequence (a list for an array), or a ReferenceError naming ``where`` and
+    what was expected (``what``)."""
     if isinstance(v, np.ndarray):
         return list(v)
     if isinstance(v, str | bytes) or not isinstance(v, Sequence):
-        raise ReferenceError(f"{where}: expected {what}, got {_describe(v)}")
+        raise ReferenceError(f"{where}: expected {what}, got {describe_value(v)}")
     return v
 
 
-def _vec3(v: Any, where: str) -> tuple[float, float, float]:
+def vec3(v: Any, where: str) -> tuple[float, float, float]:
     """Three finite floats, or a ReferenceError naming ``where``."""
-    seq = _sequence(v, where, "3 numbers")
+    seq = as_sequence(v, where, "3 numbers")
     if len(seq) != 3:
         raise ReferenceError(f"{where}: expected 3 numbers, got {len(seq)}")
-    a, b, c = (_number(x, f"{where}[{k}]") for k, x in enumerate(seq))
+    a, b, c = (finite_number(x, f"{where}[{k}]") for k, x in enumerate(seq))
     return (a, b, c)
 
 
@@ -274,7 +283,7 @@ class Constant(Reference):
     value: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "value", _vec3(self.value, "value"))
+        object.__setattr__(self, "value", vec3(self.value, "value"))
 
     def _accumulate(self, t: np.ndarray, x: np.ndarray, xd: np.ndarray) -> None:
         x += np.asarray(self.value)
@@ -311,7 +320,7 @@ class Sinusoid(Reference):
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "frequency_hz", "phase", "offset"):
-            object.__setattr__(self, name, _vec3(getattr(self, name), name))
+            object.__setattr__(self, name, vec3(getattr(self, name), name))
         for k, f in enumerate(self.frequency_hz):
             if f < 0.0:
                 raise ReferenceError(f"frequency_hz[{k}]: expected a number >= 0 Hz, got {f!r}")
@@ -380,9 +389,9 @@ class PiecewiseLinear(Reference):
     def __post_init__(self) -> None:
         times = np.array(self.times, dtype=np.float64)
         values = np.array(self.values, dtype=np.float64)
-        if not _is_number(self.smoothing):
+        if not is_number(self.smoothing):
             raise ReferenceError(
-                f"smoothing: expected a number >= 0 s, got {_describe(self.smoothing)}"
+                f"smoothing: expected a number >= 0 s, got {describe_value(self.smoothing)}"
             )
         smoothing = float(self.smoothing)
         _check_table(times, values, smoothing, "")
@@ -512,7 +521,9 @@ class Sum(Reference):
             raise ReferenceError("terms: expected at least one reference")
         for k, term in enumerate(terms):
             if not isinstance(term, Reference):
-                raise ReferenceError(f"terms[{k}]: expected a Reference, got {_describe(term)}")
+                raise ReferenceError(
+                    f"terms[{k}]: expected a Reference, got {describe_value(term)}"
+                )
         object.__setattr__(self, "terms", terms)
 
     def _accumulate(self, t: np.ndarray, x: np.ndarray, xd: np.ndarray) -> None:
