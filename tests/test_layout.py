@@ -6,9 +6,19 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import coopmanip
+from coopmanip.robot.records import (
+    Field,
+    LayoutError,
+    Overlay,
+    Record,
+    Reserved,
+    Segment,
+    check_constants,
+)
 
 PKG = Path(coopmanip.__file__).parent
 #: layers that take plain values or typed parameters from their caller, never the scenario
@@ -79,3 +89,81 @@ def test_video_writers_do_not_import_the_renderers():
     """The writers take the Renderer protocol: no animate <-> video cycle."""
     mods = {mod for mod, _ in _imports(PKG / "viz" / "video.py")}
     assert not any(m.startswith("coopmanip.viz") for m in mods)
+
+
+# ------------------------------------------------------------------ record tables
+def test_record_constants_are_their_tables_and_every_slot_is_declared():
+    """Each record is tiled by its tables (fields, named holes, declared overlays only),
+    and the plain constants the kernels read are the tables' indices."""
+    from coopmanip.estimation import layout as E
+    from coopmanip.robot import layout as L
+
+    for rec in L.records():
+        cover = np.zeros(rec.size, int)
+        for name, s in rec.slots.items():
+            mod = E if hasattr(E, name) and name not in vars(L) else L
+            assert getattr(mod, name) == s.index, name
+            if s.overlay_of is None:
+                cover[s.index : s.index + s.width] += 1
+        holes = [r.width for seg in rec.segments for r in seg.rows if isinstance(r, Reserved)]
+        assert cover.max() == 1 and (cover == 0).sum() == sum(holes), rec.name
+    assert (L.NCFG, L.NSTATE, E.NSTATE_EST, E.MSG_WIDTH_EST) == (64, 512, 512, 55)
+
+
+def test_record_tables_refuse_overlap_gap_and_drift():
+    f = Field("A", 2, "m", "a")
+    with pytest.raises(LayoutError, match="overlaps"):
+        Record("r", 3, (Segment("r", 0, (f,)), Segment("r", 1, (Field("B", 1, "", ""),))))
+    with pytest.raises(LayoutError, match="gap"):
+        Record("r", 4, (Segment("r", 0, (f,)), Segment("r", 3, (Field("B", 1, "", ""),))))
+    with pytest.raises(LayoutError, match="does not fit"):
+        Record("r", 1, (Segment("r", 0, (f,)),))
+    with pytest.raises(LayoutError, match="Reserved"):
+        Record("r", 3, (Segment("r", 0, (f,)),))
+    with pytest.raises(LayoutError, match="overlay on A takes 3"):
+        Segment("r", 0, (f, Overlay("A", (Field("C", 3, "", ""),))))
+    with pytest.raises(LayoutError, match="twice"):
+        Segment("r", 0, (f, Field("A", 1, "", "")))
+    seg = Segment("r", 0, (f, Reserved(1), Field("B", 1, "", "")))
+    assert seg.index() == {"A": 0, "B": 3}
+    check_constants("m", {"A": 0, "B": 3, "lower": 9}, [seg])
+    with pytest.raises(LayoutError, match="B = 2 .table: 3."):
+        check_constants("m", {"A": 0, "B": 2}, [seg])
+    with pytest.raises(LayoutError, match="X is in no table"):
+        check_constants("m", {"A": 0, "B": 3, "X": 7}, [seg])
+
+
+def test_layout_modules_check_with_raise_not_assert():
+    """The checks hold under ``python -O`` (no ``assert`` statement in the layouts)."""
+    for path in (PKG / "robot" / "layout.py", PKG / "estimation" / "layout.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        assert not any(isinstance(n, ast.Assert) for n in ast.walk(tree)), path
+
+
+def test_structured_view_shows_a_record_field_by_field():
+    from coopmanip.estimation import layout as E
+    from coopmanip.robot import layout as L
+
+    state = np.arange(L.NSTATE, dtype=np.float64)
+    v = L.record_view("state", state)
+    assert v["S_M_HAT"] == L.S_M_HAT and list(v["S_ZI_HAT"]) == [L.S_ZI_HAT, L.S_ZI_HAT + 1]
+    b = E.S_EDGE + 3 * E.EW
+    assert list(v["S_EDGE"][3]["E_ZB"]) == [b + E.E_ZB, b + E.E_ZB + 1]
+    assert v["S_EDGE"][3]["E_TM"] == v["S_EDGE"][3]["E_RHOZ"] == b + E.E_RHOZ  # overlay
+    assert v["S_OWN"][5]["OWN_CX"][1] == E.S_OWN + 5 * E.OWN_W + E.OWN_CX + 1
+    msg = np.arange(E.MSG_WIDTH_EST, dtype=np.float64)
+    assert L.record_view("msg", msg)["MSG_EDGES"][2, 1] == E.MSG_EDGES + 7
+    with pytest.raises(ValueError, match="shape"):
+        L.record_view("cfg", state)
+
+
+def test_stage_names_follow_the_schedule():
+    """stage_of walks the named stages in order at the schedule's boundaries."""
+    from coopmanip.estimation import layout as E
+    from coopmanip.estimation.robot import PHASE_OF_STAGE, stage_of
+
+    cfg = np.zeros(64)
+    cfg[[E.C_T1, E.C_T2, E.C_T3, E.C_T4, E.C_WIN]] = (10.0, 40.0, 70.0, 100.0, 5.0)
+    starts = (0.0, 10.0, 15.0, 20.0, 35.0, 40.0, 65.0, 70.0, 95.0, 100.0)
+    got = [stage_of(t + 0.5, cfg) for t in starts]
+    assert got == list(E.STAGES.values()) == list(range(len(PHASE_OF_STAGE)))

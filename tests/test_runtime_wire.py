@@ -35,15 +35,21 @@ def test_decode_refuses_foreign_or_truncated_packets():
         wire.decode(good[:10])
 
 
-def test_layout_hash_follows_every_record_constant(monkeypatch):
+def test_layout_hash_follows_every_record_table(monkeypatch):
+    from coopmanip.estimation import layout as E
+    from coopmanip.robot.records import Field, Record, Segment
+
     h = L.layout_hash()
     assert len(h) == 16 and h == L.layout_hash()
-    monkeypatch.setattr(L, "M_OSIN", L.M_OSIN + 1)
+    # a width changed in a table (here the last meas field) changes the hash
+    rows = (*L.MEAS_TABLE.rows[:-1], Field("M_OSIN", 2, "", "wider"))
+    monkeypatch.setattr(L, "MEAS", Record("meas", L.NMEAS + 1, (Segment("meas", 0, rows),)))
     assert L.layout_hash() != h
     monkeypatch.undo()
-    from coopmanip.estimation import layout as E
-
-    monkeypatch.setattr(E, "MSG_WIDTH_EST", E.MSG_WIDTH_EST + 1)
+    # so does a named code the records carry (estimator's part included)
+    stage = E.CODES[0]
+    more = type(stage)("stage", {**stage.values, "STAGE_X": 10})
+    monkeypatch.setattr(E, "CODES", (more, *E.CODES[1:]))
     assert L.layout_hash() != h
 
 

@@ -170,7 +170,7 @@ def propagate_attitude(
     # velocity must point along omega R(psi) z_ij^B perp); sin of the mismatch, weighted by
     # |omega z_ij|^2 and faded out when that is below the noise level C_PSI_VREF.
     tc = cfg[E.C_PSI_TAU]
-    if state[E.S_STAGE] == 3:
+    if state[E.S_STAGE] == E.STAGE_J_FIT:
         # while J is fitted on psi, lock to the directions 4x more slowly: the lag this
         # causes is orthogonal to the regressor over whole periods, the noise is not
         tc *= 4.0

@@ -13,6 +13,15 @@ are constants in B; ``psi_hat = theta - theta(t_m)`` is each robot's attitude es
 from __future__ import annotations
 
 from coopmanip.robot import layout as L
+from coopmanip.robot.records import (
+    Codes,
+    Field,
+    Overlay,
+    Record,
+    Reserved,
+    Segment,
+    check_constants,
+)
 
 DMAX = 10  #: largest number of neighbours a robot can have with the estimator on
 
@@ -145,6 +154,19 @@ MSG_PROBE = MSG_DIAG + 1  #: sender's Step 1 probe minimum (NaN until it has one
 MSG_EDGES = MSG_PROBE + 1
 MSG_WIDTH_EST = MSG_EDGES + 3 * DMAX
 
+# ---------------------------------------------------------------------------- stages
+# The estimator's schedule (estimation/robot.py: stage_of), stored in S_STAGE
+STAGE_EDGES = 0  #: [0, T1) Step 1: torque excitation, fit z_ij per edge
+STAGE_CENTROID = 1  #: [T1, T1+W) Step 2.1: agree z_ij^B, centroid iterations -> z_i^B
+STAGE_S_AVG = 2  #: [T1+W, T1+2W) Step 2.1: average consensus -> S
+STAGE_J_FIT = 3  #: [T1+2W, T2-W) Step 2.3: spin excitation, regression -> J_i
+STAGE_J_AVG = 4  #: [T2-W, T2) Step 2.3: average consensus -> J
+STAGE_ZC_FIT = 5  #: [T2, T3-W) Step 3: spin + common force, LS warm start + observer
+STAGE_ZC_AVG = 6  #: [T3-W, T3) Step 3: average consensus -> z_C^B
+STAGE_M_FIT = 7  #: [T3, T4-W) Step 4: common force, regression sums of the robot
+STAGE_M_AVG = 8  #: [T4-W, T4) Step 4: average consensus of the sums -> m
+STAGE_TRACK = 9  #: [T4, ...) tracking: psi, omega, v_C, z_i(t), z_C(t) keep updating
+
 # diagnosis flags: a step that fails sets its flag and the team stops there (the first
 # failure is the cause; later steps are not flagged). The numbers behind each flag are in
 # S_INFO (signal seen, signal needed) and INFO_TEXT says what they are.
@@ -196,4 +218,216 @@ STEP2_SWING_PER_SIGMA = 0.25
 #: Step 4 needs this RMS velocity change from the force, in units of the sensor sigma
 STEP4_SPEED_NEEDED = 0.05
 
-assert NSTATE_EST <= L.NSTATE, "estimator state does not fit in NSTATE"
+
+# ------------------------------------------------------------------ the tables
+# The source of the indices above (see coopmanip.robot.records): one row per field in
+# slot order; check_constants (below) raises if a constant disagrees with its row.
+OWN_SLOT = Record(
+    "own_slot",
+    OWN_W,
+    (
+        Segment(
+            "own_slot",
+            0,
+            (
+                Field("OWN_VX", 2, "m/s", "own measured contact velocity at that step"),
+                Field(
+                    "OWN_PHI", 1, "N m s", "angular impulse regressor (Step 2): k_z S sum cos dt"
+                ),
+                Field(
+                    "OWN_P",
+                    2,
+                    "N s",
+                    "2-vector regressor (Step 3: -sum R^T F^perp dt; Step 4: sum F dt)",
+                ),
+                Reserved(1),
+                Field("OWN_CX", 2, "m", "the centroid iterate this robot sent at that step"),
+            ),
+        ),
+    ),
+    "OWN_W",
+)
+EDGE_BLOCK = Record(
+    "edge",
+    EW,
+    (
+        Segment(
+            "edge",
+            0,
+            (
+                Field("E_STAMP", 1, "", "stamp (step) of the last neighbour sample used"),
+                Field("E_WF", 2, "m/s", "filtered w_ij"),
+                Field("E_IR", 2, "m", "raw (trapezoid) integral of w_ij since fit start"),
+                Field("E_IF", 2, "m", "filtered integral"),
+                Field("E_SW", 1, "m^2/s^2", "LS sum of weights w = |w_f|^2"),
+                Field("E_HAVE", 1, "", "1 once the fit has started (t >= t_a)"),
+                Field("E_SXX", 1, "m^4/s^2", "LS sum w |a|^2"),
+                Field("E_SXY", 1, "m^3/s^2", "LS sum w (I_f . a)"),
+                Field("E_ZB", 2, "m", "z_ij in frame B, agreed between the edge's two ends"),
+                Overlay(
+                    "E_ZB",
+                    (Field("E_IM", 2, "m", "Step 1 before the fit ends: raw integral at t_m"),),
+                ),
+                Field("E_WLAST", 2, "m/s", "previous raw w_ij, for the trapezoid integral"),
+                Field("E_TLAST", 1, "", "stamp of E_WLAST"),
+                Field("E_W", 2, "m/s", "latest raw w_ij"),
+                Field("E_ID", 1, "", "neighbour id of this slot (-1 unknown)"),
+                Field("E_D", 1, "m", "fitted |z_ij| (own fit)"),
+                Field("E_FRESH", 1, "", "1 if E_W was updated this step"),
+                Field("E_SA", 2, "m^3/s^2", "LS sum w a"),
+                Field("E_SI", 2, "m^3/s^2", "LS sum w I_f"),
+                Field("E_RHOY", 4, "", "last running sum of mass received from this neighbour"),
+                Overlay(
+                    "E_RHOY",
+                    (
+                        Field("E_SW2A", 2, "m^5/s^4", "Step 1 only: LS sum w^2 a"),
+                        Field("E_SA0", 2, "m", "Step 1 only: unweighted sum of the axis a"),
+                    ),
+                    "Step 1 only: avg_start clears them before the consensus uses E_RHOY",
+                ),
+                Field("E_RHOZ", 1, "", "last running sum of weight received"),
+                Overlay(
+                    "E_RHOZ",
+                    (
+                        Field(
+                            "E_TM", 1, "s", "Step 1 before the fit ends: time of E_IM (< 0: none)"
+                        ),
+                    ),
+                ),
+                Field("E_SW2", 1, "m^4/s^4", "LS sum w^2 = |w_f|^4 (the filter's lag correction)"),
+                Field("E_N", 1, "", "number of samples in the fit"),
+            ),
+        ),
+    ),
+    "EW",
+)
+CFG_TABLE = Segment(
+    "cfg",
+    L.C_EST_BASE,
+    (
+        Field("C_T1", 1, "s", "end of Step 1 (edge geometry)"),
+        Field("C_T2", 1, "s", "end of Step 2 (z_i, S, omega, J)"),
+        Field("C_T3", 1, "s", "end of Step 3 (z_C)"),
+        Field("C_T4", 1, "s", "end of Step 4 (v_C, m): estimation done"),
+        Field("C_TAU0", 1, "N m", "Step 1 excitation torque amplitude per robot"),
+        Field("C_KZ", 1, "N/m", "Steps 2-3 excitation gain k_z"),
+        Field("C_NU", 1, "rad/s", "Steps 2-3 excitation angular frequency nu"),
+        Field("C_FBAR", 1, "N", "Steps 3-4 common force amplitude |f_bar| per robot"),
+        Field("C_NUF", 1, "rad/s", "angular frequency of the rotating common force"),
+        Field("C_FTAU", 1, "s", "low-pass time constant of Step 1's edge signals (0: none)"),
+        Field("C_K1", 1, "1/s", "Step 3 observer gain k_1"),
+        Field("C_COBS", 1, "", "Step 3 observer gain c"),
+        Field("C_EPS", 1, "", "consensus step of the psi_hat agreement (0..1)"),
+        Field("C_WIN", 1, "s", "duration of each consensus window inside a step"),
+        Field("C_DEG", 1, "", "this robot's degree (number of neighbours)"),
+        Field("C_PSI_GAIN", 1, "", "neighbour averaging of omega/v_C, gain on psi_hat (0: off)"),
+        Field("C_PSI_TAU", 1, "s", "time constant of the attitude correction from edges"),
+        Field("C_PSI_VREF", 1, "m/s", "relative speed below which that correction fades"),
+        Field("C_LAT", 1, "rounds", "network latency (a property of the radio)"),
+        Field("C_SIG", 1, "m/s", "the robot's own sensor noise std per component"),
+        Field("C_JTAU", 1, "N m", "Step 2.3 local-torque excitation amplitude (0: forces)"),
+        Field("C_GMAX", 1, "", "largest factor the team may scale its excitation by"),
+        Reserved(L.NCFG - L.C_EST_BASE - 22),
+    ),
+)
+STATE_TABLE = Segment(
+    "state",
+    L.S_EST_BASE,
+    (
+        Reserved(1),
+        Field(
+            "S_OWN", NOWN * OWN_W, "", "ring buffer of NOWN slots, indexed by step % NOWN", OWN_SLOT
+        ),
+        Field("S_PSI", 1, "rad", "psi_hat at time S_TPSI"),
+        Field("S_TPSI", 1, "s", "time of S_PSI (time of the latest measurement pair)"),
+        Field("S_WPAIR", 1, "rad/s", "team-smoothed omega_hat at S_TPSI"),
+        Field("S_WLOC", 1, "rad/s", "this robot's local omega from its own edges"),
+        Field("S_CX", 2, "m", "centroid iterate (frame B)"),
+        Field("S_AVG", 4, "", "static-consensus mass y_i; the estimate is y_i / S_AVGZ"),
+        Field("S_ZCB", 2, "m", "z_C estimate in frame B"),
+        Field("S_WOBS", 1, "rad/s", "Step 3 observer's omega"),
+        Field("S_ZIB", 2, "m", "z_i estimate in frame B (frozen after Step 2.1)"),
+        Field("S_PHI", 3, "", "running regressor: angular impulse (Step 2) / 2-vector P (3, 4)"),
+        Field("S_REG", NREG, "", "regression sums and observer memory, meaning per step"),
+        Field("S_VLOC", 2, "m/s", "this robot's own v_C estimate at S_TPSI"),
+        Field("S_PSI_OK", 1, "", "1 once psi_hat is defined (after Step 1's fit)"),
+        Field("S_STAGE", 1, "code", "stage of the schedule (STAGE_*), -1 before"),
+        Field("S_DIAG", 1, "flags", "diagnosis bit flags (DIAG_*), 0 when all is well"),
+        Field("S_AVGWIN", 1, "", "id of the static-consensus window in progress (0: none)"),
+        Field("S_CX_K0", 1, "", "first round of the centroid iteration"),
+        Field("S_AVGZ", 1, "", "static-consensus weight z_i"),
+        Field("S_SIGY", 4, "", "running sum of the mass this robot has sent"),
+        Field("S_SIGZ", 1, "", "running sum of the weight it has sent"),
+        Field("S_EDGE", DMAX * EW, "", "per-neighbour-slot blocks", EDGE_BLOCK),
+        Field("S_GAIN", 1, "", "gain g of Step 1's current torque profile"),
+        Field("S_G1START", 1, "s", "start of Step 1's (possibly restarted) excitation"),
+        Field("S_PROBE", 1, "m^2/s^2", "Step 1 probe: team min of the predicted peak edge speed^2"),
+        Field("S_PROBE_DONE", 1, "", "0: probe measuring, 1: own value in, 2: final profile"),
+        Field("S_DIAGT", 1, "flags", "team diagnosis: OR of every robot's S_DIAG"),
+        Field("S_GAINF", 1, "", "gain of the force excitation of Steps 3-4"),
+        Field("S_INFO", NINFO, "", "per step k = 1..4: (signal, needed), see INFO_TEXT"),
+        Field("S_PROBE_ROUND", 1, "", "number of probe decisions taken so far"),
+        Field("S_BRAKE0", 1, "s", "start of the profile being mirrored to brake (NaN: none)"),
+        Field("S_BRAKE_T", 1, "s", "time the brake started"),
+        Field("S_BRAKE_G", 1, "", "gain of the profile being mirrored"),
+        Field("S_GAINL", 1, "", "excitation gain of Steps 2-4 (nominal-profile equivalent)"),
+        Field("S_WJF", 2, "rad/s", "Step 2.3: omega_hat low-passed once and twice"),
+        Field("S_REGI", 9, "", "Step 2.3: sums of the fit of J on the integrated psi_hat"),
+        Field("S_REG5", 20, "", "Step 2.3: weighted normal equations of the attitude fit"),
+    ),
+)
+MSG_TABLE = Segment(
+    "msg",
+    L.MSG_WIDTH_CORE,
+    (
+        Field("MSG_STAMP", 1, "", "step index of the MSG_VX/VY sample"),
+        Field("MSG_DEG", 1, "", "sender's degree"),
+        Field("MSG_WLOC", 1, "rad/s", "sender's local omega (from its edges)"),
+        Field("MSG_PSI", 1, "rad", "sender's psi_hat (at MSG_TPSI)"),
+        Field("MSG_TPSI", 1, "s", "time of MSG_PSI"),
+        Field("MSG_CX", 2, "m", "sender's centroid iterate"),
+        Field("MSG_AVG", 4, "", "sender's running sums of consensus mass sent"),
+        Field("MSG_VF", 2, "m/s", "sender's v_C estimate"),
+        Field("MSG_AVGWIN", 1, "", "id of the sender's static-consensus window"),
+        Field("MSG_AVGZ", 1, "", "sender's running sum of consensus weight sent"),
+        Field("MSG_PSI_OK", 1, "", "1 once the sender's MSG_PSI / MSG_WLOC are defined"),
+        Field("MSG_DIAG", 1, "flags", "sender's team diagnosis (S_DIAGT), flooded"),
+        Field("MSG_PROBE", 1, "m^2/s^2", "sender's Step 1 probe minimum (NaN until it has one)"),
+        Field(
+            "MSG_EDGES",
+            3 * DMAX,
+            "m",
+            "per sender edge: neighbour id, z_ij^B (x, y); sent during stages 0-1 only",
+            shape=(DMAX, 3),
+        ),
+    ),
+)
+#: the full robot records, core (robot/layout.py) and estimator parts
+CFG = Record("cfg", L.NCFG, (L.CFG_TABLE, CFG_TABLE), "NCFG")
+STATE = Record("state", L.NSTATE, (L.STATE_TABLE, STATE_TABLE), "NSTATE")
+MSG = Record("msg", MSG_WIDTH_EST, (L.MSG_TABLE, MSG_TABLE), "MSG_WIDTH_EST")
+RECORDS = (CFG, STATE, MSG, EDGE_BLOCK, OWN_SLOT)
+STAGES = {name: value for name, value in globals().items() if name.startswith("STAGE_")}
+CODES = (
+    Codes("stage", STAGES, "S_STAGE"),
+    Codes(
+        "diag",
+        {n: v for n, v in globals().items() if n.startswith("DIAG_") and isinstance(v, int)},
+        "S_DIAG",
+    ),
+)
+
+check_constants(
+    __name__,
+    globals(),
+    (CFG_TABLE, STATE_TABLE, MSG_TABLE, *OWN_SLOT.segments, *EDGE_BLOCK.segments),
+    (OWN_SLOT, EDGE_BLOCK, MSG),
+    CODES,
+    sizes={
+        "DMAX": DMAX,
+        "NOWN": NOWN,
+        "NREG": NREG,
+        "NINFO": NINFO,
+        "NSTATE_EST": STATE_TABLE.end,
+    },
+)

@@ -112,36 +112,36 @@ def stage_of(t: float, cfg: np.ndarray) -> int:
     t4 = cfg[E.C_T4]
     w = cfg[E.C_WIN]
     if t < t1:
-        return 0
+        return E.STAGE_EDGES
     if t < t1 + w:
-        return 1
+        return E.STAGE_CENTROID
     if t < t1 + 2 * w:
-        return 2
+        return E.STAGE_S_AVG
     if t < t2 - w:
-        return 3
+        return E.STAGE_J_FIT
     if t < t2:
-        return 4
+        return E.STAGE_J_AVG
     if t < t3 - w:
-        return 5
+        return E.STAGE_ZC_FIT
     if t < t3:
-        return 6
+        return E.STAGE_ZC_AVG
     if t < t4 - w:
-        return 7
+        return E.STAGE_M_FIT
     if t < t4:
-        return 8
-    return 9
+        return E.STAGE_M_AVG
+    return E.STAGE_TRACK
 
 
 @njit
 def _phase(stage: int) -> float:
     """The paper's step index of a stage (``PHASE_OF_STAGE`` as a branch chain)."""
-    if stage == 0:
+    if stage == E.STAGE_EDGES:
         return 0.0
-    if stage <= 4:
+    if stage <= E.STAGE_J_AVG:
         return 1.0
-    if stage <= 6:
+    if stage <= E.STAGE_ZC_AVG:
         return 2.0
-    if stage <= 8:
+    if stage <= E.STAGE_M_AVG:
         return 3.0
     return 4.0
 
@@ -154,19 +154,19 @@ def stage_start(stage: int, cfg: np.ndarray) -> float:
     t3 = cfg[E.C_T3]
     t4 = cfg[E.C_T4]
     w = cfg[E.C_WIN]
-    if stage == 0:
+    if stage == E.STAGE_EDGES:
         return 0.0
-    if stage <= 3:
+    if stage <= E.STAGE_J_FIT:
         return t1 + (stage - 1) * w
-    if stage == 4:
+    if stage == E.STAGE_J_AVG:
         return t2 - w
-    if stage == 5:
+    if stage == E.STAGE_ZC_FIT:
         return t2
-    if stage == 6:
+    if stage == E.STAGE_ZC_AVG:
         return t3 - w
-    if stage == 7:
+    if stage == E.STAGE_M_FIT:
         return t3
-    if stage == 8:
+    if stage == E.STAGE_M_AVG:
         return t4 - w
     return t4
 
@@ -175,7 +175,7 @@ def stage_start(stage: int, cfg: np.ndarray) -> float:
 def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in: int):
     """Actions at the first step of a stage."""
     n = cfg[L.C_N]
-    if stage == 1:
+    if stage == E.STAGE_CENTROID:
         all_fit = n_in > 0
         for sl in range(n_in):
             if not state[E.S_EDGE + sl * E.EW + E.E_D] > 0.0:
@@ -189,13 +189,13 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_CX] = 0.0
         state[E.S_CX + 1] = 0.0
         state[E.S_CX_K0] = np.round(t / cfg[L.C_DT])  # first round of the iteration
-    elif stage == 2:
+    elif stage == E.STAGE_S_AVG:
         # the Jacobi fixed point is z_i^B + c for any common c (loss can shift the team sum),
         # so average x_i and |x_i|^2 too: z_i^B = x_i - mean(x), S = n (mean|x|^2 - |mean x|^2)
         x = state[E.S_CX]
         y = state[E.S_CX + 1]
         avg_start(state, 1, x, y, x * x + y * y, 0.0)
-    elif stage == 3:
+    elif stage == E.STAGE_J_FIT:
         mx = avg_value(state, 0)
         my = avg_value(state, 1)
         state[E.S_ZIB] = state[E.S_CX] - mx
@@ -221,7 +221,7 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
             state[E.S_REGI + q] = 0.0
         for q in range(20):
             state[E.S_REG5 + q] = 0.0
-    elif stage == 4:
+    elif stage == E.STAGE_J_AVG:
         ok = reg5_solve(state, E.S_REG5, E.S_REG) and state[E.S_REG + 2] > 0.0
         b = state[E.S_REG5 + 17] if ok else np.nan  # coefficient of Phi2: 1/J
         ok = ok and b > 0.0
@@ -250,7 +250,7 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         eps = state[E.S_INFO]
         var_i = eps * eps / max(n - 1.0, 1.0) + _walk_variance(cfg, state, bi)
         avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
-    elif stage == 5:
+    elif stage == E.STAGE_ZC_FIT:
         state[L.S_J_HAT] = _fuse_inertia(cfg, state)
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
@@ -260,21 +260,21 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_ZCB] = 0.0
         state[E.S_ZCB + 1] = 0.0
         state[E.S_WOBS] = np.nan
-    elif stage == 6:
+    elif stage == E.STAGE_ZC_AVG:
         avg_start(state, 3, state[E.S_ZCB], state[E.S_ZCB + 1], 0.0, 0.0)
-    elif stage == 7:
+    elif stage == E.STAGE_M_FIT:
         state[E.S_ZCB] = avg_value(state, 0)
         state[E.S_ZCB + 1] = avg_value(state, 1)
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
         state[E.S_PHI + 1] = 0.0
         state[E.S_PHI + 2] = 0.0
-    elif stage == 8:
+    elif stage == E.STAGE_M_AVG:
         # the team-mean regression: average the sums of the contact velocities (the
         # impulse sums are the same on every robot: same samples, same schedule)
         r = E.S_REG
         avg_start(state, 4, state[r + 3], state[r + 4], state[r + 7], state[r + 8])
-    elif stage == 9:
+    elif stage == E.STAGE_TRACK:
         r = E.S_REG
         state[r + 3] = avg_value(state, 0)
         state[r + 4] = avg_value(state, 1)
@@ -435,10 +435,10 @@ def estimator_step(
     ts = stamp * dt
     if stamp >= 0:
         if state[E.S_PSI_OK] <= 0.0:
-            if stage == 0:
+            if stage == E.STAGE_EDGES:
                 step1_update(cfg, state, n_in, ts, dt)
         else:
-            if int(state[E.S_STAGE]) >= 3 and stage_of(ts, cfg) == 3:
+            if int(state[E.S_STAGE]) >= E.STAGE_J_FIT and stage_of(ts, cfg) == E.STAGE_J_FIT:
                 # before the attitude update: the sample must not share its own noise
                 tm = 0.5 * (cfg[E.C_T1] + cfg[E.C_WIN] + cfg[E.C_T2])  # window middle
                 attitude_sample(cfg, state, n_in, stamp, ts, tm)
@@ -454,7 +454,7 @@ def estimator_step(
         if inbox[sl, L.MSG_VALID] > 0.0:
             dt_ |= int(inbox[sl, E.MSG_DIAG])
     state[E.S_DIAGT] = dt_
-    if dt_ != 0 and stage == 9 and state[L.S_EST_OK] > 0.0:
+    if dt_ != 0 and stage == E.STAGE_TRACK and state[L.S_EST_OK] > 0.0:
         _void(state)  # a failure learnt late still stops the controller
     # a pair belongs to the current stage only if it was measured inside it
     in_stage = stamp >= 0 and ts >= stage_start(stage, cfg) - 1e-9 * dt
@@ -464,7 +464,7 @@ def estimator_step(
     c = np.cos(psi)
     s = np.sin(psi)
 
-    if stamp >= 0 and stage >= 7:
+    if stamp >= 0 and stage >= E.STAGE_M_FIT:
         # own v_C estimate at the pair time (docs/paper-notes.md, "Correction 2")
         p0 = state[E.S_PSI]
         c0 = np.cos(p0)
@@ -491,20 +491,20 @@ def estimator_step(
         state[L.S_VC_HAT + 1] = vy
 
     # ---- stage work: excitation, regressors (for this step), pair-time updates
-    if stage == 0:
+    if stage == E.STAGE_EDGES:
         probe_step(cfg, state, inbox, n_in, t)
         step1_excitation(t, cfg, state, wrench)
-    elif stage == 1:
+    elif stage == E.STAGE_CENTROID:
         centroid_step(cfg, state, inbox, n_in, k)
-    elif stage == 2:
+    elif stage == E.STAGE_S_AVG:
         avg_step(cfg, state, inbox, n_in, 3)
-    elif stage == 4:
+    elif stage == E.STAGE_J_AVG:
         avg_step(cfg, state, inbox, n_in, 4)
-    elif stage == 8:
+    elif stage == E.STAGE_M_AVG:
         avg_step(cfg, state, inbox, n_in, 4)
-    elif stage == 6:
+    elif stage == E.STAGE_ZC_AVG:
         avg_step(cfg, state, inbox, n_in, 2)
-    elif stage == 3:
+    elif stage == E.STAGE_J_FIT:
         t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
         t1 = cfg[E.C_T2] - cfg[E.C_WIN]
         if cfg[E.C_JTAU] > 0.0:
@@ -517,7 +517,7 @@ def estimator_step(
             ls3_add(state, E.S_REGI, ts - t0, own_get(state, stamp, E.OWN_P), state[E.S_PSI])
         state[E.S_PHI + 1] += state[E.S_PHI] * dt + 0.5 * rate * dt * dt
         state[E.S_PHI] += rate * dt
-    elif stage == 5:
+    elif stage == E.STAGE_ZC_FIT:
         t_end = cfg[E.C_T3] - cfg[E.C_WIN]
         gf = state[E.S_GAINF]
         rate = spin_excitation(cfg, state, t, cfg[E.C_T2], t_end, c, s, wrench, gf)
@@ -533,7 +533,7 @@ def estimator_step(
         state[E.S_PHI] += rate * dt
         state[E.S_PHI + 1] += (cm * Fy - sm * Fx) * dt
         state[E.S_PHI + 2] += (-sm * Fy - cm * Fx) * dt
-    elif stage == 7:
+    elif stage == E.STAGE_M_FIT:
         fx, fy = common_force(
             cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
         )
@@ -549,10 +549,10 @@ def estimator_step(
     state[L.S_PHASE] = _phase(stage)
     if state[E.S_PSI_OK] > 0.0:
         state[L.S_W_HAT] = state[E.S_WPAIR]
-    if stage >= 3:
+    if stage >= E.STAGE_J_FIT:
         state[L.S_ZI_HAT] = c * state[E.S_ZIB] - s * state[E.S_ZIB + 1]
         state[L.S_ZI_HAT + 1] = s * state[E.S_ZIB] + c * state[E.S_ZIB + 1]
-    if stage >= 7:
+    if stage >= E.STAGE_M_FIT:
         state[L.S_ZC_HAT] = c * state[E.S_ZCB] - s * state[E.S_ZCB + 1]
         state[L.S_ZC_HAT + 1] = s * state[E.S_ZCB] + c * state[E.S_ZCB + 1]
     # ---- message
@@ -573,15 +573,15 @@ def estimator_step(
     msg[E.MSG_AVGWIN] = state[E.S_AVGWIN]
     msg[E.MSG_DIAG] = state[E.S_DIAGT]
     msg[E.MSG_PROBE] = state[E.S_PROBE] if state[E.S_PROBE_DONE] == 1.0 else np.nan
-    if stage >= 7:
+    if stage >= E.STAGE_M_FIT:
         msg[E.MSG_VF] = state[E.S_VLOC]
         msg[E.MSG_VF + 1] = state[E.S_VLOC + 1]
     else:
         msg[E.MSG_VF] = np.nan
         msg[E.MSG_VF + 1] = np.nan
     # edges are agreed at the start of Step 2: afterwards the message ends before them
-    msg[L.MSG_LEN] = E.MSG_WIDTH_EST if stage <= 1 else E.MSG_EDGES
-    for q in range(E.DMAX if stage <= 1 else 0):
+    msg[L.MSG_LEN] = E.MSG_WIDTH_EST if stage <= E.STAGE_CENTROID else E.MSG_EDGES
+    for q in range(E.DMAX if stage <= E.STAGE_CENTROID else 0):
         mb = E.MSG_EDGES + 3 * q
         if q < n_in:
             b = E.S_EDGE + q * E.EW

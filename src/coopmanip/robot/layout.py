@@ -16,6 +16,18 @@ Every record is plain float64 so it can be sent as bytes over any middleware.
 
 from __future__ import annotations
 
+import numpy as np
+
+from coopmanip.robot.records import (
+    Codes,
+    Field,
+    Record,
+    Reserved,
+    Segment,
+    check_constants,
+    tables_hash,
+)
+
 # ---------------------------------------------------------------------------- meas
 M_VX = 0  #: measured contact-point velocity, world x, m/s (noisy, v~_Ci)
 M_VY = 1  #: measured contact-point velocity, world y, m/s
@@ -110,23 +122,149 @@ MSG_LEN = 6
 MSG_WIDTH_CORE = 7
 
 
+# ------------------------------------------------------------------ the tables
+# The source of the indices above: one row per field in slot order (name, width, unit,
+# doc); check_constants (end of this module) raises if a constant disagrees with its row.
+MEAS_TABLE = Segment(
+    "meas",
+    0,
+    (
+        Field("M_VX", 1, "m/s", "measured contact-point velocity, world x (noisy, v~_Ci)"),
+        Field("M_VY", 1, "m/s", "measured contact-point velocity, world y"),
+        Field("M_FRESH", 1, "", "1.0 when the sensor produced a new sample this step (else held)"),
+        Field("M_OVX", 1, "m/s", "oracle (Sec. III; NaN unless allowed): true v_C,x"),
+        Field("M_OVY", 1, "m/s", "oracle: true v_C,y"),
+        Field("M_OW", 1, "rad/s", "oracle: true omega"),
+        Field("M_OCOS", 1, "", "oracle: cos(theta), attitude of the load (body -> world)"),
+        Field("M_OSIN", 1, "", "oracle: sin(theta)"),
+    ),
+)
+TASK_TABLE = Segment(
+    "task",
+    0,
+    (
+        Field("T_XD", 3, "m/s, m/s, rad/s", "x^d(t): v_Cx^d, v_Cy^d, omega^d"),
+        Field("T_XDD", 3, "m/s^2, m/s^2, rad/s^2", "dx^d/dt"),
+    ),
+)
+CFG_TABLE = Segment(
+    "cfg",
+    0,
+    (
+        Field("C_INDEX", 1, "", "this robot's id (0-based), also sent in its messages"),
+        Field("C_N", 1, "", "team size n (known a priori)"),
+        Field("C_CONTROLLER", 1, "code", "controller, CTRL_*"),
+        Field("C_TWIST_SOURCE", 1, "code", "TWIST_EXACT or TWIST_SENSORS"),
+        Field("C_KV", 1, "1/s", "k_v"),
+        Field("C_KW", 1, "1/s", "k_omega"),
+        Field("C_T_CONTROL", 1, "s", "time at which the controller starts acting"),
+        Field("C_ESTIMATOR", 1, "", "1.0: run the decentralized estimator (Sec. IV-A)"),
+        Field("C_M", 1, "kg", "prior knowledge (Sec. III): m"),
+        Field("C_J", 1, "kg m^2", "prior knowledge: J"),
+        Field("C_S", 1, "m^2", "prior knowledge: S = sum |z_i|^2"),
+        Field("C_ZI", 2, "m", "prior knowledge: z_i in the body frame"),
+        Field("C_ZC", 2, "m", "prior knowledge: z_C in the body frame"),
+        Field("C_DT", 1, "s", "control period"),
+        Field("C_RHO", 1, "m/s^2, rad/s^2", "robust law: constant part of rho"),
+        Field("C_RHO_XD", 1, "", "rho(t) = C_RHO + C_RHO_XD * ||dx^d/dt(t)||"),
+        Field("C_SMOOTH", 1, "code", "SMOOTH_NONE, SMOOTH_LAYER or SMOOTH_TANH"),
+        Field("C_DELTA", 1, "units of e", "boundary-layer width delta of the smoothed law"),
+        Field("C_FMAX", 1, "N", "per-robot force limit (<= 0: no limit)"),
+        Field("C_XHAT_TAU", 1, "s", "time constant of the low-pass on x_hat (0: off)"),
+        Reserved(2),
+    ),
+)
+STATE_TABLE = Segment(
+    "state",
+    0,
+    (
+        Field("S_PREV_VX", 1, "m/s", "own measurement of the previous round, x"),
+        Field("S_PREV_VY", 1, "m/s", "own measurement of the previous round, y"),
+        Field("S_HAVE_PREV", 1, "", "1.0 once S_PREV_* is valid"),
+        Field("S_XHAT", 3, "m/s, m/s, rad/s", "the twist the controller used last step"),
+        Field("S_U", 3, "m/s^2, m/s^2, rad/s^2", "tracking input u of the last step"),
+        Field("S_SAT", 1, "", "1.0 if the force limit was active this step"),
+        Field("S_XF", 3, "m/s, m/s, rad/s", "low-pass filtered x_hat (robust law)"),
+        Field("S_XF_INIT", 1, "", "1.0 once S_XF is initialised"),
+        Reserved(2),
+        Field("S_PHASE", 1, "", "estimation step: 0..3 = Steps 1..4, 4 = done (tracking)"),
+        Field("S_M_HAT", 1, "kg", "m_hat"),
+        Field("S_J_HAT", 1, "kg m^2", "J_hat"),
+        Field("S_S_HAT", 1, "m^2", "S_hat = sum |z_i|^2"),
+        Field("S_ZI_HAT", 2, "m", "z_i_hat(t), world frame"),
+        Field("S_ZC_HAT", 2, "m", "z_C_hat(t), world frame"),
+        Field("S_VC_HAT", 2, "m/s", "v_C_hat(t), world frame"),
+        Field("S_W_HAT", 1, "rad/s", "omega_hat(t)"),
+        Field("S_EST_OK", 1, "", "1.0 once every estimate is usable by a controller"),
+        Reserved(4),
+    ),
+)
+MSG_TABLE = Segment(
+    "msg",
+    0,
+    (
+        Field("MSG_VALID", 1, "", "1.0 if the message carries content"),
+        Field("MSG_ID", 1, "", "sender's index"),
+        Field("MSG_VX", 1, "m/s", "sender's measured contact velocity of that round, x"),
+        Field("MSG_VY", 1, "m/s", "sender's measured contact velocity of that round, y"),
+        Field("MSG_ZBX", 1, "m", "sender's body-frame z_j, x (only when it knows it)"),
+        Field("MSG_ZBY", 1, "m", "sender's body-frame z_j, y"),
+        Field("MSG_LEN", 1, "", "live length: floats 0 .. MSG_LEN-1 are in use this round"),
+    ),
+)
+MEAS = Record("meas", NMEAS, (MEAS_TABLE,), "NMEAS")
+TASK = Record("task", NTASK, (TASK_TABLE,), "NTASK")
+#: the named integer values stored in the records' code slots
+CODES = (
+    Codes("smooth", {"SMOOTH_NONE": 0, "SMOOTH_LAYER": 1, "SMOOTH_TANH": 2}, "C_SMOOTH"),
+    Codes("controller", {"CTRL_NONE": 0, "CTRL_PARTIAL": 1, "CTRL_ROBUST": 2}, "C_CONTROLLER"),
+    Codes("twist", {"TWIST_EXACT": 0, "TWIST_SENSORS": 1}, "C_TWIST_SOURCE"),
+)
+
+
+def records() -> tuple[Record, ...]:
+    """Every record of a robot: meas, task, cfg, state, msg (core and estimator parts
+    together) and the estimator's sub-records (edge block, ring-buffer slot)."""
+    from coopmanip.estimation import layout as E
+
+    return (MEAS, TASK, *E.RECORDS)
+
+
+def record_view(record: str, arr: np.ndarray) -> np.void:
+    """A float64 record ``arr`` seen field by field (numpy structured scalar), for
+    debugging: ``record_view("state", state)["S_M_HAT"]``."""
+    rec = {r.name: r for r in records()}[record]
+    if arr.shape != (rec.size,) or arr.dtype != np.float64:
+        raise ValueError(f"{record}: need a float64 array of shape ({rec.size},), got {arr.shape}")
+    return np.ascontiguousarray(arr).view(rec.dtype())[0]
+
+
 def layout_hash() -> str:
-    """Identity of the record layouts: 16 hex digits of SHA-256 over every UPPERCASE
-    integer constant (name and value, widths included) of this module and of
-    ``coopmanip.estimation.layout``.
+    """Identity of the record layouts: 16 hex digits of SHA-256 over the record tables
+    (every record's size and each field's name, index and width, core and estimator
+    parts) and the named codes (:func:`coopmanip.robot.records.tables_hash`).
 
     Two programs exchange records only if their layout hashes agree (the networked
     runtime refuses a node whose hash differs from the world's).
     """
-    import hashlib
-    import sys
-
     from coopmanip.estimation import layout as E
 
-    parts: list[str] = []
-    for mod in (sys.modules[__name__], E):
-        for name in sorted(vars(mod)):
-            value = getattr(mod, name)
-            if name.isupper() and isinstance(value, int) and not isinstance(value, bool):
-                parts.append(f"{mod.__name__.rsplit('.', 2)[-2]}.{name}={value}")
-    return hashlib.sha256(";".join(parts).encode("ascii")).hexdigest()[:16]
+    return tables_hash(records(), CODES + E.CODES)
+
+
+check_constants(
+    __name__,
+    globals(),
+    (MEAS_TABLE, TASK_TABLE, CFG_TABLE, STATE_TABLE, MSG_TABLE),
+    (MEAS, TASK),
+    CODES,
+    sizes={
+        "NCFG": NCFG,
+        "NSTATE": NSTATE,
+        "C_EST_BASE": CFG_TABLE.end,
+        "NCFG_CORE": CFG_TABLE.end,
+        "NSTATE_CORE": STATE_TABLE.index()["S_PHASE"],
+        "S_EST_BASE": STATE_TABLE.end,
+        "MSG_WIDTH_CORE": MSG_TABLE.end,
+    },
+)
