@@ -11,7 +11,8 @@ A run directory ``DIR`` holds
 :func:`save_run` writes it (every file atomically: a temporary file in the same directory,
 then :func:`os.replace`), :func:`load_run` reads it back into a :class:`RunResult`. Anything
 wrong with a directory (missing, truncated, a missing array, a wrong shape) is reported as a
-:class:`RunFormatError` whose one-line message names the path and the problem.
+:class:`RunFormatError` whose one-line message names the path and the problem. The
+array table and the per-array checks are in :mod:`coopmanip.run_schema` (re-exported here).
 
 Conventions (``docs/architecture.md``): SI units, world frame unless the name ends in
 ``_body``; K samples, n robots; twist ``x = [v_Cx, v_Cy, omega]``, error ``e = x^d - x``.
@@ -31,8 +32,26 @@ from typing import IO, Any
 
 import numpy as np
 
-from coopmanip.errors import InputFileError, one_line
+from coopmanip.errors import one_line
 from coopmanip.model.geometry import rot
+from coopmanip.run_schema import (
+    ESTIMATOR_ARRAYS,
+    META_KEYS,
+    METRICS_FILE,
+    OPTIONAL_ARRAYS,
+    REQUIRED_ARRAYS,
+    SCENARIO_FILE,
+    SCHEMA_DOC,
+    SCHEMA_VERSION,
+    SPEC_BY_NAME,
+    SPECS,
+    TRAJECTORY_FILE,
+    RunFormatError,
+    check_array,
+    check_scalar,
+    missing_message,
+    to_jsonable,
+)
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -41,6 +60,8 @@ __all__ = [
     "SCENARIO_FILE",
     "METRICS_FILE",
     "ESTIMATOR_ARRAYS",
+    "REQUIRED_ARRAYS",
+    "OPTIONAL_ARRAYS",
     "RunFormatError",
     "RunResult",
     "save_run",
@@ -48,190 +69,6 @@ __all__ = [
     "write_metrics",
     "to_jsonable",
 ]
-
-SCHEMA_VERSION = 1
-TRAJECTORY_FILE = "trajectory.npz"
-SCENARIO_FILE = "scenario.toml"
-METRICS_FILE = "metrics.json"
-
-
-class RunFormatError(InputFileError):
-    """A run directory or a :class:`RunResult` does not follow the schema."""
-
-
-# ----------------------------------------------------------------------------------------
-# The schema, written once: it drives validation, save/load and SCHEMA_DOC.
-# ----------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Spec:
-    name: str
-    shape: tuple[str | int, ...]  # symbols K, n, V, E or fixed sizes; () = scalar
-    kind: str  # "float" | "int" | "bool"
-    unit: str
-    meaning: str
-    required: bool
-    nan_ok: bool = False  # NaN allowed ("not available yet"); +-inf never
-
-
-_SPECS: tuple[_Spec, ...] = (
-    # --- required: trajectory ----------------------------------------------------------
-    _Spec("t", ("K",), "float", "s", "sample times, strictly increasing", True),
-    _Spec("p_C", ("K", 2), "float", "m", "position of the load's CoM C", True),
-    _Spec("theta", ("K",), "float", "rad", "load orientation (body frame = W at 0)", True),
-    _Spec("v_C", ("K", 2), "float", "m/s", "velocity of C", True),
-    _Spec("omega", ("K",), "float", "rad/s", "load rotation rate", True),
-    _Spec("contacts", ("K", "n", 2), "float", "m", "world positions of the contact points", True),
-    _Spec(
-        "forces",
-        ("K", "n", 2),
-        "float",
-        "N",
-        "force of robot i, applied from t[k] to the next step",
-        True,
-    ),
-    _Spec(
-        "torques",
-        ("K", "n"),
-        "float",
-        "N m",
-        "torque of robot i, applied from t[k] to the next step",
-        True,
-    ),
-    _Spec("v_C_ref", ("K", 2), "float", "m/s", "reference v_C^d", True),
-    _Spec("omega_ref", ("K",), "float", "rad/s", "reference omega^d", True),
-    _Spec("mass", (), "float", "kg", "true load mass m", True),
-    _Spec("inertia", (), "float", "kg m^2", "true moment of inertia J about C", True),
-    # --- required: geometry (for plots) ------------------------------------------------
-    _Spec(
-        "outline_body",
-        ("V", 2),
-        "float",
-        "m",
-        "load outline polygon, body frame (origin at C)",
-        True,
-    ),
-    _Spec("contacts_body", ("n", 2), "float", "m", "contact points, body frame", True),
-    _Spec(
-        "edges",
-        ("E", 2),
-        "int",
-        "-",
-        "communication graph, pairs of 0-based robot indices",
-        True,
-    ),
-    # --- optional: sensing --------------------------------------------------------------
-    _Spec(
-        "v_meas",
-        ("K", "n", 2),
-        "float",
-        "m/s",
-        "measured (noisy) contact-point velocities",
-        False,
-        True,
-    ),
-    # --- optional: estimator outputs (NaN = not estimated yet) ---------------------------
-    _Spec("m_hat", ("K", "n"), "float", "kg", "robot i's estimate of m", False, True),
-    _Spec("J_hat", ("K", "n"), "float", "kg m^2", "robot i's estimate of J", False, True),
-    _Spec("z_C_hat", ("K", "n", 2), "float", "m", "robot i's estimate of z_C", False, True),
-    _Spec("z_i_hat", ("K", "n", 2), "float", "m", "robot i's estimate of its z_i", False, True),
-    _Spec("v_C_hat", ("K", "n", 2), "float", "m/s", "robot i's estimate of v_C", False, True),
-    _Spec("omega_hat", ("K", "n"), "float", "rad/s", "robot i's estimate of omega", False, True),
-    _Spec("phase", ("K", "n"), "int", "-", "robot i's estimator/controller phase", False),
-    # --- optional: truths (else computed from `contacts` and `p_C`) ---------------------
-    _Spec("z_C", ("K", 2), "float", "m", "true z_C = p_G - p_C", False),
-    _Spec("z_i", ("K", "n", 2), "float", "m", "true z_i = p_Ci - p_G", False),
-    # --- optional: robust control extras ------------------------------------------------
-    _Spec("G_hat", ("K", 3, 3), "float", "-", "input matrix G-hat of eq. (11)", False, True),
-    _Spec("saturated", ("K", "n"), "bool", "-", "robot i's wrench hit its limit", False),
-    _Spec(
-        "x_hat",
-        ("K", "n", 3),
-        "float",
-        "m/s, rad/s",
-        "twist estimate robot i's controller used",
-        False,
-        True,
-    ),
-    # --- optional: scalars ----------------------------------------------------------------
-    _Spec(
-        "t_control",
-        (),
-        "float",
-        "s",
-        "time the control started (NaN: from t[0])",
-        False,
-        True,
-    ),
-    _Spec("dt", (), "float", "s", "simulation step", False),
-    _Spec("log_every", (), "int", "-", "one logged sample every log_every steps", False),
-    _Spec("seed", (), "int", "-", "random seed of the run", False),
-    _Spec(
-        "schema_version",
-        (),
-        "int",
-        "-",
-        f"schema version (= {SCHEMA_VERSION}; always written)",
-        False,
-    ),
-)
-
-_SPEC_BY_NAME: dict[str, _Spec] = {s.name: s for s in _SPECS}
-REQUIRED_ARRAYS: tuple[str, ...] = tuple(s.name for s in _SPECS if s.required)
-OPTIONAL_ARRAYS: tuple[str, ...] = tuple(s.name for s in _SPECS if not s.required)
-#: per-robot estimator outputs (``phase`` excluded: it is a schedule, not an estimate)
-ESTIMATOR_ARRAYS: tuple[str, ...] = (
-    "m_hat",
-    "J_hat",
-    "z_C_hat",
-    "z_i_hat",
-    "v_C_hat",
-    "omega_hat",
-)
-_META_KEYS = ("directory", "scenario_text", "metrics", "extras")
-
-
-def _fmt_shape(shape: tuple[str | int, ...]) -> str:
-    if not shape:
-        return "()"
-    if len(shape) == 1:
-        return f"({shape[0]},)"
-    return "(" + ", ".join(str(s) for s in shape) + ")"
-
-
-def _dtype_doc(spec: _Spec) -> str:
-    return {"float": "float", "int": "int", "bool": "bool"}[spec.kind]
-
-
-def _schema_doc() -> str:
-    lines = [
-        "A run directory holds `trajectory.npz` (the arrays below, `numpy.savez`, no pickles),",
-        "`scenario.toml` (the resolved scenario), `metrics.json` (`coopmanip.metrics`) and",
-        "figures. SI units, world frame unless the name ends in `_body`; K samples, n robots,",
-        "V outline vertices, E graph edges. Optional arrays may be absent; estimator outputs",
-        "may hold NaN where no estimate exists yet. Arrays not listed here are kept verbatim",
-        "(`RunResult.extras`).",
-        "",
-        "| array | shape | dtype | unit | required | meaning |",
-        "|---|---|---|---|---|---|",
-    ]
-    for s in _SPECS:
-        meaning = s.meaning + ("; NaN allowed" if s.nan_ok and s.name != "t_control" else "")
-        lines.append(
-            f"| `{s.name}` | {_fmt_shape(s.shape)} | {_dtype_doc(s)} | {s.unit} | "
-            f"{'yes' if s.required else 'no'} | {meaning} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-#: README-ready markdown description of the ``trajectory.npz`` schema.
-SCHEMA_DOC: str = _schema_doc()
-
-
-# ----------------------------------------------------------------------------------------
-# RunResult
-# ----------------------------------------------------------------------------------------
 
 
 @dataclass(eq=False)
@@ -283,7 +120,7 @@ class RunResult:
     extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for spec in _SPECS:
+        for spec in SPECS:
             value = getattr(self, spec.name)
             if value is None:
                 continue
@@ -311,7 +148,7 @@ class RunResult:
         ``metrics``, ``extras``). Keys outside the schema raise :class:`RunFormatError` if
         ``strict`` (catches typos), else go to ``extras``; missing required keys always
         raise."""
-        known = set(_SPEC_BY_NAME) | set(_META_KEYS)
+        known = set(SPEC_BY_NAME) | set(META_KEYS)
         unknown = [k for k in data if k not in known]
         if strict and unknown:
             raise RunFormatError(
@@ -321,7 +158,7 @@ class RunResult:
             )
         missing = [k for k in REQUIRED_ARRAYS if k not in data or data[k] is None]
         if missing:
-            raise RunFormatError(_missing_message(missing))
+            raise RunFormatError(missing_message(missing))
         kwargs = {k: data[k] for k in known if k in data}
         extras = dict(kwargs.pop("extras", None) or {})
         extras.update({k: data[k] for k in unknown})
@@ -335,7 +172,7 @@ class RunResult:
     def arrays(self) -> dict[str, np.ndarray]:
         """The schema fields that are present, as numpy arrays (scalars as 0-d arrays)."""
         out: dict[str, np.ndarray] = {}
-        for spec in _SPECS:
+        for spec in SPECS:
             value = getattr(self, spec.name)
             if value is None:
                 continue
@@ -347,7 +184,7 @@ class RunResult:
         only to None); ``directory``, ``scenario_text`` and ``metrics`` are not compared."""
         if set(self.extras) != set(other.extras):
             return False
-        pairs = [(getattr(self, s.name), getattr(other, s.name)) for s in _SPECS]
+        pairs = [(getattr(self, s.name), getattr(other, s.name)) for s in SPECS]
         pairs += [(self.extras[k], other.extras[k]) for k in self.extras]
         for a, b in pairs:
             if (a is None) != (b is None):
@@ -446,18 +283,18 @@ class RunResult:
         dims: dict[str, int] = {}
         # bind the symbols from their defining arrays first, for clear messages
         for name, symbol in (("t", "K"), ("contacts_body", "n"), ("outline_body", "V")):
-            _check_array(_SPEC_BY_NAME[name], getattr(self, name), dims, bind=symbol)
-        _check_array(_SPEC_BY_NAME["edges"], self.edges, dims, bind="E")
-        for spec in _SPECS:
+            check_array(SPEC_BY_NAME[name], getattr(self, name), dims, bind=symbol)
+        check_array(SPEC_BY_NAME["edges"], self.edges, dims, bind="E")
+        for spec in SPECS:
             value = getattr(self, spec.name)
             if value is None:
                 if spec.required:
-                    raise RunFormatError(_missing_message([spec.name]))
+                    raise RunFormatError(missing_message([spec.name]))
                 continue
             if spec.shape:
-                _check_array(spec, value, dims)
+                check_array(spec, value, dims)
             else:
-                _check_scalar(spec, value)
+                check_scalar(spec, value)
         t = np.asarray(self.t)
         if t.shape[0] < 1:
             raise RunFormatError("array 't' is empty, expected at least one sample")
@@ -486,7 +323,7 @@ class RunResult:
         if self.log_every is not None and int(self.log_every) < 1:
             raise RunFormatError(f"scalar 'log_every' must be >= 1, got {self.log_every!r}")
         for key, value in self.extras.items():
-            if key in _SPEC_BY_NAME or key in _META_KEYS or not key.isidentifier():
+            if key in SPEC_BY_NAME or key in META_KEYS or not key.isidentifier():
                 raise RunFormatError(f"extra array name {key!r} is reserved or not an identifier")
             if not isinstance(value, np.ndarray) or value.dtype.kind not in "biufc":
                 raise RunFormatError(
@@ -499,101 +336,6 @@ class RunResult:
                 f"(this coopmanip reads version {SCHEMA_VERSION})"
             )
         return self
-
-
-def _missing_message(missing: list[str]) -> str:
-    parts = [f"'{m}' {_fmt_shape(_SPEC_BY_NAME[m].shape)}" for m in missing]
-    word = "array" if len(missing) == 1 else "arrays"
-    return f"missing required {word} " + ", ".join(parts)
-
-
-_KIND_OK = {"float": "fiu", "int": "iu", "bool": "b"}
-_KIND_WORD = {"float": "a real number dtype", "int": "an integer dtype", "bool": "dtype bool"}
-
-
-def _check_array(spec: _Spec, value: Any, dims: dict[str, int], bind: str | None = None) -> None:
-    name = spec.name
-    expected = _fmt_shape(spec.shape)
-    if value is None:
-        raise RunFormatError(_missing_message([name]))
-    if not isinstance(value, np.ndarray):
-        raise RunFormatError(
-            f"array '{name}' is not an array (got {type(value).__name__}), expected {expected}"
-        )
-    if value.ndim != len(spec.shape):
-        raise RunFormatError(
-            f"array '{name}' has shape {value.shape}, expected {expected} "
-            f"({len(spec.shape)} dimensions)"
-        )
-    if bind is not None and bind not in dims:
-        dims[bind] = int(value.shape[spec.shape.index(bind)])
-    resolved: list[int | None] = []
-    for sym in spec.shape:
-        if isinstance(sym, int):
-            resolved.append(sym)
-        else:
-            resolved.append(dims.get(sym))
-    actual = tuple(int(s) for s in value.shape)
-    if any(r is not None and r != a for r, a in zip(resolved, actual, strict=True)):
-        concrete = tuple("?" if r is None else r for r in resolved)
-        raise RunFormatError(
-            f"array '{name}' has shape {actual}, expected {expected} = {_fmt_shape(concrete)}"
-        )
-    for sym, a in zip(spec.shape, actual, strict=True):
-        if isinstance(sym, str):
-            dims.setdefault(sym, a)
-    if value.dtype.kind not in _KIND_OK[spec.kind]:
-        raise RunFormatError(
-            f"array '{name}' has dtype {value.dtype}, expected {_KIND_WORD[spec.kind]}"
-        )
-    if spec.kind == "float" and value.dtype.kind == "f":
-        if spec.nan_ok:
-            if np.isinf(value).any():
-                raise RunFormatError(f"array '{name}' holds infinite values")
-        elif not np.isfinite(value).all():
-            bad = tuple(int(b) for b in np.argwhere(~np.isfinite(value))[0])
-            raise RunFormatError(f"array '{name}' holds non-finite values (first at index {bad})")
-
-
-def _check_scalar(spec: _Spec, value: Any) -> None:
-    name = spec.name
-    if isinstance(value, np.ndarray):  # not 0-d, or __post_init__ would have unwrapped it
-        raise RunFormatError(f"scalar '{name}' has shape {value.shape}, expected () (a scalar)")
-    if spec.kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int | np.integer):
-            raise RunFormatError(f"scalar '{name}' must be an integer, got {value!r}")
-        return
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise RunFormatError(f"scalar '{name}' must be a real number, got {value!r}")
-    v = float(value)
-    if math.isinf(v) or (math.isnan(v) and not spec.nan_ok):
-        raise RunFormatError(f"scalar '{name}' must be finite, got {value!r}")
-
-
-# ----------------------------------------------------------------------------------------
-# JSON helpers
-# ----------------------------------------------------------------------------------------
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Recursively convert numpy types, tuples and paths to plain JSON types; NaN/inf -> None."""
-    if obj is None or isinstance(obj, bool | str):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"cannot convert {type(obj).__name__} to JSON")
 
 
 # ----------------------------------------------------------------------------------------
@@ -617,7 +359,7 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
 def _arrays_for_disk(run: RunResult) -> dict[str, np.ndarray]:
     out = {}
     for name, arr in run.arrays().items():
-        spec = _SPEC_BY_NAME[name]
+        spec = SPEC_BY_NAME[name]
         if spec.kind == "float" and arr.dtype.kind != "f":
             arr = arr.astype(np.float64)
         elif spec.kind == "int" and name == "edges":
@@ -715,7 +457,7 @@ def load_run(directory: str | os.PathLike) -> RunResult:
             f"(this coopmanip reads version {SCHEMA_VERSION})"
         )
     try:
-        raw = {k: v for k, v in raw.items() if k not in _META_KEYS}
+        raw = {k: v for k, v in raw.items() if k not in META_KEYS}
         run = RunResult.from_dict(raw, strict=False)
         run.validate()
     except RunFormatError as exc:
