@@ -12,8 +12,10 @@ which the controllers of Prop. III.1 and Prop. IV.1 feed forward. Four building 
 
 Every reference evaluates in numpy (:meth:`Reference.evaluate`) and compiles to flat arrays
 (:meth:`Reference.to_arrays`) for :func:`eval_reference`, a ``numba.njit`` kernel used
-inside the simulation loop. Both paths perform the same floating point operations in the
-same order, so they agree to rounding (in practice bit for bit).
+inside the simulation loop (:mod:`coopmanip.sim.reference_kernel`; the value checks are in
+:mod:`coopmanip.sim.reference_checks`; both re-exported here). Both paths perform the
+same floating point operations in the same order, so they agree to rounding (in practice
+bit for bit).
 
 Scenario files describe references as TOML tables; the scenario package
 (:mod:`coopmanip.scenario.raw`) validates them and builds these objects.
@@ -24,15 +26,28 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from coopmanip._jit import njit
-from coopmanip.errors import CoopmanipError
+from coopmanip.sim.reference_checks import (
+    ReferenceError,
+    as_sequence,
+    check_table,
+    describe_value,
+    finite_number,
+    is_number,
+    vec3,
+)
+from coopmanip.sim.reference_kernel import (
+    KIND_CONSTANT,
+    KIND_PWL,
+    KIND_SINUSOID,
+    TERM_WIDTH,
+    TWO_PI,
+    eval_reference,
+)
 
 __all__ = [
     "KIND_CONSTANT",
@@ -54,114 +69,10 @@ __all__ = [
     "vec3",
 ]
 
-#: Kind code (column 0 of a term row) of a constant term.
-KIND_CONSTANT = 0
-#: Kind code of a sinusoid term.
-KIND_SINUSOID = 1
-#: Kind code of a piecewise-linear (table) term.
-KIND_PWL = 2
-#: Number of columns of the ``terms`` array produced by :meth:`Reference.to_arrays`.
-TERM_WIDTH = 12
-
-_TWO_PI = 2.0 * math.pi
-
 _CSV_COLUMNS = ("t", "vx", "vy", "omega")
 
 _Rows = list[np.ndarray]  # term rows being collected by Reference.to_arrays
 _Tables = list[np.ndarray]  # table parts being collected by Reference.to_arrays
-
-
-class ReferenceError(CoopmanipError):
-    """An invalid reference description or parameter.
-
-    The message starts with the dotted path of the offending field (e.g.
-    ``reference.terms[1].amplitude``) and, where applicable, lists the allowed values.
-    Note that this class shadows the builtin ``ReferenceError`` (a weakref error) inside
-    this module; import it by its qualified name.
-    """
-
-
-# --------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------
-
-
-def is_number(v: Any) -> bool:
-    """A real number that is not a bool."""
-    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
-
-
-def finite_number(v: Any, where: str) -> float:
-    """A finite float, or a ReferenceError naming ``where``."""
-    if not is_number(v):
-        raise ReferenceError(f"{where}: expected a finite number, got {describe_value(v)}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ReferenceError(f"{where}: expected a finite number, got {x!r}")
-    return x
-
-
-def describe_value(v: Any) -> str:
-    """``"<type> <repr>"`` of a given value, cut to about 60 characters, for messages."""
-    text = repr(v)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(v).__name__} {text}"
-
-
-def as_sequence(v: Any, where: str, what: str) -> Sequence[Any]:
-    """``v`` as a sequence (a list for an array), or a ReferenceError naming ``where`` and
-    what was expected (``what``)."""
-    if isinstance(v, np.ndarray):
-        return list(v)
-    if isinstance(v, str | bytes) or not isinstance(v, Sequence):
-        raise ReferenceError(f"{where}: expected {what}, got {describe_value(v)}")
-    return v
-
-
-def vec3(v: Any, where: str) -> tuple[float, float, float]:
-    """Three finite floats, or a ReferenceError naming ``where``."""
-    seq = as_sequence(v, where, "3 numbers")
-    if len(seq) != 3:
-        raise ReferenceError(f"{where}: expected 3 numbers, got {len(seq)}")
-    a, b, c = (finite_number(x, f"{where}[{k}]") for k, x in enumerate(seq))
-    return (a, b, c)
-
-
-def _check_table(times: np.ndarray, values: np.ndarray, smoothing: float, where: str) -> None:
-    if times.ndim != 1 or times.size < 1:
-        raise ReferenceError(f"{where}times: expected a non-empty 1-D array, got {times.shape}")
-    if values.shape != (times.size, 3):
-        raise ReferenceError(
-            f"{where}values: expected shape ({times.size}, 3) (one row [vx, vy, omega] per "
-            f"time), got {values.shape}"
-        )
-    for name, arr in (("times", times), ("values", values)):
-        bad = np.argwhere(~np.isfinite(arr))
-        if bad.size:
-            idx = "".join(f"[{int(k)}]" for k in bad[0])
-            raise ReferenceError(
-                f"{where}{name}{idx}: expected a finite number, got {arr[tuple(bad[0])]!r}"
-            )
-    steps = np.diff(times)
-    if steps.size and np.any(steps <= 0.0):
-        k = int(np.argmax(steps <= 0.0)) + 1
-        raise ReferenceError(
-            f"{where}times[{k}]: times must be strictly increasing, got {times[k]!r} after "
-            f"{times[k - 1]!r}"
-        )
-    if not math.isfinite(smoothing) or smoothing < 0.0:
-        raise ReferenceError(
-            f"{where}smoothing: expected a finite number >= 0 s, got {smoothing!r}"
-        )
-    # A relative slack of 1e-9 lets smoothing equal a nominal spacing that rounding made
-    # a hair shorter (e.g. times 0, 0.1, 0.2, 0.3 with smoothing 0.1); such an overlap
-    # is harmless (the left knot's blend is used there).
-    if steps.size and smoothing > float(steps.min()) * (1.0 + 1e-9):
-        raise ReferenceError(
-            f"{where}smoothing: must not exceed the shortest knot interval "
-            f"({float(steps.min())!r} s) so that blends do not overlap, got {smoothing!r}"
-        )
 
 
 def _as_time_array(t: float | np.ndarray) -> tuple[np.ndarray, bool]:
@@ -327,7 +238,7 @@ class Sinusoid(Reference):
 
     def _accumulate(self, t: np.ndarray, x: np.ndarray, xd: np.ndarray) -> None:
         a = np.asarray(self.amplitude)
-        w = _TWO_PI * np.asarray(self.frequency_hz)
+        w = TWO_PI * np.asarray(self.frequency_hz)
         if any(self.offset):
             x += np.asarray(self.offset)
         arg = w * t[:, None] + np.asarray(self.phase)
@@ -345,7 +256,7 @@ class Sinusoid(Reference):
         )
 
     def _xdot_bounds(self, t0: float, t1: float) -> tuple[np.ndarray, float]:
-        comp = np.abs(_TWO_PI * np.asarray(self.frequency_hz) * np.asarray(self.amplitude))
+        comp = np.abs(TWO_PI * np.asarray(self.frequency_hz) * np.asarray(self.amplitude))
         return comp, float(np.linalg.norm(comp))
 
 
@@ -394,7 +305,7 @@ class PiecewiseLinear(Reference):
                 f"smoothing: expected a number >= 0 s, got {describe_value(self.smoothing)}"
             )
         smoothing = float(self.smoothing)
-        _check_table(times, values, smoothing, "")
+        check_table(times, values, smoothing, "")
         times.flags.writeable = False
         values.flags.writeable = False
         object.__setattr__(self, "times", times)
@@ -542,102 +453,6 @@ class Sum(Reference):
             comp += c
             total += n
         return comp, min(float(np.linalg.norm(comp)), total)
-
-
-# --------------------------------------------------------------------------------------
-# compiled evaluator
-# --------------------------------------------------------------------------------------
-
-
-@njit
-def _pwl_slope(table_t, table_x, start, count, seg, k):  # pragma: no cover - compiled
-    """Slope of segment ``seg`` of component k; 0 outside the table."""
-    if seg < 0 or seg >= count - 1:
-        return 0.0
-    a = start + seg
-    return (table_x[a + 1, k] - table_x[a, k]) / (table_t[a + 1] - table_t[a])
-
-
-@njit
-def _accumulate_pwl(table_t, table_x, start, count, h, t, out):  # pragma: no cover - compiled
-    """Add one piecewise-linear term (knots ``start .. start+count-1``) into ``out``."""
-    lo = 0
-    hi = count
-    while lo < hi:  # bisect right: first knot with time > t
-        mid = (lo + hi) // 2
-        if t < table_t[start + mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    i = lo - 1  # last knot <= t; -1 if none
-    j = -1
-    if i >= 0 and t - table_t[start + i] < h:
-        j = i
-    elif i + 1 <= count - 1 and table_t[start + i + 1] - t < h:
-        j = i + 1
-    if j >= 0:
-        d = t - table_t[start + j]
-        u = (d + h) / (2.0 * h)
-        u2 = u * u
-        u3 = u2 * u
-        w1 = u3 - 0.5 * (u3 * u)
-        w2 = 3.0 * u2 - 2.0 * u3
-        for k in range(3):
-            sp = _pwl_slope(table_t, table_x, start, count, j - 1, k)
-            ds = _pwl_slope(table_t, table_x, start, count, j, k) - sp
-            out[k] += table_x[start + j, k] + sp * d + (ds * (2.0 * h)) * w1
-            out[3 + k] += sp + ds * w2
-    elif i < 0:
-        for k in range(3):
-            out[k] += table_x[start, k]
-    elif i >= count - 1:
-        for k in range(3):
-            out[k] += table_x[start + count - 1, k]
-    else:
-        a = start + i
-        for k in range(3):
-            s = (table_x[a + 1, k] - table_x[a, k]) / (table_t[a + 1] - table_t[a])
-            out[k] += table_x[a, k] + s * (t - table_t[a])
-            out[3 + k] += s
-
-
-@njit
-def eval_reference(terms, table_t, table_x, t, out):  # pragma: no cover - compiled
-    """Evaluate a flattened reference at one time, without allocating.
-
-    Parameters
-    ----------
-    terms, table_t, table_x : numpy.ndarray
-        The arrays from :meth:`Reference.to_arrays`.
-    t : float
-        Time (s).
-    out : numpy.ndarray
-        float64, shape (>= 6,), written in place: ``out[0:3] = x^d(t)`` (m/s, m/s, rad/s)
-        and ``out[3:6] = xdot^d(t)`` (m/s^2, m/s^2, rad/s^2).
-
-    Notes
-    -----
-    Plain Python under ``NUMBA_DISABLE_JIT=1``. Agrees with :meth:`Reference.evaluate` to
-    rounding: the same operations are done in the same order.
-    """
-    for k in range(6):
-        out[k] = 0.0
-    for r in range(terms.shape[0]):
-        kind = int(terms[r, 0])
-        if kind == KIND_CONSTANT:
-            for k in range(3):
-                out[k] += terms[r, 1 + k]
-        elif kind == KIND_SINUSOID:
-            for k in range(3):
-                a = terms[r, 1 + k]
-                w = _TWO_PI * terms[r, 4 + k]
-                arg = w * t + terms[r, 7 + k]
-                out[k] += a * np.sin(arg)
-                out[3 + k] += (a * w) * np.cos(arg)
-        elif kind == KIND_PWL:
-            _accumulate_pwl(
-                table_t, table_x, int(terms[r, 1]), int(terms[r, 2]), 0.5 * terms[r, 3], t, out
-            )
 
 
 # --------------------------------------------------------------------------------------
