@@ -23,7 +23,10 @@ from collections.abc import Sequence
 from importlib import import_module
 from pathlib import Path
 
-__all__ = ["main"]
+from coopmanip.cli_options import check_frames, check_number, output_dir, output_file, write_text
+from coopmanip.cli_run import cmd_run, progress_bar, run_summary, warn
+
+__all__ = ["main", "progress_bar", "run_summary"]
 
 #: Modules that add their own subcommands: each has ``add_parser(sub)``, which adds a
 #: parser to the ``argparse`` sub-parsers and sets its ``func`` default.
@@ -35,130 +38,6 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "coopmanip.runtime.cli",
     "coopmanip.scenario.cli",
 )
-
-
-def progress_bar(desc: str, quiet: bool):
-    """A tqdm progress callback that only appears for runs longer than one second."""
-    if quiet:
-        return None, lambda: None
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=None,
-        desc=desc,
-        unit="step",
-        unit_scale=True,
-        delay=1.0,
-        file=sys.stderr,
-        leave=False,
-        dynamic_ncols=True,
-    )
-
-    def update(done: int, total: int) -> None:
-        if bar.total != total:
-            bar.total = total
-        bar.update(done - bar.n)
-
-    return update, bar.close
-
-
-def _warn(lines: Sequence[str]) -> None:
-    for line in lines:
-        print(f"warning: {line}", file=sys.stderr)
-
-
-def _fmt_s(x: object, spec: str = ".3g") -> str:
-    return format(x, spec) if isinstance(x, int | float) else "n/a"
-
-
-def run_summary(run, out: Path, plots: bool) -> list[str]:
-    """The lines printed after a run: first whether it worked, then the details."""
-    m = run.metrics or {}
-    files = "trajectory.npz, scenario.toml, metrics.json" + (", figures" if plots else "")
-    lines = [f"wrote {out}/ ({files})"]
-    tc = run.control_start
-    start = f"of the control start at t = {tc:g} s" if tc is not None else "of the start"
-    if tc is not None and tc > float(run.t[-1]):
-        return [*lines, "no control phase in this run (it ended before t_control)"]
-    thr = m.get("threshold", 1e-3)
-    if m.get("converged"):
-        lines.append(
-            f"converged: |e| < {thr:g} within {_fmt_s(m.get('convergence_time'), '.3f')} s "
-            f"{start}; steady-state max |e| = {_fmt_s(m.get('ss_max_error'))}"
-        )
-    elif m.get("reaching_time") is not None:
-        lines.append(
-            f"tracking: |e| entered its steady-state band {_fmt_s(m.get('reaching_band'), '.2g')}"
-            f" within {_fmt_s(m.get('reaching_time'), '.2f')} s {start} (|e0| = "
-            f"{_fmt_s(m.get('e0_norm'))}); steady-state max |e| = "
-            f"{_fmt_s(m.get('ss_max_error'))}, RMS {_fmt_s(m.get('ss_rms_error'))}"
-        )
-    else:
-        lines.append(
-            "not converged: |e| never entered a steady-state band; final |e| = "
-            f"{_fmt_s(m.get('final_error'))}"
-        )
-    if tc is not None and tc < float(run.t[-1]) and run.m_hat is not None:
-        from coopmanip.reproduce import trial_metrics
-
-        tm = trial_metrics(run)
-        if "m_err" in tm:
-            lines.append(
-                f"estimates at t_control: |m_hat - m| <= {tm['m_err']:.3g} kg, "
-                f"|J_hat - J| <= {tm['J_err']:.3g} kg m^2, |z_C_hat - z_C| <= "
-                f"{tm['zC_err']:.3g} m, median |z_i_hat - z_i| = {tm['zi_err_median']:.3g} m"
-            )
-    return lines
-
-
-def _cmd_run(args: argparse.Namespace) -> int:
-    from coopmanip.errors import EXIT_DIVERGED, EXIT_ESTIMATION_FAILED
-    from coopmanip.io.rundir import check_output_dir
-    from coopmanip.runner import STATUS_DIVERGED, run_scenario
-    from coopmanip.scenario.checks import advisories
-    from coopmanip.scenario.loader import load_scenario
-
-    out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
-    scenario = load_scenario(args.scenario, args.set)
-    update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
-    try:
-        run = run_scenario(
-            scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
-        )
-    except KeyboardInterrupt:
-        close()
-        if (out / "metrics.json").is_file():
-            print(f"interrupted: partial results written to {out}", file=sys.stderr)
-        raise
-    close()
-    _warn(advisories(scenario))
-    m = run.metrics or {}
-    if args.format:
-        from coopmanip.io.cli import export_run_dir
-
-        export_run_dir(out, args.format, quiet=args.quiet)
-    if m.get("status") == STATUS_DIVERGED:
-        print(
-            f"coopmanip: error: the run diverged: {m.get('stop_reason', '')}; the samples "
-            f"before it are in {out} (completed = false)",
-            file=sys.stderr,
-        )
-        return EXIT_DIVERGED
-    est = m.get("estimation") or {}
-    if est and est.get("ok") is False:
-        # no reaching time, no convergence figures: control never ran on these estimates
-        print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
-        print(
-            f"coopmanip: control never started (the robots held zero force); results in {out}",
-            file=sys.stderr,
-        )
-        return EXIT_ESTIMATION_FAILED
-    for problem in est.get("diagnosis", []):
-        print(f"warning: estimation: {problem}", file=sys.stderr)
-    if not args.quiet:
-        for line in run_summary(run, Path(args.out), not args.no_plots):
-            print(line)
-    return 0
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:
@@ -182,7 +61,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         return 0
     scenario = load_scenario(args.scenario, args.set)
     sys.stdout.write(dumps(scenario))
-    _warn(advisories(scenario))
+    warn(advisories(scenario))
     return 0
 
 
@@ -193,12 +72,12 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from coopmanip.runner import tune_problem
     from coopmanip.scenario.loader import dumps, load_scenario
 
-    _check_number("--samples", args.samples, lo=1, integer=True)
-    _check_number("--epsilon", args.epsilon, lo=0.0)
-    _check_number("--quantile", args.quantile, lo=0.0, hi=1.0, lo_open=True)
+    check_number("--samples", args.samples, lo=1, integer=True)
+    check_number("--epsilon", args.epsilon, lo=0.0)
+    check_number("--quantile", args.quantile, lo=0.0, hi=1.0, lo_open=True)
     if args.zeta_bar is not None:
-        _check_number("--zeta-bar", args.zeta_bar, lo=0.0)
-    write = _output_file(args.write, "--write") if args.write is not None else None
+        check_number("--zeta-bar", args.zeta_bar, lo=0.0)
+    write = output_file(args.write, "--write") if args.write is not None else None
     scenario = load_scenario(args.scenario, args.set)
     report = tune(
         tune_problem(scenario),
@@ -213,7 +92,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         tuned = load_scenario(
             args.scenario, [*args.set, *report.to_overrides(time_varying=args.time_varying)]
         )
-        _write_text(write, dumps(tuned))
+        write_text(write, dumps(tuned))
         print(f"wrote {write} ({', '.join(report.to_overrides(time_varying=args.time_varying))})")
     return 0 if report.ok else 1
 
@@ -224,7 +103,7 @@ def _cmd_export_mjcf(args: argparse.Namespace) -> int:
     from coopmanip.scenario.loader import load_scenario
     from coopmanip.sim.mjcf import export_mjcf
 
-    out = _output_file(args.out, "--out")
+    out = output_file(args.out, "--out")
     scenario = load_scenario(args.scenario, args.set)
     try:
         path = export_mjcf(scenario_mjcf(scenario), out)
@@ -240,7 +119,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from coopmanip.results import load_run
     from coopmanip.viz.figures import plot_run
 
-    out = Path(args.dir) if args.out is None else _output_dir(args.out, "--out")
+    out = Path(args.dir) if args.out is None else output_dir(args.out, "--out")
     run = load_run(args.dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -262,8 +141,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
     run = load_run(args.dir)
     default = Path(args.dir) / "animation.mp4"
-    out = _output_file(args.out, "--out") if args.out is not None else default
-    _check_frames(run, args)
+    out = output_file(args.out, "--out") if args.out is not None else default
+    check_frames(run, args)
     bar = None
 
     def on_format(info) -> None:
@@ -325,9 +204,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from coopmanip.reproduce import ReproductionInterrupted, reproduce
 
     if args.jobs is not None:
-        _check_number("--jobs", args.jobs, lo=1, integer=True)
-    _check_number("--seeds", args.seeds, lo=1, integer=True)
-    _output_dir(args.out, "--out")
+        check_number("--jobs", args.jobs, lo=1, integer=True)
+    check_number("--seeds", args.seeds, lo=1, integer=True)
+    output_dir(args.out, "--out")
     try:
         reproduce(
             Path(args.out),
@@ -343,114 +222,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
               file=sys.stderr)  # fmt: skip
         return 128 + int(exc.signal or 2)
     return 0
-
-
-#: most frames ``animate`` renders without being told otherwise (--speed, --from/--to)
-MAX_FRAMES = 100_000
-
-
-def _check_number(
-    option: str,
-    value: float,
-    *,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-    integer: bool = False,
-) -> None:
-    """Refuse a non-finite or out-of-range option value (:class:`OptionError`)."""
-    import math
-
-    from coopmanip.errors import OptionError
-
-    rng = []
-    if lo is not None:
-        rng.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        rng.append(f"<= {hi:g}")
-    allowed = ("an integer" if integer else "a finite number") + (
-        " " + " and ".join(rng) if rng else ""
-    )
-    ok = isinstance(value, int | float) and math.isfinite(value)
-    ok = ok and (lo is None or (value > lo if lo_open else value >= lo))
-    ok = ok and (hi is None or value <= hi)
-    if not ok:
-        raise OptionError(option, f"must be {allowed}, got {value!r}")
-
-
-def _output_file(path: str, option: str) -> Path:
-    """A file to write: not empty, not a directory, in a directory that exists (or can be
-    created) and is writable. Checked before any work is done."""
-    import os
-
-    from coopmanip.errors import OutputError
-
-    if not str(path).strip():
-        raise OutputError(f"{option}: empty path; give the file to write")
-    p = Path(path)
-    if p.is_dir() or str(path).endswith(("/", os.sep)):
-        raise OutputError(f"{p}: is a directory; {option} takes a file name")
-    parent = p.parent
-    for anc in (parent, *parent.parents):
-        if anc.exists():
-            if not anc.is_dir():
-                raise OutputError(f"{anc}: is a file, cannot create {p} under it")
-            if not os.access(anc, os.W_OK | os.X_OK):
-                raise OutputError(f"{anc}: not writable, cannot create {p}")
-            break
-    return p
-
-
-def _output_dir(path: str, option: str) -> Path:
-    """A directory to write into: not empty, not an existing file."""
-    from coopmanip.errors import OutputError
-
-    if not str(path).strip():
-        raise OutputError(f"{option}: empty path; give the directory to write")
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise OutputError(f"{p}: is a file; {option} takes a directory")
-    return p
-
-
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` through a temporary sibling and rename it into place."""
-    import os
-
-    from coopmanip.errors import OutputError
-
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            tmp.write_text(text, encoding="utf-8")
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
-
-
-def _check_frames(run, args: argparse.Namespace) -> None:
-    """Refuse an animation of more than :data:`MAX_FRAMES` frames, giving the count."""
-    import math
-
-    from coopmanip.errors import OptionError
-    from coopmanip.viz.animate import default_speed
-
-    t0 = float(run.t[0]) if args.t_from is None else max(float(args.t_from), float(run.t[0]))
-    t1 = float(run.t[-1]) if args.t_to is None else min(float(args.t_to), float(run.t[-1]))
-    speed = default_speed(t1 - t0) if args.speed is None else args.speed
-    if not all(math.isfinite(v) and v > 0 for v in (args.fps, speed)):
-        return  # animate_run refuses these itself
-    frames = (t1 - t0) / speed * args.fps
-    if frames > MAX_FRAMES:
-        need = (t1 - t0) * args.fps / MAX_FRAMES
-        raise OptionError(
-            "--speed",
-            f"{speed:g} gives {frames:.4g} frames for {t1 - t0:g} s at {args.fps:g} fps "
-            f"(at most {MAX_FRAMES}); use --speed >= {need:.3g} or a shorter --from/--to",
-        )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -485,7 +256,7 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         help="also write DIR/run.mcap (ROS 2) or DIR/run.parquet (repeatable)",
     )
-    r.set_defaults(func=_cmd_run)
+    r.set_defaults(func=cmd_run)
 
     pr = sub.add_parser("presets", help="list the shipped scenario presets")
     pr.set_defaults(func=_cmd_presets)
