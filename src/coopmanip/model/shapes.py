@@ -25,7 +25,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from coopmanip.errors import CoopmanipError
+from coopmanip.model.boundary import (
+    BOUNDARY_TOL,
+    boundary_points,
+    contains,
+    point_at,
+    segment_distance,
+)
+from coopmanip.model.shape_checks import (
+    ShapeError,
+    as_point,
+    dotted,
+    edge_lengths,
+    first_self_intersection,
+    positive,
+    signed_area,
+    vertices_array,
+)
 
 __all__ = [
     "BOUNDARY_TOL",
@@ -65,139 +81,14 @@ SHAPE_REQUIRED_KEYS: dict[str, frozenset[str]] = {
     "disk": frozenset({"radius"}),
 }
 
-#: Distance (m) within which a point counts as on the boundary in :func:`contains`.
-BOUNDARY_TOL: float = 1e-9
-
 _DEFAULT_SEGMENTS = 64
 
 
-class ShapeError(CoopmanipError):
-    """Invalid shape or mass-property input; the message names the offending field."""
-
-
 # --------------------------------------------------------------------------------------------
-# validation helpers
+# constructors (validated)
 # --------------------------------------------------------------------------------------------
-
-
-def _dotted(prefix: str, name: str) -> str:
-    return f"{prefix}.{name}" if prefix else name
-
-
-def _is_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
-
-
-def _positive(value: object, name: str, unit: str) -> float:
-    """Return ``value`` as a float, or raise naming ``name`` if it is not finite and > 0."""
-    if _is_real(value):
-        x = float(value)  # type: ignore[arg-type]
-        if math.isfinite(x) and x > 0.0:
-            return x
-    raise ShapeError(f"{name}: must be a finite number > 0 {unit}, got {value!r}")
-
-
-def _point(value: object, name: str) -> NDArray[np.float64]:
-    """Return ``value`` as a finite (2,) float64 array, or raise naming ``name``."""
-    try:
-        raw = np.asarray(value)
-    except (TypeError, ValueError):
-        raw = None
-    if raw is None or raw.shape != (2,) or raw.dtype.kind not in "iuf":
-        raise ShapeError(f"{name}: must be a pair [x, y] of finite numbers (m), got {value!r}")
-    p = raw.astype(np.float64)
-    if not np.all(np.isfinite(p)):
-        raise ShapeError(f"{name}: must be a pair [x, y] of finite numbers (m), got {value!r}")
-    return p
-
-
-def _vertices(value: object, name: str) -> NDArray[np.float64]:
-    """Return ``value`` as a finite (V, 2) float64 array (no geometric checks)."""
-    msg = f"{name}: must be a list of at least 3 [x, y] pairs of finite numbers (m)"
-    try:
-        raw = np.asarray(value)
-    except (TypeError, ValueError):
-        raise ShapeError(f"{msg}, got {value!r}") from None
-    if raw.ndim != 2 or raw.shape[1] != 2 or raw.dtype.kind not in "iuf":
-        raise ShapeError(f"{msg}, got {value!r}")
-    v = raw.astype(np.float64)
-    bad = ~np.all(np.isfinite(v), axis=1)
-    if np.any(bad):
-        i = int(np.flatnonzero(bad)[0])
-        raise ShapeError(f"{name}[{i}]: must be finite numbers (m), got {raw[i].tolist()!r}")
-    return v
-
-
-def _signed_area(v: NDArray[np.float64]) -> float:
-    """Shoelace signed area (m^2), positive for counter-clockwise ``v`` (V, 2)."""
-    d = v - v[0]
-    x, y = d[:, 0], d[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def _first_self_intersection(v: NDArray[np.float64]) -> tuple[int, int] | None:
-    """Indices ``(i, j)`` of two edges that cross or touch improperly, or ``None``.
-
-    Edge ``k`` joins vertex ``k`` to vertex ``k + 1`` (cyclically). Non-adjacent edges may not
-    share any point; adjacent edges may not fold back onto each other. Orientation tests use a
-    tolerance of ``1e-12 * extent^2``. O(V^2), meant for the small outlines of a load.
-    """
-    n = len(v)
-    extent = float(np.max(np.ptp(v, axis=0)))
-    eps = 1e-12 * extent * extent
-    a = v
-    b = np.roll(v, -1, axis=0)
-
-    # adjacent edges k and k+1 meeting at vertex k+1: a collinear fold-back (spike)
-    e0 = b - a
-    e1 = np.roll(e0, -1, axis=0)
-    cross = e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]
-    dot = np.sum(e0 * e1, axis=1)
-    spike = (np.abs(cross) <= eps) & (dot < 0.0)
-    if np.any(spike):
-        k = int(np.flatnonzero(spike)[0])
-        return k, (k + 1) % n
-
-    if n < 4:
-        return None
-
-    def orient(p: NDArray, q: NDArray, r: NDArray) -> NDArray:
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
-            r[..., 0] - p[..., 0]
-        )
-
-    def on_segment(p: NDArray, q: NDArray, r: NDArray) -> NDArray:
-        # r (collinear with p, q) within the bounding box of segment pq
-        lo = np.minimum(p, q) - math.sqrt(eps)
-        hi = np.maximum(p, q) + math.sqrt(eps)
-        return np.all((r >= lo) & (r <= hi), axis=-1)
-
-    ai, bi = a[:, None, :], b[:, None, :]
-    aj, bj = a[None, :, :], b[None, :, :]
-    o1 = orient(ai, bi, aj)
-    o2 = orient(ai, bi, bj)
-    o3 = orient(aj, bj, ai)
-    o4 = orient(aj, bj, bi)
-    proper = (o1 * o2 < 0.0) & (o3 * o4 < 0.0)
-    z1, z2, z3, z4 = (np.abs(o) <= eps for o in (o1, o2, o3, o4))
-    touch = (
-        (z1 & on_segment(ai, bi, aj))
-        | (z2 & on_segment(ai, bi, bj))
-        | (z3 & on_segment(aj, bj, ai))
-        | (z4 & on_segment(aj, bj, bi))
-    )
-    idx = np.arange(n)
-    i_, j_ = np.meshgrid(idx, idx, indexing="ij")
-    non_adjacent = (j_ > i_ + 1) & ~((i_ == 0) & (j_ == n - 1))
-    hit = (proper | touch) & non_adjacent
-    if np.any(hit):
-        i, j = np.argwhere(hit)[0]
-        return int(i), int(j)
-    return None
-
-
 def _polygon(vertices: object, name: str) -> Shape:
-    v = _vertices(vertices, name)
+    v = vertices_array(vertices, name)
     # drop exact consecutive repeats, including a closing copy of vertex 0
     keep = np.any(v != np.roll(v, 1, axis=0), axis=1)
     keep[0] = True
@@ -211,13 +102,13 @@ def _polygon(vertices: object, name: str) -> Shape:
     d = v - v[0]
     if np.max(np.abs(d[1:, 0] * d[1, 1] - d[1:, 1] * d[1, 0]), initial=0.0) <= eps:
         raise ShapeError(f"{name}: polygon has zero area (vertices are collinear)")
-    hit = _first_self_intersection(v)
+    hit = first_self_intersection(v)
     if hit is not None:
         raise ShapeError(
             f"{name}: polygon is not simple (edges {hit[0]} and {hit[1]} intersect); "
             "give the vertices of a non-self-intersecting outline in order"
         )
-    area = _signed_area(v)
+    area = signed_area(v)
     if abs(area) <= eps:  # unreachable for a simple polygon; kept as a guard
         raise ShapeError(f"{name}: polygon has zero area")
     if area < 0.0:
@@ -227,8 +118,8 @@ def _polygon(vertices: object, name: str) -> Shape:
 
 
 def _rectangle(length: object, width: object, prefix: str) -> Shape:
-    a = _positive(length, _dotted(prefix, "length"), "m")
-    b = _positive(width, _dotted(prefix, "width"), "m")
+    a = positive(length, dotted(prefix, "length"), "m")
+    b = positive(width, dotted(prefix, "width"), "m")
     v = np.array(
         [[-a / 2, -b / 2], [a / 2, -b / 2], [a / 2, b / 2], [-a / 2, b / 2]], dtype=np.float64
     )
@@ -236,14 +127,12 @@ def _rectangle(length: object, width: object, prefix: str) -> Shape:
 
 
 def _disk(radius: object, segments: object, prefix: str) -> Shape:
-    r = _positive(radius, _dotted(prefix, "radius"), "m")
+    r = positive(radius, dotted(prefix, "radius"), "m")
     if not (isinstance(segments, numbers.Integral) and not isinstance(segments, bool | np.bool_)):
-        raise ShapeError(
-            f"{_dotted(prefix, 'segments')}: must be an integer >= 3, got {segments!r}"
-        )
+        raise ShapeError(f"{dotted(prefix, 'segments')}: must be an integer >= 3, got {segments!r}")
     k = int(segments)
     if k < 3:
-        raise ShapeError(f"{_dotted(prefix, 'segments')}: must be an integer >= 3, got {k}")
+        raise ShapeError(f"{dotted(prefix, 'segments')}: must be an integer >= 3, got {k}")
     ang = 2.0 * np.pi * np.arange(k) / k
     v = r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
     return Shape(outline=v, kind="disk", params={"radius": r, "segments": k})
@@ -290,10 +179,10 @@ class Shape:
             raise ShapeError("outline: vertices must be finite")
         if self.kind not in SHAPE_KINDS:
             raise ShapeError(f"kind: must be one of {_allowed()}, got {self.kind!r}")
-        if _signed_area(v) <= 0.0:
+        if signed_area(v) <= 0.0:
             raise ShapeError("outline: vertices must be counter-clockwise with area > 0")
         if self.kind == "disk":
-            _positive(self.params.get("radius"), "params.radius", "m")
+            positive(self.params.get("radius"), "params.radius", "m")
         v.setflags(write=False)
         object.__setattr__(self, "outline", v)
         object.__setattr__(self, "params", dict(self.params))
@@ -321,7 +210,7 @@ class Shape:
         """Area (m^2): exact for polygons, ``pi r^2`` for a disk."""
         if self.kind == "disk":
             return math.pi * self.params["radius"] ** 2
-        return _signed_area(self.outline)
+        return signed_area(self.outline)
 
     @property
     def centroid(self) -> NDArray[np.float64]:
@@ -350,7 +239,7 @@ class Shape:
             Exact for polygons (Green's theorem); ``pi r^4 / 2 + pi r^2 ||point||^2`` for a
             disk. Divide by :attr:`area` and multiply by a mass to get a moment of inertia.
         """
-        p = _point(point, "point")
+        p = as_point(point, "point")
         if self.kind == "disk":
             r = self.params["radius"]
             return math.pi * r**4 / 2.0 + math.pi * r**2 * float(p @ p)
@@ -365,7 +254,7 @@ class Shape:
         """Length of the boundary (m): the outline's, or ``2 pi r`` for a disk."""
         if self.kind == "disk":
             return 2.0 * math.pi * self.params["radius"]
-        return float(np.sum(_edge_lengths(self.outline)))
+        return float(np.sum(edge_lengths(self.outline)))
 
     def to_dict(self) -> dict[str, Any]:
         """``{"shape": kind, **params}``: the TOML-ready form read by
@@ -375,10 +264,6 @@ class Shape:
 
 def _allowed() -> str:
     return ", ".join(repr(k) for k in SHAPE_KINDS)
-
-
-def _edge_lengths(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -429,7 +314,7 @@ def polygon(vertices: ArrayLike, *, field: str = "") -> Shape:
         self-intersecting (non-simple) outline; ``field`` (e.g. ``"load"``) prefixes the
         name in its message (``load.vertices``).
     """
-    return _polygon(vertices, _dotted(field, "vertices"))
+    return _polygon(vertices, dotted(field, "vertices"))
 
 
 def disk(radius: float, segments: int = _DEFAULT_SEGMENTS, *, field: str = "") -> Shape:
@@ -533,136 +418,12 @@ def mass_properties(
     ShapeError
         Naming the field, e.g. ``"load.mass: must be a finite number > 0 kg, got -1"``.
     """
-    m = _positive(mass, _dotted(prefix, "mass"), "kg")
+    m = positive(mass, dotted(prefix, "mass"), "kg")
     centroid = shape.centroid
-    c = centroid.copy() if com is None else _point(com, _dotted(prefix, "com"))
+    c = centroid.copy() if com is None else as_point(com, dotted(prefix, "com"))
     if inertia is None:
         d = c - centroid
         j = m * shape.second_moment_about(centroid) / shape.area + m * float(d @ d)
     else:
-        j = _positive(inertia, _dotted(prefix, "inertia"), "kg m^2")
+        j = positive(inertia, dotted(prefix, "inertia"), "kg m^2")
     return MassProperties(mass=m, com=c, inertia=j)
-
-
-# --------------------------------------------------------------------------------------------
-# boundary sampling and containment
-# --------------------------------------------------------------------------------------------
-
-
-def point_at(shape: Shape, s: ArrayLike) -> NDArray[np.float64]:
-    """Point(s) on the boundary at arc-length fraction ``s``.
-
-    Parameters
-    ----------
-    shape : Shape
-        The outline.
-    s : array_like of float
-        Arc-length fraction(s) measured counter-clockwise from vertex 0 (0 is vertex 0, 0.5 is
-        half the perimeter further on); taken modulo 1. For a disk, along the true circle
-        (``s`` maps to the angle ``2 pi s`` from the +x axis).
-
-    Returns
-    -------
-    ndarray, shape ``np.shape(s) + (2,)``
-        Boundary point(s) (m), shape frame.
-    """
-    s_arr = np.asarray(s, dtype=np.float64)
-    if not np.all(np.isfinite(s_arr)):
-        raise ShapeError(f"s: arc-length fractions must be finite, got {s!r}")
-    frac = np.mod(s_arr, 1.0)
-    if shape.kind == "disk":
-        r = shape.params["radius"]
-        ang = 2.0 * np.pi * frac
-        return r * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-    v = shape.outline
-    lengths = _edge_lengths(v)
-    cum = np.concatenate([[0.0], np.cumsum(lengths)])
-    t = frac * cum[-1]
-    k = np.clip(np.searchsorted(cum, t, side="right") - 1, 0, len(v) - 1)
-    # zero-length edges cannot occur (consecutive repeats are removed), but stay safe
-    u = np.clip((t - cum[k]) / np.where(lengths[k] > 0.0, lengths[k], 1.0), 0.0, 1.0)
-    a = v[k]
-    b = v[(k + 1) % len(v)]
-    return a + u[..., None] * (b - a)
-
-
-def boundary_points(
-    shape: Shape, n: int, start: float = 0.0, jitter: None = None
-) -> NDArray[np.float64]:
-    """``n`` points equally spaced by arc length along the boundary.
-
-    Parameters
-    ----------
-    shape : Shape
-        The outline (for a disk, the true circle).
-    n : int
-        Number of points, >= 1.
-    start : float, optional
-        Arc-length fraction in [0, 1) of the first point, from vertex 0, counter-clockwise.
-    jitter : None
-        Reserved; must be ``None``.
-
-    Returns
-    -------
-    ndarray, shape (n, 2)
-        Point ``k`` is at arc-length fraction ``start + k / n`` (m, shape frame), CCW order.
-    """
-    if jitter is not None:
-        raise ShapeError(f"jitter: not supported yet, must be None, got {jitter!r}")
-    if not isinstance(n, numbers.Integral) or isinstance(n, bool | np.bool_) or n < 1:
-        raise ShapeError(f"n: must be an integer >= 1, got {n!r}")
-    if not _is_real(start) or not (0.0 <= float(start) < 1.0):
-        raise ShapeError(f"start: must be a number in [0, 1), got {start!r}")
-    s = float(start) + np.arange(int(n)) / int(n)
-    return point_at(shape, s)
-
-
-def segment_distance(p: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Distance (m) from each point of ``p`` (N, 2) to the closed polygon ``v`` (V, 2)."""
-    a = v[None, :, :]
-    e = (np.roll(v, -1, axis=0) - v)[None, :, :]
-    w = p[:, None, :] - a
-    ee = np.sum(e * e, axis=-1)
-    u = np.clip(np.sum(w * e, axis=-1) / np.where(ee > 0.0, ee, 1.0), 0.0, 1.0)
-    d = w - u[..., None] * e
-    return np.sqrt(np.min(np.sum(d * d, axis=-1), axis=1))
-
-
-def contains(shape: Shape, points: ArrayLike) -> NDArray[np.bool_]:
-    """Whether points lie inside or on the boundary of the shape.
-
-    Parameters
-    ----------
-    shape : Shape
-        The outline (for a disk, the true circle, not the inscribed polygon).
-    points : array_like, shape (..., 2)
-        Points (m), shape frame.
-
-    Returns
-    -------
-    ndarray of bool, shape ``points.shape[:-1]``
-        True inside, or within :data:`BOUNDARY_TOL` (1e-9 m) of the boundary.
-    """
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim == 0 or p.shape[-1] != 2:
-        raise ShapeError(f"points: must have shape (..., 2), got {p.shape}")
-    lead = p.shape[:-1]
-    q = p.reshape(-1, 2)
-    if shape.kind == "disk":
-        r = shape.params["radius"]
-        inside = np.hypot(q[:, 0], q[:, 1]) <= r + BOUNDARY_TOL
-        return inside.reshape(lead)
-    v = shape.outline
-    # crossing number (even-odd) with half-open edges in y
-    a = v[None, :, :]
-    b = np.roll(v, -1, axis=0)[None, :, :]
-    x, y = q[:, None, 0], q[:, None, 1]
-    ay, by = a[..., 1], b[..., 1]
-    straddle = (ay > y) != (by > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = a[..., 0] + (y - ay) * (b[..., 0] - a[..., 0]) / (by - ay)
-    crossings = np.sum(straddle & (x < x_cross), axis=1)
-    inside = (crossings % 2) == 1
-    if q.shape[0]:
-        inside |= segment_distance(q, v) <= BOUNDARY_TOL
-    return inside.reshape(lead)
