@@ -22,9 +22,7 @@ copy.
 
 from __future__ import annotations
 
-import math
 import numbers
-from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -36,7 +34,19 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 from scipy.spatial import cKDTree
 
-from coopmanip.errors import CoopmanipError
+from coopmanip.network.connectivity import (
+    GraphError,
+    adjacency,
+    as_edge_array,
+    check_int,
+    check_n,
+    check_real,
+    connected_components,
+    disconnected_message,
+    emst_longest_edge,
+    round_up_sig,
+)
+from coopmanip.network.kinds import GRAPH_KINDS, build_graph
 
 __all__ = [
     "GRAPH_KINDS",
@@ -48,171 +58,6 @@ __all__ = [
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
-
-#: Kinds accepted by :func:`build_graph`.
-GRAPH_KINDS = ("line", "ring", "star", "complete", "grid", "disk", "edges", "random")
-
-_MAX_LISTED_COMPONENTS = 5
-_MAX_LISTED_MEMBERS = 8
-
-
-class GraphError(CoopmanipError):
-    """Invalid communication graph or graph parameter (disconnected, bad ``n``, ...)."""
-
-
-# --------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int:
-    """Return ``value`` as ``int`` if it is an integer ``>= minimum``, else raise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise GraphError(f"{name} must be an integer >= {minimum}, got {name}={value!r}")
-    ivalue = int(value)
-    if ivalue < minimum:
-        raise GraphError(f"{name} must be an integer >= {minimum}, got {name}={ivalue}")
-    return ivalue
-
-
-def _check_n(n: Any) -> int:
-    return _check_int(n, "n", 2)
-
-
-def _check_real(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise GraphError(f"{name} must be a real number, got {name}={value!r}")
-    fvalue = float(value)
-    if not math.isfinite(fvalue):
-        raise GraphError(f"{name} must be finite, got {name}={fvalue!r}")
-    return fvalue
-
-
-def _as_edge_array(n: int, edges: Any) -> IntArray:
-    """Validate and normalise ``edges`` to the canonical ``(E, 2)`` int64 form.
-
-    Accepts an array or any iterable of pairs, in either orientation, with duplicates.
-    Raises :class:`GraphError` on self loops, out-of-range or non-integer indices.
-    """
-    if isinstance(edges, np.ndarray):
-        arr = edges
-    else:
-        if not isinstance(edges, Iterable):
-            raise GraphError(f"edges must be an iterable of (i, j) pairs, got {edges!r}")
-        try:
-            pairs = [tuple(e) for e in edges]
-            arr = np.asarray(pairs) if pairs else np.empty((0, 2), dtype=np.int64)
-        except (TypeError, ValueError) as exc:
-            raise GraphError(f"edges must be an iterable of (i, j) pairs: {exc}") from exc
-    if arr.size == 0:
-        return np.empty((0, 2), dtype=np.int64)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise GraphError(f"edges must have shape (E, 2), got shape {arr.shape}")
-    if arr.dtype.kind in "iu":
-        iarr = arr.astype(np.int64)
-    elif arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
-        iarr = arr.astype(np.int64)
-    else:
-        raise GraphError(f"edges must contain integer node indices, got dtype {arr.dtype}")
-    bad = (iarr < 0) | (iarr >= n)
-    if bad.any():
-        row = int(np.nonzero(bad.any(axis=1))[0][0])
-        raise GraphError(
-            f"edge node indices must lie in 0..{n - 1} (n={n}), got edge "
-            f"({iarr[row, 0]}, {iarr[row, 1]})"
-        )
-    loops = iarr[:, 0] == iarr[:, 1]
-    if loops.any():
-        nodes = sorted({int(v) for v in iarr[loops, 0]})
-        raise GraphError(f"self loops are not allowed, got self loops at nodes {nodes}")
-    lo = np.minimum(iarr[:, 0], iarr[:, 1])
-    hi = np.maximum(iarr[:, 0], iarr[:, 1])
-    canon = np.unique(np.column_stack([lo, hi]), axis=0)
-    return np.ascontiguousarray(canon, dtype=np.int64)
-
-
-def _adjacency(n: int, edges: IntArray) -> sp.csr_array:
-    data = np.ones(edges.shape[0], dtype=np.float64)
-    a = sp.coo_array((data, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
-    return a + a.T
-
-
-def connected_components(n: int, edges: Any) -> list[IntArray]:
-    """Connected components of the graph ``(n, edges)``.
-
-    Parameters
-    ----------
-    n : int
-        Number of nodes (``>= 1``).
-    edges : array_like or iterable of pairs
-        Edges in any orientation; validated like :meth:`CommGraph.from_edges`.
-
-    Returns
-    -------
-    list of ndarray
-        One sorted int64 array of node indices per component, components ordered by their
-        smallest node.
-    """
-    n = _check_int(n, "n", 1)
-    e = _as_edge_array(n, edges)
-    _, labels = csgraph.connected_components(_adjacency(n, e), directed=False)
-    order = np.argsort(labels, kind="stable")
-    splits = np.nonzero(np.diff(labels[order]))[0] + 1
-    comps = [np.ascontiguousarray(c, dtype=np.int64) for c in np.split(order, splits)]
-    comps.sort(key=lambda c: int(c[0]))
-    return comps
-
-
-def _format_component(c: IntArray) -> str:
-    if c.size <= _MAX_LISTED_MEMBERS:
-        return "{" + ", ".join(str(int(v)) for v in c) + "}"
-    head = ", ".join(str(int(v)) for v in c[:3])
-    tail = ", ".join(str(int(v)) for v in c[-2:])
-    return "{" + f"{head}, ..., {tail}" + "}" + f" ({c.size} nodes)"
-
-
-def _disconnected_message(comps: list[IntArray]) -> str:
-    listed = ", ".join(_format_component(c) for c in comps[:_MAX_LISTED_COMPONENTS])
-    more = len(comps) - _MAX_LISTED_COMPONENTS
-    if more > 0:
-        listed += f", ... and {more} more"
-    return f"communication graph is disconnected: {len(comps)} components {listed}"
-
-
-def _round_up_sig(x: float, digits: int = 6) -> float:
-    """Smallest ``digits``-significant-digit decimal not below ``x`` (for messages)."""
-    if x <= 0.0:
-        return 0.0
-    scale = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
-    v = math.ceil(x / scale) * scale
-    v = float(f"{v:.{digits}g}")
-    while v < x:
-        v = float(f"{v + scale:.{digits}g}")
-    return v
-
-
-def _emst_longest_edge(points: FloatArray) -> float:
-    """Longest edge of the Euclidean minimum spanning tree (Prim, O(n^2) time, O(n) memory).
-
-    This is the smallest radius for which the disk graph on ``points`` is connected.
-    """
-    n = points.shape[0]
-    if n < 2:
-        return 0.0
-    visited = np.zeros(n, dtype=bool)
-    visited[0] = True
-    best = np.linalg.norm(points - points[0], axis=1)
-    best[0] = np.inf
-    longest = 0.0
-    for _ in range(n - 1):
-        k = int(np.argmin(best))
-        longest = max(longest, float(best[k]))
-        visited[k] = True
-        best[k] = np.inf
-        d = np.linalg.norm(points - points[k], axis=1)
-        upd = (~visited) & (d < best)
-        best[upd] = d[upd]
-    return longest
 
 
 # --------------------------------------------------------------------------------------
@@ -250,14 +95,14 @@ class CommGraph:
     edges: IntArray
 
     def __post_init__(self) -> None:
-        n = _check_n(self.n)
-        e = _as_edge_array(n, self.edges)
+        n = check_n(self.n)
+        e = as_edge_array(n, self.edges)
         e.setflags(write=False)
         object.__setattr__(self, "n", n)
         object.__setattr__(self, "edges", e)
         comps = connected_components(n, e)
         if len(comps) > 1:
-            raise GraphError(_disconnected_message(comps))
+            raise GraphError(disconnected_message(comps))
 
     # ---- identity ----------------------------------------------------------------------
 
@@ -342,7 +187,7 @@ class CommGraph:
 
     def adjacency_sparse(self) -> sp.csr_array:
         """Sparse symmetric adjacency matrix, ``(n, n)`` float64."""
-        return _adjacency(self.n, self.edges)
+        return adjacency(self.n, self.edges)
 
     @cached_property
     def _distances(self) -> IntArray:
@@ -370,12 +215,12 @@ class CommGraph:
         GraphError
             On self loops, out-of-range indices, ``n < 2`` or a disconnected graph.
         """
-        return cls(_check_n(n), edges)
+        return cls(check_n(n), edges)
 
     @classmethod
     def line(cls, n: int) -> CommGraph:
         """Path ``0 - 1 - ... - (n-1)``; ``lambda_2 = 2(1 - cos(pi/n))``."""
-        n = _check_n(n)
+        n = check_n(n)
         i = np.arange(n - 1, dtype=np.int64)
         return cls(n, np.column_stack([i, i + 1]))
 
@@ -386,7 +231,7 @@ class CommGraph:
         For ``n == 2`` the cycle would double the single edge, so the result equals
         :meth:`line` ``(2)``.
         """
-        n = _check_n(n)
+        n = check_n(n)
         if n == 2:
             return cls.line(2)
         i = np.arange(n, dtype=np.int64)
@@ -395,7 +240,7 @@ class CommGraph:
     @classmethod
     def star(cls, n: int, center: int = 0) -> CommGraph:
         """Star with hub ``center``; ``lambda_2 = 1``, ``lambda_n = n``."""
-        n = _check_n(n)
+        n = check_n(n)
         if isinstance(center, bool) or not isinstance(center, numbers.Integral):
             raise GraphError(f"center must be an integer in 0..{n - 1}, got center={center!r}")
         if not 0 <= center < n:
@@ -406,15 +251,15 @@ class CommGraph:
     @classmethod
     def complete(cls, n: int) -> CommGraph:
         """Complete graph; ``lambda_2 = lambda_n = n``."""
-        n = _check_n(n)
+        n = check_n(n)
         i, j = np.triu_indices(n, 1)
         return cls(n, np.column_stack([i, j]))
 
     @classmethod
     def grid(cls, rows: int, cols: int) -> CommGraph:
         """4-neighbour ``rows x cols`` grid, node ``r * cols + c``; ``n = rows * cols >= 2``."""
-        rows = _check_int(rows, "rows", 1)
-        cols = _check_int(cols, "cols", 1)
+        rows = check_int(rows, "rows", 1)
+        cols = check_int(cols, "cols", 1)
         if rows * cols < 2:
             raise GraphError(f"grid needs n = rows * cols >= 2, got rows={rows}, cols={cols}")
         idx = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
@@ -445,8 +290,8 @@ class CommGraph:
             raise GraphError(f"points must have shape (n, 2), got shape {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise GraphError("points must be finite")
-        n = _check_n(pts.shape[0])
-        radius = _check_real(radius, "radius")
+        n = check_n(pts.shape[0])
+        radius = check_real(radius, "radius")
         if radius <= 0.0:
             raise GraphError(f"radius must be > 0 (m), got radius={radius!r}")
         tree = cKDTree(pts)
@@ -456,9 +301,9 @@ class CommGraph:
         edges = cand[dist <= radius]
         comps = connected_components(n, edges)
         if len(comps) > 1:
-            need = _round_up_sig(_emst_longest_edge(pts))
+            need = round_up_sig(emst_longest_edge(pts))
             raise GraphError(
-                f"{_disconnected_message(comps)}; the disk graph needs radius >= {need:.6g}"
+                f"{disconnected_message(comps)}; the disk graph needs radius >= {need:.6g}"
                 f" to be connected (longest edge of the Euclidean minimum spanning tree),"
                 f" got radius={radius:.6g}"
             )
@@ -481,7 +326,7 @@ class CommGraph:
                 "use graph.to_undirected() explicitly"
             )
         nodes = list(graph.nodes)
-        n = _check_n(len(nodes))
+        n = check_n(len(nodes))
         if set(nodes) == set(range(n)):
             label = {v: v for v in nodes}
         else:
@@ -526,11 +371,11 @@ class CommGraph:
         max_attempts : int
             Resampling budget, ``>= 1``.
         """
-        n = _check_n(n)
-        p = _check_real(p, "p")
+        n = check_n(n)
+        p = check_real(p, "p")
         if not 0.0 < p <= 1.0:
             raise GraphError(f"p must lie in (0, 1], got p={p!r}")
-        max_attempts = _check_int(max_attempts, "max_attempts", 1)
+        max_attempts = check_int(max_attempts, "max_attempts", 1)
         rng = np.random.default_rng(seed)
         edges = np.empty((0, 2), dtype=np.int64)
         comps: list[IntArray] = []
@@ -550,112 +395,3 @@ class CommGraph:
             earlier = comps[int(rng.integers(k))]
             extra.append((int(rng.choice(earlier)), a))
         return cls(n, np.concatenate([edges, np.asarray(extra, dtype=np.int64)]))
-
-
-# --------------------------------------------------------------------------------------
-# dispatcher
-# --------------------------------------------------------------------------------------
-
-_KIND_PARAMS: dict[str, frozenset[str]] = {
-    "line": frozenset(),
-    "ring": frozenset(),
-    "star": frozenset({"center"}),
-    "complete": frozenset(),
-    "grid": frozenset({"rows", "cols"}),
-    "disk": frozenset({"points", "radius"}),
-    "edges": frozenset({"edges"}),
-    "random": frozenset({"p", "seed"}),
-}
-
-
-def build_graph(
-    kind: str,
-    n: int,
-    *,
-    points: npt.ArrayLike | None = None,
-    radius: float | None = None,
-    edges: Any = None,
-    rows: int | None = None,
-    cols: int | None = None,
-    center: int = 0,
-    p: float | None = None,
-    seed: int | None = None,
-) -> CommGraph:
-    """Build a :class:`CommGraph` by name (used by the scenario layer).
-
-    Parameters
-    ----------
-    kind : str
-        One of :data:`GRAPH_KINDS`: ``"line"``, ``"ring"``, ``"star"`` (uses ``center``),
-        ``"complete"``, ``"grid"`` (``rows`` and/or ``cols``; a missing one is inferred
-        from ``n``; ``rows * cols`` must equal ``n``), ``"disk"`` (``points`` of shape
-        ``(n, 2)`` and ``radius``), ``"edges"`` (``edges``), ``"random"`` (``p``,
-        optional ``seed``).
-    n : int
-        Number of robots, ``>= 2``.
-
-    Raises
-    ------
-    GraphError
-        On an unknown kind (the message lists the allowed kinds), a missing, unused or
-        out-of-range parameter (the message names it), or a disconnected graph.
-    """
-    if not isinstance(kind, str) or kind.strip().lower() not in GRAPH_KINDS:
-        raise GraphError(f"graph kind must be one of {', '.join(GRAPH_KINDS)}; got kind={kind!r}")
-    kind = kind.strip().lower()
-    n = _check_n(n)
-    given = {
-        "points": points is not None,
-        "radius": radius is not None,
-        "edges": edges is not None,
-        "rows": rows is not None,
-        "cols": cols is not None,
-        "center": not (isinstance(center, numbers.Integral) and center == 0),
-        "p": p is not None,
-        "seed": seed is not None,
-    }
-    unused = sorted(k for k, v in given.items() if v and k not in _KIND_PARAMS[kind])
-    if unused:
-        raise GraphError(f"parameter(s) {', '.join(unused)} not used by kind={kind!r}")
-
-    if kind == "line":
-        return CommGraph.line(n)
-    if kind == "ring":
-        return CommGraph.ring(n)
-    if kind == "star":
-        return CommGraph.star(n, center=center)
-    if kind == "complete":
-        return CommGraph.complete(n)
-    if kind == "grid":
-        if rows is None and cols is None:
-            raise GraphError("grid needs rows and/or cols (rows * cols == n)")
-        if rows is None:
-            c = _check_int(cols, "cols", 1)
-            if n % c:
-                raise GraphError(f"cols must divide n={n}, got cols={c}")
-            rows = n // c
-        elif cols is None:
-            r = _check_int(rows, "rows", 1)
-            if n % r:
-                raise GraphError(f"rows must divide n={n}, got rows={r}")
-            cols = n // r
-        g = CommGraph.grid(rows, cols)  # type: ignore[arg-type]  # both set above
-        if g.n != n:
-            raise GraphError(f"grid needs rows * cols == n={n}, got rows={rows}, cols={cols}")
-        return g
-    if kind == "disk":
-        if points is None or radius is None:
-            missing = [k for k, v in (("points", points), ("radius", radius)) if v is None]
-            raise GraphError(f"disk graph needs {' and '.join(missing)}")
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.shape != (n, 2):
-            raise GraphError(f"points must have shape (n, 2) = ({n}, 2), got shape {pts.shape}")
-        return CommGraph.disk(pts, radius)
-    if kind == "edges":
-        if edges is None:
-            raise GraphError("edges graph needs edges (iterable of (i, j) pairs)")
-        return CommGraph.from_edges(n, edges)
-    # kind == "random"
-    if p is None:
-        raise GraphError("random graph needs p, the edge probability in (0, 1]")
-    return CommGraph.random_connected(n, p, seed)
