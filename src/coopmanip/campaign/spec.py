@@ -50,22 +50,21 @@ import json
 import re
 import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from coopmanip.campaign.points import TRANSFORMS, Campaign, Point, TrialTask
 from coopmanip.errors import CoopmanipError
-from coopmanip.scenario.loader import apply_overrides, load_raw, resolve_table, scenario_hash
-from coopmanip.scenario.models import Scenario
 
 __all__ = [
     "Campaign",
     "Point",
     "TrialTask",
     "TRANSFORMS",
+    "format_value",
     "list_campaigns",
     "load_campaign",
     "parse_campaign",
@@ -79,175 +78,6 @@ _TOP_KEYS = {
 _RUN_KEYS = {"keep", "dir", "figures", "animations"}
 _DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
 _MAX_TRIALS = 1_000_000
-
-
-def _perturb_reference(scenario: dict[str, Any], seed_index: int) -> dict[str, Any]:
-    from coopmanip.reproduce import perturb_reference
-
-    return perturb_reference(scenario, seed_index)
-
-
-#: Named per-trial transforms a campaign may ask for (``transform = "..."``): a function
-#: (resolved scenario, seed index) -> scenario, applied before the seed is set.
-TRANSFORMS: dict[str, Callable[[dict[str, Any], int], dict[str, Any]]] = {
-    "sec5-reference": _perturb_reference,
-}
-
-
-@dataclass(frozen=True)
-class Point:
-    """One point of the campaign: the varied parameters' values (dotted key -> value)."""
-
-    index: int
-    label: str
-    params: dict[str, Any]
-    base: str
-
-
-@dataclass(frozen=True)
-class TrialTask:
-    """Everything a worker needs to run one trial (picklable, no open resources)."""
-
-    campaign: str
-    trial_id: str
-    point: int
-    label: str
-    seed_index: int
-    seed: int
-    params: dict[str, Any]
-    scenario: Scenario
-    metrics: tuple[str, ...] | None = None
-    extra_metrics: tuple[str, ...] = ()
-    run_dir: str | None = None
-    figures: bool = False
-    animation: bool = False
-
-
-@dataclass
-class Campaign:
-    """A parsed campaign file; :meth:`trials` expands it (see the module docstring)."""
-
-    name: str
-    description: str
-    base: str
-    overrides: list[str]
-    seeds: list[int]
-    seeds_absolute: bool
-    seed_step: int
-    transform: str | None
-    metrics: tuple[str, ...] | None
-    extra_metrics: tuple[str, ...]
-    summary: tuple[str, ...] | None
-    points: list[Point]
-    keep: str = "none"
-    run_dir: str = "runs/{label}/seed-{seed}"
-    figures: str = "none"
-    animations: str = "none"
-    source: str = ""
-    text: str = ""
-    here: Path | None = None
-    varied: list[str] = field(default_factory=list)
-
-    def trials(self) -> list[TrialTask]:
-        """Every trial, point-major then seed; resolved and validated (errors name the
-        point and the field)."""
-        raws: dict[str, dict[str, Any]] = {}
-        out: list[TrialTask] = []
-        for pt in self.points:
-            if pt.base not in raws:
-                raws[pt.base] = _load_base(pt.base, self.here, self.source)
-            raw = apply_overrides(raws[pt.base], self.overrides)
-            for key, value in pt.params.items():
-                if key != "base":  # already the point's base
-                    _set_path(raw, key, value)
-            where = f"campaign {self.source}: point {pt.index} ({pt.label})"
-            resolved0 = _validate(raw, where)
-            for k, s in enumerate(self.seeds):
-                table = resolved0.as_dict()
-                if self.transform:
-                    table = TRANSFORMS[self.transform](table, k)
-                seed = s if self.seeds_absolute else int(resolved0.seed) + s * self.seed_step
-                scen = _validate({**table, "seed": seed}, where)
-                keep = _selects(self.keep, k) or _selects(self.figures, k)
-                keep = keep or _selects(self.animations, k)
-                tid = scenario_hash(scen, seed)
-                run_dir = None
-                if keep:
-                    run_dir = self.run_dir.format(
-                        label=_safe(pt.label), point=pt.index, seed_index=k, seed=seed,
-                        trial_id=tid, campaign=_safe(self.name),
-                    )  # fmt: skip
-                out.append(TrialTask(
-                    campaign=self.name, trial_id=tid, point=pt.index, label=pt.label,
-                    seed_index=k, seed=seed, params=dict(pt.params), scenario=scen,
-                    metrics=self.metrics, extra_metrics=self.extra_metrics, run_dir=run_dir,
-                    figures=_selects(self.figures, k), animation=_selects(self.animations, k),
-                ))  # fmt: skip
-        _check_unique(out, self.source)
-        return out
-
-
-def _selects(mode: str, seed_index: int) -> bool:
-    return mode == "all" or (mode == "first" and seed_index == 0)
-
-
-def _safe(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._=+-]+", "_", text).strip("_") or "point"
-
-
-def _check_unique(trials: list[TrialTask], source: str) -> None:
-    seen: dict[str, TrialTask] = {}
-    dirs: dict[str, TrialTask] = {}
-    for t in trials:
-        if t.trial_id in seen:
-            o = seen[t.trial_id]
-            raise CoopmanipError(
-                f"campaign {source}: point {t.point} seed {t.seed} and point {o.point} seed "
-                f"{o.seed} resolve to the same scenario (trial {t.trial_id}); vary something "
-                "that changes the scenario, or drop one"
-            )
-        seen[t.trial_id] = t
-        if t.run_dir is not None:
-            if t.run_dir in dirs:
-                raise CoopmanipError(
-                    f"campaign {source}: field 'runs.dir': trials {dirs[t.run_dir].trial_id} "
-                    f"and {t.trial_id} would share the run directory {t.run_dir!r}; add "
-                    "{seed} or {trial_id} to the pattern"
-                )
-            dirs[t.run_dir] = t
-
-
-def _validate(raw: dict[str, Any], where: str) -> Scenario:
-    try:
-        return resolve_table(raw)
-    except CoopmanipError as exc:
-        raise CoopmanipError(f"{where}: {exc}") from None
-
-
-def _load_base(base: str, here: Path | None, source: str) -> dict[str, Any]:
-    candidate = here / base if here is not None else None
-    src: str | Path = candidate if candidate is not None and candidate.is_file() else base
-    try:
-        return load_raw(src)
-    except CoopmanipError as exc:
-        raise CoopmanipError(f"campaign {source}: field 'base': {exc}") from None
-
-
-def _set_path(raw: dict[str, Any], dotted: str, value: Any) -> None:
-    """Set ``raw[a][b]... = value`` for ``dotted = "a.b..."`` (copying the tables on the way)."""
-    parts = dotted.split(".")
-    node = raw
-    for i, part in enumerate(parts[:-1]):
-        nxt = node.get(part)
-        if nxt is None:
-            nxt = {}
-        elif not isinstance(nxt, dict):
-            raise CoopmanipError(
-                f"scenario field '{'.'.join(parts[: i + 1])}' is not a table, cannot set {dotted!r}"
-            )
-        node[part] = dict(nxt)
-        node = node[part]
-    node[parts[-1]] = value
 
 
 # ----------------------------------------------------------------------------------------
@@ -356,26 +186,8 @@ def _choice(source: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     return value
 
 
-def parse_campaign(
-    data: dict[str, Any], *, source: str, here: Path | None = None, text: str = ""
-) -> Campaign:
-    """Check a campaign dict (a parsed TOML file) and build its points."""
-    from coopmanip.campaign.trial import EXTRA_METRICS
-
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise _err(source, unknown[0], f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", name):
-        raise _err(source, "name", f"must be letters, digits, '.', '_' or '-', got {name!r}")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise _err(source, "description", "must be a string")
-    base = data.get("base")
-    if not isinstance(base, str) or not base:
-        raise _err(source, "base", "is required: a preset name or a scenario file")
-    overrides = list(_str_list(source, "set", data.get("set", [])))
-    seeds_v = data.get("seeds", 1)
+def _seeds(source: str, seeds_v: Any) -> tuple[list[int], bool]:
+    """The ``seeds`` field: (seeds, absolute); a count gives offsets 0..count-1."""
     if isinstance(seeds_v, int) and not isinstance(seeds_v, bool):
         if not 1 <= seeds_v <= _MAX_TRIALS:
             raise _err(source, "seeds", f"must be in [1, {_MAX_TRIALS}], got {seeds_v}")
@@ -392,23 +204,11 @@ def parse_campaign(
         raise _err(
             source, "seeds", f"must be a count >= 1 or a list of seeds >= 0, got {seeds_v!r}"
         )
-    step = data.get("seed_step", 1)
-    if not isinstance(step, int) or isinstance(step, bool) or step < 1:
-        raise _err(source, "seed_step", f"must be an integer >= 1, got {step!r}")
-    transform = data.get("transform")
-    if transform is not None and transform not in TRANSFORMS:
-        raise _err(
-            source, "transform", f"must be one of {', '.join(TRANSFORMS)}, got {transform!r}"
-        )
-    metrics = _str_list(source, "metrics", data["metrics"]) if "metrics" in data else None
-    extra = _str_list(source, "extra_metrics", data.get("extra_metrics", []))
-    for e in extra:
-        if e not in EXTRA_METRICS:
-            raise _err(
-                source, "extra_metrics", f"unknown {e!r}; allowed: {', '.join(EXTRA_METRICS)}"
-            )
-    summary = _str_list(source, "summary", data["summary"]) if "summary" in data else None
-    runs = data.get("runs", {})
+    return seeds, absolute
+
+
+def _runs(source: str, runs: Any) -> tuple[str, str, str, str]:
+    """The ``[runs]`` table: (keep, figures, animations, dir pattern), checked."""
     if not isinstance(runs, dict):
         raise _err(source, "runs", "must be a table")
     for k in runs:
@@ -427,7 +227,12 @@ def parse_campaign(
                    "seed_index, seed, trial_id, campaign") from None  # fmt: skip
     if Path(run_dir).is_absolute() or ".." in Path(run_dir).parts:
         raise _err(source, "runs.dir", "must be a relative path inside the output directory")
+    return keep, figures, anim, run_dir
 
+
+def _combinations(source: str, data: dict[str, Any]) -> tuple[list[str], list[dict[str, Any]]]:
+    """(varied keys, one dict of values per point): the product of the grid's
+    combinations, the zip's rows and the random draws (each factor present)."""
     factors: list[list[dict[str, Any]]] = []
     varied: list[str] = []
     if "grid" in data:
@@ -449,6 +254,48 @@ def parse_campaign(
     combos = [{}] if not factors else [
         {k: v for part in parts for k, v in part.items()} for parts in itertools.product(*factors)
     ]  # fmt: skip
+    return varied, combos
+
+
+def parse_campaign(
+    data: dict[str, Any], *, source: str, here: Path | None = None, text: str = ""
+) -> Campaign:
+    """Check a campaign dict (a parsed TOML file) and build its points."""
+    from coopmanip.campaign.trial import EXTRA_METRICS
+
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise _err(source, unknown[0], f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", name):
+        raise _err(source, "name", f"must be letters, digits, '.', '_' or '-', got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise _err(source, "description", "must be a string")
+    base = data.get("base")
+    if not isinstance(base, str) or not base:
+        raise _err(source, "base", "is required: a preset name or a scenario file")
+    overrides = list(_str_list(source, "set", data.get("set", [])))
+    seeds, absolute = _seeds(source, data.get("seeds", 1))
+    step = data.get("seed_step", 1)
+    if not isinstance(step, int) or isinstance(step, bool) or step < 1:
+        raise _err(source, "seed_step", f"must be an integer >= 1, got {step!r}")
+    transform = data.get("transform")
+    if transform is not None and transform not in TRANSFORMS:
+        raise _err(
+            source, "transform", f"must be one of {', '.join(TRANSFORMS)}, got {transform!r}"
+        )
+    metrics = _str_list(source, "metrics", data["metrics"]) if "metrics" in data else None
+    extra = _str_list(source, "extra_metrics", data.get("extra_metrics", []))
+    for e in extra:
+        if e not in EXTRA_METRICS:
+            raise _err(
+                source, "extra_metrics", f"unknown {e!r}; allowed: {', '.join(EXTRA_METRICS)}"
+            )
+    summary = _str_list(source, "summary", data["summary"]) if "summary" in data else None
+    keep, figures, anim, run_dir = _runs(source, data.get("runs", {}))
+
+    varied, combos = _combinations(source, data)
     if len(combos) * len(seeds) > _MAX_TRIALS:
         raise _err(source, "grid", f"{len(combos) * len(seeds)} trials; at most {_MAX_TRIALS}")
     points = []

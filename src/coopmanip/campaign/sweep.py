@@ -24,6 +24,7 @@ import time
 import tomllib
 import zipfile
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -230,7 +231,7 @@ def sweep(
     table = ResultsTable(out)
     state: dict[str, int | None] = {"signal": None}
     counts: Counter[str] = Counter()
-    ran = 0
+    done: list[TrialTask] = []  # the trials run by this call, in order of completion
     interrupted = False
     with _lock(out):
         table.sweep_temporaries()
@@ -259,17 +260,9 @@ def sweep(
                                 file=sys.stderr,
                             )
                             bar = _bar(campaign.name, len(trials), reused)
-                        last = time.monotonic()
-                        for task, outcome in ex.run(run_trial, todo):
-                            row = _row(task, outcome, out)
-                            table.append(row)
-                            counts[row["status"]] += 1
-                            ran += 1
-                            if bar is not None:
-                                _tick(bar, counts, len(trials))
-                            if time.monotonic() - last > compact_every:
-                                table.compact(keep=ids, order=order)
-                                last = time.monotonic()
+                        _record(ex.run(run_trial, todo), out, table, counts, done, bar,
+                                len(trials), lambda: table.compact(keep=ids, order=order),
+                                compact_every)  # fmt: skip
                     finally:
                         if own:
                             ex.close()
@@ -280,10 +273,36 @@ def sweep(
                 bar.close()
             table.compact(keep=ids, order=order)  # interrupted here: the fragments remain
     return SweepResult(
-        out=out, total=len(trials), reused=reused, ran=ran, counts=dict(counts),
+        out=out, total=len(trials), reused=reused, ran=len(done), counts=dict(counts),
         interrupted=interrupted, signal=state["signal"],
         elapsed_s=time.perf_counter() - t_start, trials=trials,
     )  # fmt: skip
+
+
+def _record(
+    outcomes,
+    out: Path,
+    table: ResultsTable,
+    counts: Counter,
+    done: list,
+    bar,
+    total: int,
+    compact: Callable[[], object],
+    compact_every: float,
+) -> None:
+    """Append each (task, outcome) to ``table`` as it arrives (and to ``done``), update
+    ``counts`` and the bar; ``compact()`` the table every ``compact_every`` s."""
+    last = time.monotonic()
+    for task, outcome in outcomes:
+        row = _row(task, outcome, out)
+        table.append(row)
+        counts[row["status"]] += 1
+        done.append(task)
+        if bar is not None:
+            _tick(bar, counts, total)
+        if time.monotonic() - last > compact_every:
+            compact()
+            last = time.monotonic()
 
 
 def _bar(name: str, total: int, initial: int):
