@@ -79,23 +79,8 @@ def compute_metrics(
         raise ValueError(f"settle_fraction must be in [0, 1], got {settle_fraction!r}")
     t = np.asarray(run.t, dtype=float)
     K = t.shape[0]
-    if K == 0:
-        raise ValueError("the run has no samples")
+    t_start, tol, k0 = _control_window(run, t, t_start)
     t_end = float(t[-1])
-    if t_start is None:
-        tc = run.control_start
-        t_start = tc if tc is not None else float(t[0])
-        if tc is not None and tc > t_end:  # the run ended before control started
-            t_start = float(t[0])
-    t_start = float(t_start)
-    if not math.isfinite(t_start):
-        raise ValueError(f"t_start must be finite, got {t_start!r}")
-    # a control start logged a hair after its sample (float accumulation) selects that sample
-    tol = 1e-6 * float(np.median(np.diff(t))) if K > 1 else 0.0
-    if t_start > t_end + tol:
-        raise ValueError(f"t_start = {t_start} s is after the end of the run ({t_end} s)")
-    t_start = max(t_start, float(t[0]))
-    k0 = int(np.searchsorted(t, t_start - tol, side="left"))
 
     e = np.asarray(run.e, dtype=float)
     e_norm = np.linalg.norm(e, axis=1)
@@ -140,8 +125,45 @@ def compute_metrics(
             _f(np.max(f_norm[transient])) if k_ss > k0 else None  # empty transient
         ),
     }
-    # reaching time: when ||e|| first enters the band it settles in (meaningful under noise,
-    # where the fixed threshold may sit below the noise floor)
+    out["reaching_band"], out["reaching_time"] = _reaching(t, e_norm, k0, t_start, t_end)
+    estimation = _estimation_metrics(run, ss)
+    if estimation is not None:
+        out["estimation"] = estimation
+    return to_jsonable(out)
+
+
+def _control_window(
+    run: RunResult, t: np.ndarray, t_start: float | None
+) -> tuple[float, float, int]:
+    """(t_start s, time tolerance s, first sample index) of the metrics window: from the
+    control start (or ``t[0]``) unless ``t_start`` is given."""
+    K = t.shape[0]
+    if K == 0:
+        raise ValueError("the run has no samples")
+    t_end = float(t[-1])
+    if t_start is None:
+        tc = run.control_start
+        t_start = tc if tc is not None else float(t[0])
+        if tc is not None and tc > t_end:  # the run ended before control started
+            t_start = float(t[0])
+    t_start = float(t_start)
+    if not math.isfinite(t_start):
+        raise ValueError(f"t_start must be finite, got {t_start!r}")
+    # a control start logged a hair after its sample (float accumulation) selects that sample
+    tol = 1e-6 * float(np.median(np.diff(t))) if K > 1 else 0.0
+    if t_start > t_end + tol:
+        raise ValueError(f"t_start = {t_start} s is after the end of the run ({t_end} s)")
+    t_start = max(t_start, float(t[0]))
+    k0 = int(np.searchsorted(t, t_start - tol, side="left"))
+    return t_start, tol, k0
+
+
+def _reaching(
+    t: np.ndarray, e_norm: np.ndarray, k0: int, t_start: float, t_end: float
+) -> tuple[float | None, float | None]:
+    """(band, reaching time s): when ||e|| first enters the band it settles in, relative
+    to ``t_start`` (None when undefined)."""
+    # meaningful under noise, where the fixed threshold may sit below the noise floor
     e_ctrl = e_norm[k0:]
     late_vals = e_ctrl[t[k0:] >= t_start + 0.5 * (t_end - t_start)]
     band = None
@@ -152,12 +174,7 @@ def compute_metrics(
             band = max(0.05 * float(e_ctrl[0]), q99)
             inside = np.flatnonzero(e_ctrl <= band)
             reaching_time = float(t[k0 + inside[0]]) - t_start if inside.size else None
-    out["reaching_band"] = band
-    out["reaching_time"] = reaching_time
-    estimation = _estimation_metrics(run, ss)
-    if estimation is not None:
-        out["estimation"] = estimation
-    return to_jsonable(out)
+    return band, reaching_time
 
 
 def _estimation_metrics(run: RunResult, ss: slice) -> dict[str, Any] | None:

@@ -91,6 +91,62 @@ def _child_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "coopmanip.cli", *args]
 
 
+def _world_cmd(
+    common: list[str],
+    ep: str,
+    out: str,
+    *,
+    rate: float,
+    timeout: float,
+    connect_timeout: float,
+    quiet: bool,
+    plots: bool,
+    overwrite: bool,
+    formats: Sequence[str],
+) -> list[str]:
+    """The world process's command line (listening on ``ep``)."""
+    world_cmd = _child_cmd(
+        "world", *common, "--listen", ep, "--out", str(out), "--rate", str(rate),
+        "--timeout", str(timeout), "--connect-timeout", str(connect_timeout),
+        "--child",
+    )  # fmt: skip
+    if quiet:
+        world_cmd.append("--quiet")
+    if not plots:
+        world_cmd.append("--no-plots")
+    if overwrite:
+        world_cmd.append("--overwrite")
+    for fmt in formats:
+        world_cmd += ["--format", fmt]
+    return world_cmd
+
+
+def _robot_cmd(common: list[str], i: int, ep: str, robot_eps: list[str], g) -> list[str]:
+    """Robot ``i``'s command line: the world at ``ep``, its own endpoint and its
+    neighbours' on the communication graph ``g``."""
+    return _child_cmd(
+        "robot", *common, "--id", str(i), "--connect", ep, "--child", "--listen",
+        robot_eps[i],
+        *(f"--neighbour={j}={robot_eps[j]}" for j in g.indices[g.indptr[i] : g.indptr[i + 1]]),
+    )  # fmt: skip
+
+
+def _pump(
+    stream: IO[str], started: threading.Event, progress: Callable[[int, int], None] | None
+) -> None:
+    """Forward the world's stdout, turning its progress lines into ``progress`` calls
+    (the first one sets ``started``)."""
+    for line in stream:
+        if line.startswith(PROGRESS_PREFIX):
+            started.set()
+            if progress is not None:
+                done, total = line[len(PROGRESS_PREFIX) :].split()
+                progress(int(done), int(total))
+        else:
+            sys.stdout.write(line)
+            sys.stdout.flush()
+
+
 def launch(
     scenario: str,
     overrides: Sequence[str],
@@ -129,19 +185,10 @@ def launch(
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
     for item in overrides:
         common += ["--set", item]
-    world_cmd = _child_cmd(
-        "world", *common, "--listen", ep, "--out", str(out), "--rate", str(rate),
-        "--timeout", str(timeout), "--connect-timeout", str(connect_timeout),
-        "--child",
+    world_cmd = _world_cmd(
+        common, ep, out, rate=rate, timeout=timeout, connect_timeout=connect_timeout,
+        quiet=quiet, plots=plots, overwrite=overwrite, formats=formats,
     )  # fmt: skip
-    if quiet:
-        world_cmd.append("--quiet")
-    if not plots:
-        world_cmd.append("--no-plots")
-    if overwrite:
-        world_cmd.append("--overwrite")
-    for fmt in formats:
-        world_cmd += ["--format", fmt]
     procs = Launch()
     started = threading.Event()
     previous = signal.getsignal(signal.SIGTERM)
@@ -158,37 +205,14 @@ def launch(
             preexec_fn=_die_with_parent,
         )  # fmt: skip
 
-        def pump(stream: IO[str]) -> None:
-            for line in stream:
-                if line.startswith(PROGRESS_PREFIX):
-                    started.set()
-                    if progress is not None:
-                        done, total = line[len(PROGRESS_PREFIX) :].split()
-                        progress(int(done), int(total))
-                else:
-                    sys.stdout.write(line)
-                    sys.stdout.flush()
-
-        reader = threading.Thread(target=pump, args=(procs.world.stdout,), daemon=True)
+        reader = threading.Thread(
+            target=_pump, args=(procs.world.stdout, started, progress), daemon=True
+        )
         reader.start()
         for i in range(n):
             procs.robots.append(
                 subprocess.Popen(
-                    _child_cmd(
-                        "robot",
-                        *common,
-                        "--id",
-                        str(i),
-                        "--connect",
-                        ep,
-                        "--child",
-                        "--listen",
-                        robot_eps[i],
-                        *(
-                            f"--neighbour={j}={robot_eps[j]}"
-                            for j in g.indices[g.indptr[i] : g.indptr[i + 1]]
-                        ),
-                    ),  # fmt: skip
+                    _robot_cmd(common, i, ep, robot_eps, g),
                     stdout=subprocess.DEVNULL,
                     preexec_fn=_die_with_parent,
                 )  # fmt: skip
@@ -197,19 +221,24 @@ def launch(
             on_start(procs)
         return _supervise(procs, started, timeout, err, reader)
     except KeyboardInterrupt:
-        w = procs.world
-        if w is not None and w.poll() is None:
-            w.send_signal(signal.SIGINT)  # the world writes the partial run
-            try:
-                w.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                pass
-        print("launch: interrupted; every process stopped", file=err, flush=True)
+        _interrupt_world(procs, err)
         return 130
     finally:
         procs.stop_all()
         if in_main:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt_world(procs: Launch, err: IO[str]) -> None:
+    """Ctrl-C / SIGTERM: let the world write the partial run (SIGINT, 10 s), then say so."""
+    w = procs.world
+    if w is not None and w.poll() is None:
+        w.send_signal(signal.SIGINT)  # the world writes the partial run
+        try:
+            w.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            pass
+    print("launch: interrupted; every process stopped", file=err, flush=True)
 
 
 def _supervise(

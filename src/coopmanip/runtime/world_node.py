@@ -384,7 +384,7 @@ def run_world(
     says why. ``on_ready()`` is called once every robot is connected, before the first
     step.
     """
-    from coopmanip.runner import finish_run  # imported now: a fault must write fast
+    from coopmanip.runner import finish_run  # noqa: F401  (imported now: a fault must write fast)
 
     if out_dir is not None:
         from coopmanip.io.rundir import check_output_dir
@@ -397,16 +397,7 @@ def run_world(
         spec, transport, ident, session=session, mode=mode, rate=rate, timeout=timeout,
         budget=budget,
     )  # fmt: skip
-    if scenario.physics.engine == "mujoco":
-        from coopmanip.runner import mujoco_options
-        from coopmanip.sim.mujoco_backend import MujocoRun
-
-        driver: Any = MujocoRun(spec, mujoco_options(scenario))
-        driver.run = remote  # MuJoCo integrates, the remote team controls
-        first, bounds = 500, (50, 1_000_000)
-    else:
-        driver = _BuiltinPhysics(remote)
-        first, bounds = 200, (50, 1_000_000)
+    driver, first, bounds = _physics(scenario, spec, remote)
     status, message = 0, ""
     try:
         remote.connect(connect_timeout, log=log)
@@ -435,21 +426,48 @@ def run_world(
     stats = remote.stats()
     if message:
         stats["fault"] = message
-    if out_dir is None:
-        run = finish_run(
-            scenario, driver.arrays(), completed, None, extra_metrics={"runtime": stats}
-        )
-    else:  # staged and swapped in whole, as for `coopmanip run`
-        from coopmanip.io.rundir import staged_run_dir
-
-        with staged_run_dir(out_dir, overwrite) as tmp:
-            run = finish_run(
-                scenario, driver.arrays(), completed, tmp, plots=plots and completed,
-                extra_metrics={"runtime": stats},
-            )  # fmt: skip
-        run.directory = Path(out_dir).absolute()
+    run = _save(scenario, driver.arrays(), completed, stats, out_dir, plots, overwrite)
     time.sleep(0.05)  # let the stop packet leave before the session closes
     return WorldResult(status, message, run, stats)
+
+
+def _physics(scenario: Scenario, spec, remote: RemoteTeamRun) -> tuple[Any, int, tuple[int, int]]:
+    """(driver, first chunk, chunk bounds) of the physics the world integrates: MuJoCo
+    or the built-in load model, the remote team controlling either."""
+    if scenario.physics.engine == "mujoco":
+        from coopmanip.runner import mujoco_options
+        from coopmanip.sim.mujoco_backend import MujocoRun
+
+        driver: Any = MujocoRun(spec, mujoco_options(scenario))
+        driver.run = remote  # MuJoCo integrates, the remote team controls
+        return driver, 500, (50, 1_000_000)
+    return _BuiltinPhysics(remote), 200, (50, 1_000_000)
+
+
+def _save(
+    scenario: Scenario,
+    arrays: dict[str, Any],
+    completed: bool,
+    stats: dict[str, Any],
+    out_dir: str | Path | None,
+    plots: bool,
+    overwrite: bool,
+) -> Any:
+    """The run's results (metrics with the runtime ``stats``); written to ``out_dir``
+    through a staging sibling and swapped in whole, as for ``coopmanip run``."""
+    from coopmanip.runner import finish_run
+
+    if out_dir is None:
+        return finish_run(scenario, arrays, completed, None, extra_metrics={"runtime": stats})
+    from coopmanip.io.rundir import staged_run_dir
+
+    with staged_run_dir(out_dir, overwrite) as tmp:
+        run = finish_run(
+            scenario, arrays, completed, tmp, plots=plots and completed,
+            extra_metrics={"runtime": stats},
+        )  # fmt: skip
+    run.directory = Path(out_dir).absolute()
+    return run
 
 
 def summary(stats: dict[str, Any]) -> str:
