@@ -1,0 +1,223 @@
+"""Each step of the estimator (Sec. IV-A) alone, on synthetic noise-free data of a rigid
+load whose answer is known in closed form: the step's kernels are fed the records a
+robot would hold (its edge blocks, its ring buffer, its attitude), nothing else runs.
+
+- Step 1 (edges.py): the load spins under the Step 1 torque profile, with the rate
+  ``omega = A (1 - cos(2 pi t / T1))``; each edge sees ``w_ij = omega z_ij^perp``. The fit
+  must return ``|z_ij|``, ``z_ij`` at frame B's instant and the attitude since then.
+- Step 2 (inertia.py): the load turns under the known team torque
+  ``n tau_J cos(nu t)``; the attitude read from one contact velocity gives ``1/J``.
+- Step 3 (com.py): ``J omega - Phi = J omega_0 + z_C^B . p`` (the integrated moment
+  balance); the least-squares warm start returns ``z_C^B``.
+- Step 4 (mass.py): ``m v_C = m v_C(0) + P``; the team mean of the robots' sums gives
+  ``1/m`` whatever the lever arms ``z_i``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopmanip.estimation import layout as E
+from coopmanip.estimation.com import ls3_add, ls3_solve
+from coopmanip.estimation.edges import FIT_END, FIT_MID, step1_update
+from coopmanip.estimation.inertia import NR5, attitude_sample, reg5_solve, whole_periods
+from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.robot import init_state
+from coopmanip.robot import layout as L
+
+
+def _perp(v):
+    return np.array([-v[1], v[0]])
+
+
+def _rot(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def _records(n: int = 4, sig: float = 0.0, dt: float = 0.01):
+    cfg = np.zeros(L.NCFG)
+    cfg[L.C_N] = n
+    cfg[L.C_DT] = dt
+    cfg[E.C_SIG] = sig
+    state = np.zeros(L.NSTATE)
+    init_state(state)
+    return cfg, state
+
+
+def _own_slot(state, k: int, v, p=(0.0, 0.0), phi: float = 0.0) -> None:
+    """Write step ``k``'s ring-buffer slot: own velocity (m/s) and regressors."""
+    b = E.S_OWN + (k % E.NOWN) * E.OWN_W
+    state[b + E.OWN_VX : b + E.OWN_VX + 2] = v
+    state[b + E.OWN_P : b + E.OWN_P + 2] = p
+    state[b + E.OWN_PHI] = phi
+
+
+# ---------------------------------------------------------------------------- Step 1
+@pytest.mark.parametrize("tau", [0.0, 0.05])
+def test_step1_fits_edge_lengths_frame_b_and_attitude(tau):
+    """Edge vectors (m) of a spinning load: length exact (O(dt^2)) without the filter and
+    corrected to second order in its lag with it; z_ij^B = z_ij(t_m) in world axes;
+    psi_hat(t_b) = theta(t_b) - theta(t_m); the rate, from the filtered pairs, is the one
+    of t_b - tau."""
+    t1, dt, amp = 10.0, 0.005, 0.6  # omega peaks at 2 * amp rad/s
+    cfg, state = _records(dt=dt)
+    cfg[E.C_T1] = t1
+    cfg[E.C_FTAU] = tau
+    state[E.S_PROBE_DONE] = 2.0  # the profile is final (the probe kept it)
+    edges_body = np.array([[1.2, -0.4], [-0.3, 0.9], [0.05, -2.0]])  # z_ij in the body frame
+    n_in = len(edges_body)
+
+    def theta(t):
+        return amp * (t - t1 / (2 * np.pi) * np.sin(2 * np.pi * t / t1))
+
+    def omega(t):
+        return amp * (1.0 - np.cos(2 * np.pi * t / t1))
+
+    t_m = None
+    for k in range(int(round(FIT_END * t1 / dt)) + 1):
+        ts = k * dt
+        for sl, zb in enumerate(edges_body):  # what common.pair_edges writes
+            b = E.S_EDGE + sl * E.EW
+            state[b + E.E_WLAST : b + E.E_WLAST + 2] = state[b + E.E_W : b + E.E_W + 2]
+            state[b + E.E_TLAST] = state[b + E.E_STAMP]
+            state[b + E.E_W : b + E.E_W + 2] = omega(ts) * _perp(_rot(theta(ts)) @ zb)
+            state[b + E.E_STAMP] = k
+            state[b + E.E_FRESH] = 1.0
+        step1_update(cfg, state, n_in, ts, dt)
+        if t_m is None and ts >= FIT_MID * t1:
+            t_m = ts
+    assert state[E.S_PSI_OK] == 1.0
+    # trapezoid integral: O((omega dt)^2); the lag correction: second order in omega tau
+    tol = 1e-5 if tau == 0.0 else 2e-3
+    for sl, zb in enumerate(edges_body):
+        b = E.S_EDGE + sl * E.EW
+        d = np.hypot(*zb)
+        assert state[b + E.E_D] == pytest.approx(d, rel=tol)
+        np.testing.assert_allclose(
+            state[b + E.E_ZB : b + E.E_ZB + 2], _rot(theta(t_m)) @ zb, atol=tol * d * 3
+        )
+    t_b = state[E.S_TPSI]
+    assert t_b == pytest.approx(FIT_END * t1)
+    assert state[E.S_PSI] == pytest.approx(theta(t_b) - theta(t_m), abs=3 * tol)
+    assert state[E.S_WPAIR] == pytest.approx(omega(t_b - tau), rel=3 * tol)  # filter lag
+    assert state[E.S_INFO + 1] == E.STEP1_REL_NEEDED
+
+
+def test_step1_without_rotation_fits_nothing():
+    """No rotation, no edge: the fit leaves every length undefined (0) at t_b."""
+    cfg, state = _records(sig=0.01)
+    cfg[E.C_T1] = 1.0
+    b = E.S_EDGE
+    for k in range(int(FIT_END / 0.01) + 2):
+        state[b + E.E_TLAST] = state[b + E.E_STAMP]
+        state[b + E.E_STAMP] = k
+        state[b + E.E_FRESH] = 1.0
+        with np.errstate(invalid="ignore"):  # 0/0 in plain Python (NUMBA_DISABLE_JIT)
+            step1_update(cfg, state, 1, k * 0.01, 0.01)
+    assert state[E.S_PSI_OK] == 1.0 and state[b + E.E_D] == 0.0
+    assert state[E.S_INFO] == np.inf  # no signal: the predicted error is unbounded
+
+
+# ---------------------------------------------------------------------------- Step 2
+def test_step2_inertia_from_the_attitude_under_a_known_torque():
+    """psi(t) = psi_0 + omega_0 t + Phi2(t) / J under the team torque n tau_J cos(nu t),
+    with Phi2 its double integral; the attitude read from the robot's own contact
+    velocity (with v_C and the lever arm unknown to the fit) gives 1/J, omega_0, v_C."""
+    n, tau_j, nu, big_j, w0, psi0 = 4, 0.8, 1.3, 6.5, 0.6, 0.2
+    v_c = np.array([0.03, -0.02])  # m/s, constant: no net force in Step 2.3
+    z_ib, z_cb = np.array([1.1, 0.4]), np.array([0.15, -0.1])  # frame B, m
+    cfg, state = _records(n=n)
+    state[E.S_ZIB : E.S_ZIB + 2] = z_ib
+    b = E.S_EDGE  # one edge, for the noise-free rate (common.omega_from_edges)
+    z_edge = np.array([0.7, -0.5])
+    state[b + E.E_ZB : b + E.E_ZB + 2] = z_edge
+    state[b + E.E_FRESH] = 1.0
+    t_m = 3.0
+    for k, ts in enumerate(np.arange(0.0, 12.0, 0.02)):
+        phi2 = n * tau_j * (1.0 - np.cos(nu * ts)) / nu**2
+        psi = psi0 + w0 * ts + phi2 / big_j
+        w = w0 + n * tau_j * np.sin(nu * ts) / (nu * big_j)
+        state[E.S_PSI], state[E.S_TPSI], state[E.S_WPAIR] = psi, ts, w
+        state[b + E.E_W : b + E.E_W + 2] = w * _perp(_rot(psi) @ z_edge)
+        v = v_c + w * _perp(_rot(psi) @ (z_ib + z_cb))  # own contact velocity
+        _own_slot(state, k, v, p=(phi2, 0.0))
+        attitude_sample(cfg, state, 1, k, ts, t_m)
+    assert reg5_solve(state, E.S_REG5, E.S_REG)
+    coef = state[E.S_REG5 + 15 : E.S_REG5 + 15 + NR5]
+    assert coef[2] == pytest.approx(1.0 / big_j, rel=1e-9)
+    assert coef[1] == pytest.approx(w0, rel=1e-9)
+    np.testing.assert_allclose(coef[3:5], v_c, atol=1e-10)
+    assert state[E.S_REG + 2] > 0.0  # the (Phi2, Phi2) entry of the inverse: a variance
+
+
+def test_whole_periods_returns_the_twist_to_its_start():
+    """The excitation frequency is rounded to whole periods of the window (>= 1)."""
+    w = whole_periods(1.3, 20.0)
+    assert (w * 20.0 / (2 * np.pi)) == pytest.approx(round(1.3 * 20.0 / (2 * np.pi)))
+    assert whole_periods(0.01, 20.0) == pytest.approx(2 * np.pi / 20.0)
+
+
+# ---------------------------------------------------------------------------- Step 3
+def test_step3_least_squares_recovers_the_centre_of_mass():
+    """The integrated moment balance J omega - Phi = J omega_0 + z_C^B . p (frame B, p the
+    rotated impulse -sum R^T F^perp dt) is linear in z_C^B: the warm start is exact."""
+    rng = np.random.default_rng(3)
+    z_c, big_j, w0 = np.array([0.21, -0.13]), 4.0, 0.4
+    state = np.zeros(L.NSTATE)
+    t = np.linspace(0.0, 20.0, 400)
+    p = np.column_stack([np.sin(0.7 * t) * t, 1.0 - np.cos(0.3 * t)])  # any rich p(t)
+    phi = rng.normal(size=t.size)  # any angular impulse
+    omega = (big_j * w0 + phi + p @ z_c) / big_j
+    for k in range(t.size):
+        ls3_add(state, E.S_REG, p[k, 0], p[k, 1], big_j * omega[k] - phi[k])
+    out = np.zeros(2)
+    assert ls3_solve(state, E.S_REG, out)
+    np.testing.assert_allclose(out, z_c, atol=1e-10)
+    # p along one direction only: z_C is not observable, the solve says so
+    state[:] = 0.0
+    for k in range(t.size):
+        ls3_add(state, E.S_REG, p[k, 0], 2.0 * p[k, 0], big_j * omega[k] - phi[k])
+    assert not ls3_solve(state, E.S_REG, out)
+
+
+# ---------------------------------------------------------------------------- Step 4
+def test_step4_team_mean_of_the_sums_gives_the_mass():
+    """m v_C(t) = m v_C(0) + P(t); each robot's u_i = v~_i - omega (R z_C^B)^perp summed
+    over the same samples and averaged over the team gives slope 1/m: the lever arms z_i
+    (mean 0) drop out, the explained RMS speed is |1/m| sqrt(var P)."""
+    m, w, psi0 = 12.0, 0.25, 0.4
+    z_cb = np.array([0.2, -0.1])
+    z_i = np.array([[1.0, 0.5], [-1.2, 0.3], [0.4, -0.9], [-0.2, 0.1]])
+    z_i -= z_i.mean(axis=0)  # about the contacts' centroid G
+    v0 = np.array([0.05, 0.02])
+    t = np.arange(0.0, 8.0, 0.05)
+    p_imp = np.column_stack([3.0 * np.sin(0.9 * t), 2.0 * (1.0 - np.cos(0.6 * t))])  # N s
+    sums = []
+    for zi in z_i:
+        cfg, state = _records(n=len(z_i))
+        state[E.S_ZCB : E.S_ZCB + 2] = z_cb
+        for q, tq in enumerate(t):
+            psi = psi0 + w * tq
+            v_c = v0 + p_imp[q] / m
+            v = v_c + w * _perp(_rot(psi) @ (z_cb + zi))  # contact i: p_C + z_C + z_i
+            _own_slot(state, q, v, p=p_imp[q])
+            state[E.S_PSI], state[E.S_TPSI], state[E.S_WPAIR] = psi, tq, w
+            mass_sample(state, q, tq)
+        sums.append(state[E.S_REG : E.S_REG + 9].copy())
+    team = np.zeros(L.NSTATE)
+    team[E.S_REG : E.S_REG + 9] = np.mean(sums, axis=0)  # what the consensus agrees on
+    slope = reg_mass_slope(team, E.S_REG)
+    assert 1.0 / slope == pytest.approx(m, rel=1e-9)
+    spread = np.sqrt(p_imp.var(axis=0).sum())
+    assert reg_mass_speed(team, E.S_REG, slope) == pytest.approx(spread / m, rel=1e-9)
+    # one robot alone carries its lever arm: its own slope is not 1/m
+    own = np.zeros(L.NSTATE)
+    own[E.S_REG : E.S_REG + 9] = sums[0]
+    assert abs(1.0 / reg_mass_slope(own, E.S_REG) - m) > 1e-3 * m
+    # an impulse that never varies explains nothing
+    flat = np.zeros(L.NSTATE)
+    for _ in range(5):
+        flat[E.S_REG : E.S_REG + 9] += [1, 2.0, 1.0, 0.1, 0.2, 4.0, 1.0, 0.2, 0.2]
+    assert np.isnan(reg_mass_slope(flat, E.S_REG))
