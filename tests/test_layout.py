@@ -1,5 +1,5 @@
-"""Package layout: the lower layers do not read the scenario, viz/ imports no private
-helper of another module, viz/ modules and functions stay small."""
+"""Package layout: the lower layers do not read the scenario, no module imports another's
+private helpers, modules and functions stay small, the record tables hold."""
 
 from __future__ import annotations
 
@@ -71,18 +71,44 @@ def test_no_module_imports_another_modules_private_names():
     assert not bad
 
 
-def test_viz_modules_and_functions_are_small():
-    too_long = []
-    for p in _modules("viz"):
+#: the limits of the project's guide: module lines, function lines
+MAX_MODULE, MAX_FUNCTION = 500, 80
+#: exceptions the guide allows: argument parsers (one add_argument per option)
+PARSERS = {("cli.py", "_parser")}
+#: not split yet (compiled numba kernels: one function per schedule step); each entry must
+#: still be over its limit, so the list can only shrink
+PENDING = {
+    "sim/engine.py",
+    "estimation/robot.py",
+    ("estimation/robot.py", "_enter"),
+    ("estimation/robot.py", "estimator_step"),
+    ("estimation/edges.py", "step1_update"),
+    ("estimation/bound.py", "_integrate_info"),
+    ("robot/step.py", "robot_step"),
+}
+
+
+def _too_long() -> set:
+    """Modules over MAX_MODULE lines and (module, function) over MAX_FUNCTION lines."""
+    out: set = set()
+    for p in sorted(PKG.rglob("*.py")):
+        rel = p.relative_to(PKG).as_posix()
         text = p.read_text(encoding="utf-8")
-        if text.count("\n") > 500:
-            too_long.append(f"{p.name}: {text.count(chr(10))} lines")
+        if text.count("\n") > MAX_MODULE:
+            out.add(rel)
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                n = node.end_lineno - node.lineno + 1
-                if n > 80:
-                    too_long.append(f"{p.name}:{node.lineno} {node.name}: {n} lines")
-    assert not too_long
+                if node.end_lineno - node.lineno + 1 > MAX_FUNCTION:
+                    out.add((rel, node.name))
+    return out
+
+
+def test_modules_and_functions_are_small():
+    """<= 500 lines per module, <= 80 per function; argument parsers excepted (no
+    declarative table is over the limit today)."""
+    too_long = _too_long()
+    assert not too_long - PARSERS - PENDING
+    assert not PENDING - too_long, "split: remove it from PENDING"
 
 
 def test_video_writers_do_not_import_the_renderers():

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -215,60 +215,9 @@ def reference_from_dict(
     if kind == "constant":
         return Constant(vec3(need("value"), f"{prefix}.value"))
     if kind == "sinusoid":
-        need("amplitude")
-        need("frequency_hz")
-        params = {
-            key: vec3(d[key], f"{prefix}.{key}") if key in d else (0.0, 0.0, 0.0)
-            for key in ("amplitude", "frequency_hz", "phase", "offset")
-        }
-        for k, f in enumerate(params["frequency_hz"]):
-            if f < 0.0:
-                raise ReferenceError(
-                    f"{prefix}.frequency_hz[{k}]: expected a number >= 0 Hz, got {f!r}"
-                )
-        return Sinusoid(**params)
+        return _sinusoid_from_dict(d, prefix, need)
     if kind == "table":
-        smoothing = finite_number(d.get("smoothing", 0.0), f"{prefix}.smoothing")
-        if smoothing < 0.0:
-            raise ReferenceError(f"{prefix}.smoothing: expected a number >= 0 s, got {smoothing!r}")
-        if "csv" in d:
-            for key in ("times", "values"):
-                if key in d:
-                    raise ReferenceError(
-                        f"{prefix}.{key}: give either 'csv' or 'times' and 'values', not both"
-                    )
-            csv = d["csv"]
-            if not isinstance(csv, str | Path):
-                raise ReferenceError(
-                    f"{prefix}.csv: expected a file path, got {describe_value(csv)}"
-                )
-            path = Path(csv)
-            if base_dir is not None and not path.is_absolute():
-                path = Path(base_dir) / path
-            if not path.is_file():
-                raise ReferenceError(f"{prefix}.csv: file not found: {path}")
-            try:
-                return read_reference_csv(path, smoothing)
-            except ReferenceError as exc:
-                raise ReferenceError(f"{prefix}.csv: {exc}") from None
-        if "times" not in d and "values" not in d:
-            raise ReferenceError(
-                f"{prefix}: type 'table' needs either 'csv' or both 'times' and 'values'"
-            )
-        times_in = as_sequence(need("times"), f"{prefix}.times", "a list of numbers")
-        times = [finite_number(v, f"{prefix}.times[{k}]") for k, v in enumerate(times_in)]
-        if not times:
-            raise ReferenceError(f"{prefix}.times: expected at least 1 time")
-        values_in = as_sequence(need("values"), f"{prefix}.values", "a list of [vx, vy, omega]")
-        if len(values_in) != len(times):
-            raise ReferenceError(
-                f"{prefix}.values: expected {len(times)} rows (one per time), got {len(values_in)}"
-            )
-        values = [vec3(v, f"{prefix}.values[{k}]") for k, v in enumerate(values_in)]
-        try:
-            return PiecewiseLinear(np.array(times), np.array(values), smoothing)
-        except ReferenceError as exc:
-            raise ReferenceError(f"{prefix}.{exc}") from None
+        return _table_from_dict(d, prefix, base_dir, need)
     # sum
     terms_in = as_sequence(need("terms"), f"{prefix}.terms", "a list of references")
     if not terms_in:
@@ -279,6 +228,71 @@ def reference_from_dict(
             for k, term in enumerate(terms_in)
         )
     )
+
+
+def _sinusoid_from_dict(d: Mapping[str, Any], prefix: str, need: Callable[[str], Any]) -> Reference:
+    """A ``type = "sinusoid"`` reference (``phase`` and ``offset`` default to 0)."""
+    need("amplitude")
+    need("frequency_hz")
+    params = {
+        key: vec3(d[key], f"{prefix}.{key}") if key in d else (0.0, 0.0, 0.0)
+        for key in ("amplitude", "frequency_hz", "phase", "offset")
+    }
+    for k, f in enumerate(params["frequency_hz"]):
+        if f < 0.0:
+            raise ReferenceError(
+                f"{prefix}.frequency_hz[{k}]: expected a number >= 0 Hz, got {f!r}"
+            )
+    return Sinusoid(**params)
+
+
+def _table_from_dict(
+    d: Mapping[str, Any],
+    prefix: str,
+    base_dir: str | Path | None,
+    need: Callable[[str], Any],
+) -> Reference:
+    """A ``type = "table"`` reference: inline ``times``/``values`` or a ``csv`` file
+    (relative to ``base_dir``); ``need(key)`` returns a required key or raises."""
+    smoothing = finite_number(d.get("smoothing", 0.0), f"{prefix}.smoothing")
+    if smoothing < 0.0:
+        raise ReferenceError(f"{prefix}.smoothing: expected a number >= 0 s, got {smoothing!r}")
+    if "csv" in d:
+        for key in ("times", "values"):
+            if key in d:
+                raise ReferenceError(
+                    f"{prefix}.{key}: give either 'csv' or 'times' and 'values', not both"
+                )
+        csv = d["csv"]
+        if not isinstance(csv, str | Path):
+            raise ReferenceError(f"{prefix}.csv: expected a file path, got {describe_value(csv)}")
+        path = Path(csv)
+        if base_dir is not None and not path.is_absolute():
+            path = Path(base_dir) / path
+        if not path.is_file():
+            raise ReferenceError(f"{prefix}.csv: file not found: {path}")
+        try:
+            return read_reference_csv(path, smoothing)
+        except ReferenceError as exc:
+            raise ReferenceError(f"{prefix}.csv: {exc}") from None
+    if "times" not in d and "values" not in d:
+        raise ReferenceError(
+            f"{prefix}: type 'table' needs either 'csv' or both 'times' and 'values'"
+        )
+    times_in = as_sequence(need("times"), f"{prefix}.times", "a list of numbers")
+    times = [finite_number(v, f"{prefix}.times[{k}]") for k, v in enumerate(times_in)]
+    if not times:
+        raise ReferenceError(f"{prefix}.times: expected at least 1 time")
+    values_in = as_sequence(need("values"), f"{prefix}.values", "a list of [vx, vy, omega]")
+    if len(values_in) != len(times):
+        raise ReferenceError(
+            f"{prefix}.values: expected {len(times)} rows (one per time), got {len(values_in)}"
+        )
+    values = [vec3(v, f"{prefix}.values[{k}]") for k, v in enumerate(values_in)]
+    try:
+        return PiecewiseLinear(np.array(times), np.array(values), smoothing)
+    except ReferenceError as exc:
+        raise ReferenceError(f"{prefix}.{exc}") from None
 
 
 def reference_to_dict(ref: Reference) -> dict[str, Any]:
