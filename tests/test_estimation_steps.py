@@ -5,8 +5,9 @@ robot would hold (its edge blocks, its ring buffer, its attitude), nothing else 
 - Step 1 (edges.py): the load spins under the Step 1 torque profile, with the rate
   ``omega = A (1 - cos(2 pi t / T1))``; each edge sees ``w_ij = omega z_ij^perp``. The fit
   must return ``|z_ij|``, ``z_ij`` at frame B's instant and the attitude since then.
-- Step 2 (inertia.py): the load turns under the known team torque
-  ``n tau_J cos(nu t)``; the attitude read from one contact velocity gives ``1/J``.
+- Step 2 (inertia.py): from the agreed edges ``z_ij^B = z_i^B - z_j^B`` the centroid
+  rounds give each robot its ``z_i^B`` (2.1); the load turns under the known team torque
+  ``n tau_J cos(nu t)`` and the attitude read from one contact velocity gives ``1/J`` (2.3).
 - Step 3 (com.py): ``J omega - Phi = J omega_0 + z_C^B . p`` (the integrated moment
   balance); the least-squares warm start returns ``z_C^B``.
 - Step 4 (mass.py): ``m v_C = m v_C(0) + P``; the team mean of the robots' sums gives
@@ -21,7 +22,13 @@ import pytest
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.com import ls3_add, ls3_solve
 from coopmanip.estimation.edges import FIT_END, FIT_MID, step1_update
-from coopmanip.estimation.inertia import NR5, attitude_sample, reg5_solve, whole_periods
+from coopmanip.estimation.inertia import (
+    NR5,
+    attitude_sample,
+    centroid_step,
+    reg5_solve,
+    whole_periods,
+)
 from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
 from coopmanip.estimation.robot import init_state
 from coopmanip.robot import layout as L
@@ -121,6 +128,38 @@ def test_step1_without_rotation_fits_nothing():
 
 
 # ---------------------------------------------------------------------------- Step 2
+def test_step2_centroid_rounds_give_each_robot_its_contact_point():
+    """Jacobi rounds x_i += sum_j w_ij (x_j - x_i + z_ij^B) (Metropolis weights, one round
+    of latency) on a ring: x_i -> z_i^B (contacts about their centroid); the team sum of
+    x stays 0 at every round."""
+    rng = np.random.default_rng(7)
+    n = 5
+    z = rng.normal(size=(n, 2))
+    z -= z.mean(axis=0)  # frame B about the centroid G: sum z_i = 0
+    nbrs = [((i - 1) % n, (i + 1) % n) for i in range(n)]
+    recs = []
+    for i in range(n):
+        cfg, state = _records(n=n)
+        cfg[E.C_DEG], cfg[E.C_LAT] = 2, 1
+        state[E.S_CX_K0] = 0.0
+        for sl, j in enumerate(nbrs[i]):
+            state[E.S_EDGE + sl * E.EW + E.E_ZB : E.S_EDGE + sl * E.EW + E.E_ZB + 2] = z[i] - z[j]
+        recs.append((cfg, state))
+    sent = np.zeros((n, 2))  # x_i as sent in the previous round
+    for k in range(1, 120):
+        for i, (cfg, state) in enumerate(recs):
+            inbox = np.zeros((E.DMAX, E.MSG_WIDTH_EST))
+            for sl, j in enumerate(nbrs[i]):
+                inbox[sl, [L.MSG_VALID, E.MSG_STAMP, E.MSG_DEG]] = (1.0, k - 1, 2.0)
+                inbox[sl, E.MSG_CX : E.MSG_CX + 2] = sent[j]
+            b = E.S_OWN + ((k - 1) % E.NOWN) * E.OWN_W + E.OWN_CX  # own value of round k-1
+            state[b : b + 2] = sent[i]
+            centroid_step(cfg, state, inbox, len(nbrs[i]), k)
+        sent = np.array([state[E.S_CX : E.S_CX + 2] for _, state in recs])
+        np.testing.assert_allclose(sent.sum(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(sent, z, atol=1e-10)
+
+
 def test_step2_inertia_from_the_attitude_under_a_known_torque():
     """psi(t) = psi_0 + omega_0 t + Phi2(t) / J under the team torque n tau_J cos(nu t),
     with Phi2 its double integral; the attitude read from the robot's own contact
