@@ -3,7 +3,11 @@
 cfg ``C_EST_BASE ..``: the schedule agreed before the start and the gains; state
 ``S_EST_BASE ..``: the estimator's memory; msg ``MSG_WIDTH_CORE ..``: what it broadcasts.
 Outputs (``S_PHASE``, ``S_M_HAT``, ...) are in ``robot/layout.py`` because the
-controllers read them.
+controllers read them. The tables at the end of this module declare every index
+(:mod:`coopmanip.robot.records`): the estimator's parts of cfg, state and msg, the
+per-edge block (``EDGE_BLOCK``, ``DMAX`` of them at ``S_EDGE``) and the ring-buffer slot
+(``OWN_SLOT``, ``NOWN`` of them at ``S_OWN``); ``RECORDS`` are the full robot records,
+``STAGES`` the schedule's named stages.
 
 Frame B: the estimator's body frame is the load's attitude at ``t_m`` (``edges.FIT_MID``
 inside Step 1's fit window), the same instant for every robot. Body-frame estimates

@@ -11,7 +11,11 @@ A robot is a sampled block with
   ``(msg_width,)``: what it broadcasts to its neighbours this round.
 
 Indices are module-level integer constants, so numba folds them into the compiled code.
-Every record is plain float64 so it can be sent as bytes over any middleware.
+They are declared once, by the tables at the end of this module (``*_TABLE``: name,
+width, unit, doc per field, :mod:`coopmanip.robot.records`), and checked against them at
+import; :func:`records` joins them with the estimator's parts, :func:`record_view` shows
+a record field by field, :func:`layout_hash` identifies the layout. Every record is plain
+float64 so it can be sent as bytes over any middleware.
 """
 
 from __future__ import annotations
