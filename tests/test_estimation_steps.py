@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.com import ls3_add, ls3_solve
+from coopmanip.estimation.com import common_force, ls3_add, ls3_solve
 from coopmanip.estimation.edges import FIT_END, FIT_MID, step1_update
 from coopmanip.estimation.inertia import (
     NR5,
@@ -219,6 +219,22 @@ def test_step3_least_squares_recovers_the_centre_of_mass():
     for k in range(t.size):
         ls3_add(state, E.S_REG, p[k, 0], 2.0 * p[k, 0], big_j * omega[k] - phi[k])
     assert not ls3_solve(state, E.S_REG, out)
+
+
+def test_step3_common_force_turns_whole_periods_in_its_window():
+    """f_bar(t) has the amplitude gain |f_bar| and whole turns in [t0, t1): its impulse
+    over the window is zero, so the load ends Step 3 with the velocity it began with."""
+    cfg, _ = _records()
+    cfg[E.C_FBAR], cfg[E.C_NUF] = 2.5, 0.9
+    t0, t1, dt, gain = 40.0, 67.0, 0.01, 1.5
+    impulse = np.zeros(2)
+    for t in np.arange(t0, t1, dt):
+        wrench = np.zeros(3)
+        fx, fy = common_force(cfg, t, t0, t1, wrench, gain)
+        assert (wrench[0], wrench[1]) == (fx, fy) and wrench[2] == 0.0
+        assert np.hypot(fx, fy) == pytest.approx(gain * 2.5)
+        impulse += np.array([fx, fy]) * dt
+    np.testing.assert_allclose(impulse, 0.0, atol=10 * gain * 2.5 * dt)
 
 
 # ---------------------------------------------------------------------------- Step 4
