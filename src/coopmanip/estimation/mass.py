@@ -19,8 +19,53 @@ import numpy as np
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.common import own_get
+from coopmanip.robot import layout as L
 
-__all__ = ["mass_sample", "reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
+__all__ = ["hold_rotation", "mass_sample", "reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
+
+#: rate (1/s) at which Step 4's torque brings the load's rotation rate to ``HOLD_OMEGA``
+HOLD_RATE = 0.5
+#: the rotation rate Step 4 holds, in units of the common force's rate ``nu_f``: turning
+#: against the force keeps the load's attitude observable (the edges' velocity directions)
+#: and far from the lock at ``omega = nu_f``, where the torque ``z_C x f_bar`` stops
+#: averaging out and the load's rotation follows the force
+HOLD_OMEGA = -0.5
+
+
+@njit
+def hold_rotation(
+    cfg: np.ndarray,
+    state: np.ndarray,
+    n: float,
+    c: float,
+    s: float,
+    fx: float,
+    fy: float,
+    wrench: np.ndarray,
+) -> None:
+    """Add Step 4's torque (N m) to ``wrench``: it cancels this robot's share of the torque
+    the common force ``(fx, fy)`` (world, N) exerts about the CoM, ``z_C x f_bar`` with
+    ``z_C = R(psi_hat) z_C^B`` (the team's ``n`` forces act at ``z_i + z_C``, and
+    ``sum z_i = 0``), and brings the rotation rate to ``HOLD_OMEGA nu_f`` at ``HOLD_RATE``
+    with the estimated inertia, ``-HOLD_RATE (J_hat / n) (omega_hat - HOLD_OMEGA nu_f)``.
+    The sum is limited to the torque amplitude of the earlier steps' excitation
+    (``S_GAINL`` times the larger of the Step 2.3 and Step 1 amplitudes).
+
+    The mass regression corrects the team-mean velocity by ``omega_hat z_C_hat^perp``. A
+    rotation rate that varies with the force (or follows it) turns the error of
+    ``z_C_hat`` with the regressor and biases the slope seed by seed; at a steady rate
+    away from ``nu_f`` that error averages out over the window. ``c, s`` are the cosine and
+    sine of the attitude estimate now; nothing is added while ``J_hat`` is not positive.
+    """
+    J = state[L.S_J_HAT]
+    if not J > 0.0:
+        return
+    zx = c * state[E.S_ZCB] - s * state[E.S_ZCB + 1]
+    zy = s * state[E.S_ZCB] + c * state[E.S_ZCB + 1]
+    w_ref = HOLD_OMEGA * cfg[E.C_NUF]
+    tau = -(zx * fy - zy * fx) - HOLD_RATE * (J / n) * (state[E.S_WPAIR] - w_ref)
+    cap = state[E.S_GAINL] * max(cfg[E.C_JTAU], cfg[E.C_TAU0])
+    wrench[2] += min(max(tau, -cap), cap)
 
 
 @njit

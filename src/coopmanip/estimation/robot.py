@@ -51,7 +51,7 @@ from coopmanip.estimation.inertia import (
     spin_torque,
     whole_periods,
 )
-from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.mass import hold_rotation, mass_sample, reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -537,6 +537,7 @@ def estimator_step(
         fx, fy = common_force(
             cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
         )
+        hold_rotation(cfg, state, n, c, s, fx, fy, wrench)
         # every robot samples the same steps (own data, C_LAT rounds old, so the newest
         # pair's attitude and rate apply), so only the velocity sums need a consensus
         q = k - int(cfg[E.C_LAT])
