@@ -35,11 +35,14 @@ robot predicts, from its edges' raw integrals ``|int w_ij| ~ |z_ij| theta``, the
 speed of the nominal profile on its weakest edge; the team agrees on the minimum by
 min-flooding it through the messages until ``t_0 + PROBE_END T1`` (the decision is taken
 by the clock, so every robot takes the same one at the same step). If the fit window will
-see between ``PROBE_LO`` and ``PROBE_HI`` times the needed relative-velocity power the
-profile is kept (the presets: nothing changes). Too weak: the profile restarts now with
-the gain aiming at ``PROBE_AIM`` times the needed power; not resolved at all: the gain
-steps up by ``PROBE_STEP`` and the probe runs once more. Too strong (a light load spins
-fast, which degrades the fit and the later steps): the team first brakes with the time
+see at least ``PROBE_LO`` times the needed relative-velocity power and the peak edge speed
+is within ``[PROBE_U_LO, PROBE_U_HI]`` (m/s) the profile is kept (the presets: nothing
+changes). Too weak for the noise or too slow for the fit's arc: the profile restarts now
+with the gain aiming at ``PROBE_AIM`` times the needed power and at least ``PROBE_U_AIM``;
+not resolved at all: the gain steps up by ``PROBE_STEP`` and the probe runs once more.
+Too fast (a light load spins fast, which degrades the fit and the later steps; a quiet
+sensor is no reason to weaken the excitation, since the later steps' accuracy is not set
+by Step 1's noise alone): the team first brakes with the time
 mirror of the torque so far, which returns the rotation rate to its initial value whatever
 J is, then restarts gently. Gains stay within ``[1 / C_GMAX, C_GMAX]``; Steps 2-4 scale
 their excitation by ``g D / T1`` of the final profile (``D`` its duration). At ``t_b`` the
@@ -72,9 +75,15 @@ PROBE_END = 0.2  #: decision time after the profile's start, / T1 (after a min-f
 #: mean over [FIT_START, FIT_END] of the squared normalised rate ((1 - cos)/2)^2
 FIT_POWER = 0.6777
 PROBE_LO = 1.6  #: keep the profile if the predicted fit power is >= this x the needed one
-PROBE_HI = 40.0  #: ... and <= this x (a faster spin degrades the later steps)
-PROBE_AIM = 4.0  #: when adapting up, aim at this x the needed power
-PROBE_AIM_STRONG = 10.0  #: when adapting down, this x (keep the arc the fit needs)
+#: ... and the weakest edge's peak relative speed omega_pk |z_ij| (m/s) is in
+#: [PROBE_U_LO, PROBE_U_HI]: below, the fit's arc is too short whatever the noise; above,
+#: the spin is too fast for the later steps. Both are physical limits, independent of sigma
+#: (an SNR far above the need is no reason to weaken the excitation).
+PROBE_U_LO = 0.12
+PROBE_U_HI = 0.7
+PROBE_U_AIM = 0.3  #: when adapting, aim at least at this peak relative speed, m/s
+PROBE_AIM = 4.0  #: when adapting up, aim at least at this x the needed power
+PROBE_AIM_STRONG = 10.0  #: when adapting down, at least this x (keep the arc the fit needs)
 PROBE_STEP = 10.0  #: gain step when the probe could not resolve the rotation
 PROBE_ROUNDS = 2  #: at most this many probe decisions
 SETTLE = 6.0  #: the fit's filtered integral starts this many time constants before t_a
@@ -146,10 +155,12 @@ def _restart(state: np.ndarray, n_in: int, t0: float, g: float) -> None:
 def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> None:
     """Decide Step 1's excitation from the team's weakest edge (``S_PROBE``, min-flooded,
     so every robot decides the same): keep the current profile if the fit window will see
-    between ``PROBE_LO`` and ``PROBE_HI`` times the needed power; if the signal was not
-    resolved, restart now with ``PROBE_STEP`` times the gain and probe again (once);
-    if it was, restart now (too weak) or after braking (too strong) with the gain that aims
-    at ``PROBE_AIM`` times the needed power, within ``[1 / C_GMAX, C_GMAX]``.
+    at least ``PROBE_LO`` times the needed power at a peak edge speed within
+    ``[PROBE_U_LO, PROBE_U_HI]``; if the signal was not resolved, restart now with
+    ``PROBE_STEP`` times the gain and probe again (once); if it was, restart now (too weak
+    or too slow) or after braking (too fast) with the gain that aims at ``PROBE_AIM``
+    (``PROBE_AIM_STRONG`` when braking) times the needed power and at least ``PROBE_U_AIM``,
+    within ``[1 / C_GMAX, C_GMAX]``.
     """
     gmax = cfg[E.C_GMAX]
     state[E.S_PROBE_ROUND] += 1.0
@@ -178,9 +189,8 @@ def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> Non
         else:
             _restart(state, n_in, t, gmax)
         return
-    p = FIT_POWER * u2 * (g * D / t1) ** 2
-    if PROBE_LO * need <= p <= PROBE_HI * need:
-        return
+    sp2 = u2 * (g * D / t1) ** 2  # the weakest edge's peak relative speed^2, m^2/s^2
+    p = FIT_POWER * sp2
     if u2 <= 0.0:  # not resolved: step the gain up and look again
         if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
             _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
@@ -188,15 +198,20 @@ def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> Non
         else:
             _restart(state, n_in, t, gmax)
         return
-    if p < PROBE_LO * need:
+    if p < PROBE_LO * need or sp2 < PROBE_U_LO**2:
+        # too weak for the noise, or too slow for the fit's arc: restart now, stronger
+        aim = max(PROBE_AIM * need / FIT_POWER, PROBE_U_AIM**2)
         Df = t1 - t
-        gn = np.sqrt(PROBE_AIM * need / (FIT_POWER * u2)) * t1 / Df
+        gn = np.sqrt(aim / u2) * t1 / Df
         _restart(state, n_in, t, min(max(gn, g), gmax))
         return
-    # too strong: brake by the mirror image of the profile so far, then restart gently
+    if sp2 <= PROBE_U_HI**2:
+        return
+    # too fast: brake by the mirror image of the profile so far, then restart gently
+    aim = max(PROBE_AIM_STRONG * need / FIT_POWER, PROBE_U_AIM**2)
     tb = t + (t - t0)
     Df = t1 - tb
-    gn = np.sqrt(PROBE_AIM_STRONG * need / (FIT_POWER * u2)) * t1 / Df
+    gn = np.sqrt(aim / u2) * t1 / Df
     state[E.S_BRAKE0] = t0
     state[E.S_BRAKE_T] = t
     state[E.S_BRAKE_G] = g
