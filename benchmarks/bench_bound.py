@@ -9,8 +9,12 @@ of the window. Quantities: m (Step 4 window), J (Step 2.3 window, geometry re-fi
 the median edge length of Step 1's fit window, z_C (Step 3, per component) and the worst
 z_i error. The last column gives the Part B targets (``TARGETS``), marked MISS when not met.
 
-Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick]`` (quick: 8 seeds instead
-of 32; about 1 minute on 2 idle cores, the full run about 4).
+Part C: the same preset with loads of 5-5,000 kg and J over the same range (``LOADS``),
+the default schedule, and the estimator's efficiency against the bound of each load
+(target ``PART_C_EFF``); a load whose estimation fails is counted with its flags.
+
+Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick] [--loads]`` (quick: 8 seeds
+instead of 32 for Part B, 4 instead of 8 for Part C; ``--loads``: Part C alone).
 """
 
 from __future__ import annotations
@@ -72,7 +76,8 @@ def _edge_lengths(z_i: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.linalg.norm(z_i[edges[:, 0]] - z_i[edges[:, 1]], axis=-1)
 
 
-def main(quick: bool = False) -> dict:
+def part_b(quick: bool = False) -> dict:
+    """The presets and one other scenario against the bound (the Part B table)."""
     seeds = range(8 if quick else 32)
     rows = []
     out: dict = {"seeds": len(seeds), "cases": {}}
@@ -160,10 +165,85 @@ def main(quick: bool = False) -> dict:
     return out
 
 
+#: Part C (the estimator adapts to the load): paper-n10 with other loads, default schedule
+#: and excitation; (m kg, J kg m^2). J scales with m (the preset's 86.91 kg m^2 at 50 kg),
+#: and two loads mix a heavy m with the preset J and the reverse.
+LOADS = [(5.0, 8.691), (50.0, 86.91), (500.0, 869.1), (5000.0, 8691.0), (5000.0, 86.91),
+         (50.0, 8691.0)]  # fmt: skip
+PART_C_EFF = 2.0  #: Part C target: efficiency (std / window bound) at most this
+BOUND_SEEDS = 3  #: the bound depends on the seed only through the probe's adapted gain
+
+
+def part_c(quick: bool = False) -> dict:
+    """Estimate loads of 5-5,000 kg and J alike with the preset's schedule; per load the
+    failed runs, the adapted gain, and m and J: bias, std, window bound, efficiency."""
+    seeds = range(4 if quick else 8)
+    rows, out = [], {"seeds": len(seeds), "loads": []}
+    for m, J in LOADS:
+        over = [f"load.mass={m:g}", f"load.inertia={J:g}"]
+        bounds = []
+        for sd in range(BOUND_SEEDS):
+            b = bound_for_scenario(load_scenario("paper-n10", [*EST, *over, f"seed={sd}"]))
+            W = b["windows"]
+            bounds.append((W["step4_m"]["m"]["rel"], W["step2_J"]["J"]["rel"]))
+        bm, bJ = np.median(np.asarray(bounds), axis=0)
+        m_err, J_err, gains, failed, reasons = [], [], [], 0, set()
+        for sd in seeds:
+            a = _run("paper-n10", over, sd)
+            gains.append(float(a["est_gain"][-1, 0]))
+            if np.any(a["est_diag"][-1] != 0):
+                failed += 1
+                reasons.add(int(np.max(a["est_diag"][-1])))
+                continue
+            m_err.append((a["m_hat"][-1, 0] - m) / m)
+            J_err.append((a["J_hat"][-1, 0] - J) / J)
+        ok = len(m_err) >= 2
+        sm = float(np.std(m_err, ddof=1)) if ok else float("nan")
+        sJ = float(np.std(J_err, ddof=1)) if ok else float("nan")
+        rec = {"m": m, "J": J, "failed": failed, "diag_flags": sorted(reasons),
+               "gain_median": float(np.median(gains)),
+               "m_bias": float(np.mean(m_err)) if ok else float("nan"), "m_std": sm,
+               "m_bound": float(bm), "m_eff": sm / bm,
+               "J_bias": float(np.mean(J_err)) if ok else float("nan"), "J_std": sJ,
+               "J_bound": float(bJ), "J_eff": sJ / bJ}  # fmt: skip
+        out["loads"].append(rec)
+        miss = lambda e: "" if e <= PART_C_EFF else " MISS"  # noqa: E731
+        rows.append(
+            f"| {m:g} | {J:g} | {failed}/{len(seeds)} | {rec['gain_median']:.3g} | "
+            f"{100 * rec['m_bias']:+.3f} % | {100 * sm:.3f} % | {100 * bm:.3f} % | "
+            f"{rec['m_eff']:.2f}{miss(rec['m_eff'])} | {100 * rec['J_bias']:+.3f} % | "
+            f"{100 * sJ:.3f} % | {100 * bJ:.3f} % | {rec['J_eff']:.2f}{miss(rec['J_eff'])} |"
+        )
+        print(f"part C m={m:g} J={J:g}: {len(seeds) - failed}/{len(seeds)} estimated",
+              file=sys.stderr)  # fmt: skip
+    out["table"] = [
+        f"paper-n10 with other loads, sigma = 0.2 m/s, default schedule, {len(seeds)} seeds; "
+        f"bound: median over seeds 0-{BOUND_SEEDS - 1}; target efficiency <= {PART_C_EFF:g}",
+        "",
+        "| m (kg) | J (kg m^2) | failed | gain | m bias | m std | m bound | m efficiency "
+        "| J bias | J std | J bound | J efficiency |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+    save("bench_bound_loads", out)
+    return out
+
+
 def report(res: dict) -> str:
-    """The Part B table (markdown) of :func:`main`'s result."""
-    return "\n".join(res["table"])
+    """The Part B table (markdown) of :func:`main`'s result, then Part C's if present."""
+    return "\n".join([*res["table"], "", *res.get("part_c", {}).get("table", [])])
+
+
+def main(quick: bool = False) -> dict:
+    """Part B (:func:`part_b`) and Part C (:func:`part_c`)."""
+    res = part_b(quick)
+    res["part_c"] = part_c(quick)
+    return res
 
 
 if __name__ == "__main__":
-    print(report(main(quick="--quick" in sys.argv)))
+    q = "--quick" in sys.argv
+    if "--loads" in sys.argv:
+        print("\n".join(part_c(q)["table"]))
+    else:
+        print(report(main(q)))

@@ -313,3 +313,44 @@ def test_high_noise_degrades_gracefully():
     assert a["est_gain"][-1, 0] > 1.5
     assert np.median(np.linalg.norm(a["z_i_hat"][-1] - a["z_i"][-1], axis=-1)) < 0.2
     assert np.max(np.abs(a["m_hat"][-1] - 50.0) / 50.0) < 0.01
+
+
+def test_step4_holds_a_steady_rotation_away_from_the_force():
+    # 100x the preset's m and J: the team raises its excitation 60x; without the hold the
+    # load's rotation followed the rotating common force (0.19 -> 0.83 rad/s, towards
+    # nu_f = 0.63 rad/s) and turned z_C_hat's error with the regressor: m error std 0.33 %
+    # over seeds, 4x the bound; with it the rate is steady at HOLD_OMEGA nu_f
+    from coopmanip.estimation.mass import HOLD_OMEGA
+
+    a = _default_schedule(["load.mass=5000", "load.inertia=8691", "log.every=100"])
+    assert np.all(a["est_diag"][-1] == 0) and a["est_gain"][-1, 0] > 10.0
+    nu_f = load_scenario("paper-n10").estimator.nuf
+    t, w = a["t"], a["omega"]
+    window = (t >= 115.0) & (t < 140.0)  # Step 4's regression window
+    assert np.max(w[window]) < nu_f - 0.4  # never near the lock at nu_f
+    late = (t >= 135.0) & (t < 140.0)  # the torque limit makes the approach slow
+    assert np.max(np.abs(w[late] - HOLD_OMEGA * nu_f)) < 0.02
+    assert np.max(np.abs(a["m_hat"][-1] - 5000.0) / 5000.0) < 0.004
+    assert np.max(np.abs(a["J_hat"][-1] - 8691.0) / 8691.0) < 0.015
+
+
+def test_a_quiet_sensor_never_weakens_the_excitation():
+    # sigma = 0.02 m/s (10x quieter than the paper): the probe used to scale the excitation
+    # down to 10x Step 1's need (gain 0.13), leaving Step 3 with too little force:
+    # z_C_hat was 10 cm off with no diagnosis; a heavy load failed Step 1 (gain 8, too
+    # short an arc). Less noise must give better estimates, not worse.
+    a = _default_schedule(["sensors.sigma=0.02"])
+    assert np.all(a["est_diag"][-1] == 0) and np.all(a["est_gain"][-1] == 1.0)
+    assert np.max(np.linalg.norm(a["z_C_hat"][-1] - a["z_C"][-1], axis=-1)) < 0.003
+    assert np.max(np.abs(a["m_hat"][-1] - 50.0) / 50.0) < 0.001
+    h = _default_schedule(["sensors.sigma=0.02", "load.mass=5000", "load.inertia=8691"])
+    assert np.all(h["est_diag"][-1] == 0) and h["est_gain"][-1, 0] > 10.0
+    assert np.max(np.abs(h["m_hat"][-1] - 5000.0) / 5000.0) < 0.002
+
+
+def test_a_heavy_load_on_a_light_inertia_is_diagnosed_in_step4():
+    # m 100x the preset, J as the preset: Step 1's rotation needs no more excitation, so
+    # the common force of Step 4 moves 5,000 kg too little; the failure must name Step 4
+    a = _default_schedule(["load.mass=5000"])
+    assert np.all(a["est_diag"][-1] == E.DIAG_M_DEGENERATE)
+    assert np.all(np.isnan(a["m_hat"][-1]))
