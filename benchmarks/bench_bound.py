@@ -13,8 +13,9 @@ Part C: the same preset with loads of 5-5,000 kg and J over the same range (``LO
 the default schedule, and the estimator's efficiency against the bound of each load
 (target ``PART_C_EFF``); a load whose estimation fails is counted with its flags.
 
-Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick] [--loads]`` (quick: 8 seeds
-instead of 32 for Part B, 4 instead of 8 for Part C; ``--loads``: Part C alone).
+Run: ``.venv/bin/python benchmarks/bench_bound.py [--quick] [--loads] [--seeds N]
+[--case NAME]`` (quick: 8 seeds instead of 32 for Part B, 4 instead of 8 for Part C;
+``--loads``: Part C alone; ``--seeds``/``--case``: Part B alone, N seeds, one case).
 """
 
 from __future__ import annotations
@@ -76,12 +77,15 @@ def _edge_lengths(z_i: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.linalg.norm(z_i[edges[:, 0]] - z_i[edges[:, 1]], axis=-1)
 
 
-def part_b(quick: bool = False) -> dict:
-    """The presets and one other scenario against the bound (the Part B table)."""
-    seeds = range(8 if quick else 32)
+def part_b(quick: bool = False, n_seeds: int | None = None, only: str | None = None) -> dict:
+    """The presets and one other scenario against the bound (the Part B table): seeds
+    ``0..n_seeds-1`` (default 32, 8 when ``quick``), every case or ``only`` that one."""
+    seeds = range(n_seeds or (8 if quick else 32))
     rows = []
     out: dict = {"seeds": len(seeds), "cases": {}}
     for name, (preset, over) in CASES.items():
+        if only is not None and name != only:
+            continue
         t0 = time.perf_counter()
         scen = load_scenario(preset, [*EST, *over])
         b = bound_for_scenario(scen)
@@ -242,8 +246,17 @@ def main(quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    q = "--quick" in sys.argv
-    if "--loads" in sys.argv:
-        print("\n".join(part_c(q)["table"]))
+    import argparse
+
+    ap = argparse.ArgumentParser(description="estimation accuracy against the Cramér–Rao bound")
+    ap.add_argument("--quick", action="store_true", help="fewer seeds (8 and 4)")
+    ap.add_argument("--loads", action="store_true", help="Part C (other loads) alone")
+    ap.add_argument("--seeds", type=int, default=None, help="Part B alone, with this many seeds")
+    ap.add_argument("--case", choices=sorted(CASES), default=None, help="Part B: this case only")
+    args = ap.parse_args()
+    if args.loads:
+        print("\n".join(part_c(args.quick)["table"]))
+    elif args.seeds is not None or args.case is not None:
+        print(report(part_b(args.quick, args.seeds, args.case)))
     else:
-        print(report(main(q)))
+        print(report(main(args.quick)))
