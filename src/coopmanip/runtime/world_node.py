@@ -42,6 +42,7 @@ from coopmanip.runtime.transport import Transport, zenoh_version
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import EngineRun, SimSpec, log_step, run_in_chunks, sense_step
+from coopmanip.sim.physics import Physics
 
 __all__ = ["RemoteTeamRun", "WorldResult", "run_world"]
 
@@ -327,7 +328,8 @@ class RemoteTeamRun(EngineRun):
 
 class _BuiltinPhysics:
     """The built-in RK4 load driven step by step through ``run.control`` (the same
-    sequence as the engine's compiled loop: control at ``t_k``, then integrate)."""
+    sequence as the engine's compiled loop: control at ``t_k``, then integrate); a
+    :class:`coopmanip.sim.physics.Physics`."""
 
     def __init__(self, run: RemoteTeamRun) -> None:
         self.run = run
@@ -342,6 +344,10 @@ class _BuiltinPhysics:
             self.k = k + 1
             if k < s.n_steps:
                 load_step(q, cb, w, m, J, dt, sub)
+
+    def check_divergence(self) -> bool:
+        """See :meth:`coopmanip.sim.engine.EngineRun.check_divergence`."""
+        return self.run.check_divergence()
 
     def arrays(self) -> dict[str, np.ndarray]:
         return self.run.arrays()
@@ -431,14 +437,16 @@ def run_world(
     return WorldResult(status, message, run, stats)
 
 
-def _physics(scenario: Scenario, spec, remote: RemoteTeamRun) -> tuple[Any, int, tuple[int, int]]:
+def _physics(
+    scenario: Scenario, spec, remote: RemoteTeamRun
+) -> tuple[Physics, int, tuple[int, int]]:
     """(driver, first chunk, chunk bounds) of the physics the world integrates: MuJoCo
     or the built-in load model, the remote team controlling either."""
     if scenario.physics.engine == "mujoco":
         from coopmanip.runner import mujoco_options
         from coopmanip.sim.mujoco_backend import MujocoRun
 
-        driver: Any = MujocoRun(spec, mujoco_options(scenario))
+        driver = MujocoRun(spec, mujoco_options(scenario))
         driver.run = remote  # MuJoCo integrates, the remote team controls
         return driver, 500, (50, 1_000_000)
     return _BuiltinPhysics(remote), 200, (50, 1_000_000)

@@ -23,7 +23,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -33,6 +32,7 @@ from coopmanip.network.graph import CommGraph
 from coopmanip.network.rounds import deliver, history_depth
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import team_step
+from coopmanip.sim.physics import Physics
 from coopmanip.sim.reference import Reference, eval_reference
 from coopmanip.sim.sensors import sense
 
@@ -548,7 +548,7 @@ def simulate(
 
 
 def run_in_chunks(
-    run: Any,
+    run: Physics,
     total: int,
     advance: Callable[[int], None],
     progress: Progress | None,
@@ -560,18 +560,18 @@ def run_in_chunks(
     ``chunk_seconds`` each, reporting ``progress(done, total)`` after each; return False
     if interrupted (``KeyboardInterrupt``, or a signal recorded by
     :mod:`coopmanip.signals`), keeping what was computed, or if
-    ``run.check_divergence()`` (when ``run`` has it) reports a non-finite state after a
-    chunk. Shared by every physics backend."""
+    ``run.check_divergence()`` reports a non-finite state after a chunk. Shared by every
+    physics backend (:class:`coopmanip.sim.physics.Physics`); ``advance`` is
+    ``run.advance`` or a wrapper of it."""
     from coopmanip.signals import pending
 
     chunk = min(total, first)
-    check = getattr(run, "check_divergence", None)
     try:
         while run.k < total:
             k1 = min(total, run.k + chunk)
             t_start = time.perf_counter()
             advance(k1)
-            if check is not None and check():
+            if run.check_divergence():
                 return False
             if pending():
                 # a signal whose interrupt was swallowed (raised inside a finalizer, e.g.

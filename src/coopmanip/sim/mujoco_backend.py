@@ -99,6 +99,7 @@ from coopmanip._jit import njit
 from coopmanip.model.load import wrench_moments
 from coopmanip.sim.engine import EngineRun, Progress, SimSpec, run_in_chunks
 from coopmanip.sim.mjcf import BODY, MujocoOptions, load_mjcf, require_mujoco
+from coopmanip.sim.physics import Team
 
 __all__ = ["MujocoRun", "simulate_mujoco"]
 
@@ -139,8 +140,10 @@ def _lagged_moments(contacts_body, w_cmd, w_act, c_new, c_avg):
 class MujocoRun:
     """One MuJoCo-backed run: the MuJoCo model and data plus the :class:`EngineRun`.
 
-    Attributes: ``xml`` (the MJCF text), ``model``/``data`` (``mujoco.MjModel``/``MjData``),
-    ``run`` (the :class:`EngineRun` holding robots, network and logs), ``k`` (next step).
+    A :class:`coopmanip.sim.physics.Physics`. Attributes: ``xml`` (the MJCF text),
+    ``model``/``data`` (``mujoco.MjModel``/``MjData``), ``run`` (the team: an
+    :class:`EngineRun` holding robots, network and logs, or the networked world's
+    ``RemoteTeamRun``), ``k`` (next step).
     """
 
     def __init__(self, spec: SimSpec, options: MujocoOptions | None = None) -> None:
@@ -162,7 +165,8 @@ class MujocoRun:
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(self.model, self.data, 0)
         self.bid = int(self.model.body(BODY).id)
-        self.run = EngineRun(spec)
+        #: the robots (a :class:`coopmanip.sim.physics.Team`): in process, or a networked team
+        self.run: Team = EngineRun(spec)
         self.q = np.zeros(6)
         self.k = 0
         h = float(spec.dt) / self.substeps

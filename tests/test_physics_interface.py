@@ -1,0 +1,61 @@
+"""The one physics interface (``sim/physics.py``): any physics drives the same team."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coopmanip.model.load import load_step
+from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.loader import load_scenario
+from coopmanip.sim.engine import EngineRun, run_in_chunks, simulate
+from coopmanip.sim.physics import Physics
+
+
+class _OwnLoop:
+    """A physics written outside the package: step by step through ``Team.control``."""
+
+    def __init__(self, team: EngineRun) -> None:
+        self.team, self.k = team, 0
+        self.q = team.q
+
+    def advance(self, k1: int) -> None:
+        s = self.team.spec
+        m, J, dt = float(s.load.mass), float(s.load.inertia), float(s.dt)
+        for k in range(self.k, k1):
+            w = self.team.control(k, self.q)
+            self.k = k + 1
+            if k < s.n_steps:
+                load_step(self.q, self.team.contacts_body, w, m, J, dt, int(s.substeps))
+
+    def check_divergence(self) -> bool:
+        return self.team.check_divergence()
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return self.team.arrays()
+
+
+def test_a_physics_written_outside_the_package_gives_the_engines_run():
+    # the estimator, the robust law and noise on: the compiled loop and a Python loop
+    # through the interface must produce the same run (same draws, same order)
+    spec = build_spec(load_scenario("paper-n4", ["duration=3", "log.every=10"]))
+    ref, done = simulate(spec)
+    assert done
+    phys: Physics = _OwnLoop(EngineRun(spec))
+    assert run_in_chunks(phys, spec.n_steps + 1, phys.advance, None, 0.05)
+    out = phys.arrays()
+    for key in ("p_C", "theta", "v_C", "omega", "forces", "torques", "v_C_hat"):
+        np.testing.assert_allclose(out[key], ref[key], rtol=0, atol=1e-9, err_msg=key)
+
+
+def test_the_driver_stops_a_physics_whose_state_diverges():
+    spec = build_spec(load_scenario("paper-n4", ["duration=3", "log.every=10"]))
+    phys = _OwnLoop(EngineRun(spec))
+
+    def advance(k1: int) -> None:
+        phys.advance(k1)
+        if phys.k > 500:
+            phys.q[3] = np.nan  # the load's v_x stops being finite
+
+    # tiny chunks (the smallest the driver allows: 100 steps) so it checks early
+    assert not run_in_chunks(phys, spec.n_steps + 1, advance, None, 1e-9, first=200)
+    assert 500 < phys.k <= 700  # stopped at the first check after the state went bad
