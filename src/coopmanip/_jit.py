@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numba
 
-__all__ = ["njit", "CACHE_DIR"]
+__all__ = ["njit", "njit_inline", "CACHE_DIR"]
 
 
 def _source_hash() -> str:
@@ -66,3 +66,11 @@ numba.config.CACHE_DIR = CACHE_DIR
 #: reference counting is turned off; with it on, array views and calls inside branches
 #: cost ~100 ns each in refcount traffic (measured: robot step 7 ns vs 180 ns per robot).
 njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+
+#: The same settings for small kernels called from other kernels: numba inlines them at
+#: its IR level into every compiled caller (``inline="always"``), so a call costs nothing
+#: beyond its arithmetic. numba's own calls between compiled functions pass every array
+#: as its exploded descriptor and check a status after the call; measured on the
+#: partial-law robot step: 72 -> 36 ns per robot-step for ``robot_step`` inlined into
+#: the team loop. Called from Python, such a kernel is an ordinary compiled function.
+njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")

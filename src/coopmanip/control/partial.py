@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit_inline
 
 __all__ = ["partial_force", "tracking_input"]
 
@@ -21,7 +21,7 @@ __all__ = ["partial_force", "tracking_input"]
 # a slice of it (building and passing a compiled view costs more than these formulas).
 
 
-@njit
+@njit_inline
 def tracking_input(
     task: np.ndarray,
     vx: float,
@@ -42,7 +42,7 @@ def tracking_input(
     u[o + 2] = task[5] + kw * (task[2] - w)
 
 
-@njit
+@njit_inline
 def partial_force(
     n: float,
     m: float,

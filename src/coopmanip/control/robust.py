@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit_inline
 from coopmanip.robot import layout as L
 
 __all__ = ["robust_input", "saturate_force"]
 
 
-@njit
+@njit_inline
 def robust_input(
     task: np.ndarray,
     vx: float,
@@ -60,7 +60,7 @@ def robust_input(
     u[o + 2] = task[5] + k * e2
 
 
-@njit
+@njit_inline
 def saturate_force(wrench: np.ndarray, fmax: float) -> float:
     """Scale ``wrench[0:2]`` down to norm ``fmax`` (N) if larger; return 1.0 if it was."""
     if fmax <= 0.0:

@@ -163,7 +163,11 @@ def propagate_attitude(
             ):
                 pj = inbox[sl, E.MSG_PSI] + w * (ts - inbox[sl, E.MSG_TPSI])
                 # angles: the difference taken on the circle (a neighbour may hold psi + 2 pi)
-                dp = (pj - psi + np.pi) % (2.0 * np.pi) - np.pi
+                # (the float modulo is a libm call; inside [0, 2 pi) it is the identity)
+                d = pj - psi + np.pi
+                if not (0.0 <= d < 2.0 * np.pi):
+                    d = d % (2.0 * np.pi)
+                dp = d - np.pi
                 corr += metropolis(di, inbox[sl, E.MSG_DEG]) * dp
         psi += g * corr / (2.0 * cfg[E.C_LAT] - 1.0)  # stable under latency (inertia.py)
     # direction correction: every fresh edge measures the attitude directly (its relative

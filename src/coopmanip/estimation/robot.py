@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_start, avg_step, avg_value
 from coopmanip.estimation.com import common_force, ls3_add, ls3_solve
@@ -411,7 +411,7 @@ def _step3_pair(cfg: np.ndarray, state: np.ndarray, stamp: int, ts: float) -> No
     state[r + 12] = ts
 
 
-@njit
+@njit_inline
 def estimator_step(
     t: float,
     cfg: np.ndarray,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit_inline
 from coopmanip.control.partial import partial_force, tracking_input
 from coopmanip.control.robust import robust_input, saturate_force
 from coopmanip.estimation.robot import estimator_step
@@ -20,7 +20,7 @@ from coopmanip.robot import layout as L
 __all__ = ["robot_step", "team_step", "twist_from_sensors"]
 
 
-@njit
+@njit_inline
 def twist_from_sensors(
     cfg: np.ndarray,
     state: np.ndarray,
@@ -70,7 +70,7 @@ def twist_from_sensors(
     out[o + 2] = w
 
 
-@njit
+@njit_inline
 def robot_step(
     t: float,
     task: np.ndarray,
@@ -180,7 +180,7 @@ def robot_step(
     state[L.S_HAVE_PREV] = 1.0
 
 
-@njit
+@njit_inline
 def team_step(
     t: float,
     task: np.ndarray,

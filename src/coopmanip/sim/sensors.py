@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit_inline
 from coopmanip.model.load import OM, TH, VX, VY
 from coopmanip.robot import layout as L
 
 __all__ = ["sense"]
 
 
-@njit
+@njit_inline
 def sense(
     q: np.ndarray,
     contacts_body: np.ndarray,
