@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.robot import layout as L
 
@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 
-@njit
+@njit_inline
 def own_push(state: np.ndarray, k: int, vx: float, vy: float) -> None:
     """Record this step's own measurement and regressors in the ring buffer slot of ``k``."""
     b = E.S_OWN + (k % E.NOWN) * E.OWN_W
@@ -40,19 +40,19 @@ def own_push(state: np.ndarray, k: int, vx: float, vy: float) -> None:
     state[b + E.OWN_P + 1] = state[E.S_PHI + 2]
 
 
-@njit
+@njit_inline
 def own_get(state: np.ndarray, k: int, field: int) -> float:
     """One field of the ring-buffer slot of step ``k``."""
     return state[E.S_OWN + (k % E.NOWN) * E.OWN_W + field]
 
 
-@njit
+@njit_inline
 def metropolis(d_i: float, d_j: float) -> float:
     """Metropolis weight ``1 / (1 + max(d_i, d_j))`` from the two ends' degrees."""
     return 1.0 / (1.0 + max(d_i, d_j))
 
 
-@njit
+@njit_inline
 def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
     """Pair each neighbour's newest sample with own history; return the pair stamp or -1.
 
@@ -84,7 +84,7 @@ def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
     return newest
 
 
-@njit
+@njit_inline
 def edge_sums(state: np.ndarray, n_in: int, psi: float) -> tuple:
     """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world):
     ``(sum z_ij x w_ij, sum z_ij . w_ij, sum |z_ij|^2, number of fresh edges)``."""
@@ -109,7 +109,7 @@ def edge_sums(state: np.ndarray, n_in: int, psi: float) -> tuple:
     return cross, dot, zz, cnt
 
 
-@njit
+@njit_inline
 def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
     """Rotation rate from this robot's fresh edges (docs/paper-notes.md, "Correction 1"), rad/s.
 
@@ -122,7 +122,7 @@ def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
     return np.nan
 
 
-@njit
+@njit_inline
 def propagate_attitude(
     cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, ts: float
 ) -> None:
