@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.model.load import NQ, LoadModel, load_step
 from coopmanip.network.graph import CommGraph
 from coopmanip.network.rounds import deliver, history_depth
@@ -164,7 +164,7 @@ class SimSpec:
         return self.n_steps // self.log_every + 1 + (1 if self.n_steps % self.log_every else 0)
 
 
-@njit
+@njit_inline
 def sense_step(
     k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
     ref_terms, ref_tt, ref_tx, task,
@@ -175,7 +175,7 @@ def sense_step(
     eval_reference(ref_terms, ref_tt, ref_tx, t, task)
 
 
-@njit
+@njit_inline
 def _team_round(
     k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
     indptr, indices, latency, loss, comm_period, lossu, task,
@@ -191,7 +191,7 @@ def _team_round(
     team_step(t, task, cfg, state, meas, inbox, n_in, wrench, out)
 
 
-@njit
+@njit_inline
 def log_step(
     k, n_steps, t0, dt, q, wrench, meas, state, task,
     log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
