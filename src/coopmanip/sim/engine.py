@@ -165,13 +165,24 @@ class SimSpec:
 
 
 @njit_inline
+def _mod(a: int, b: int) -> int:
+    """``a % b`` for ``a >= 0``, ``b >= 1``, skipping the integer division (tens of cycles,
+    several per step) when the answer is known: ``b == 1`` or ``a < b``."""
+    if a < b:
+        return a
+    if b == 1:
+        return 0
+    return a % b
+
+
+@njit_inline
 def sense_step(
     k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
     ref_terms, ref_tt, ref_tx, task,
 ):  # fmt: skip
     """Steps 1-2 at step ``k``: every robot's sensor record (``meas``) and the task."""
     t = t0 + k * dt
-    sense(q, contacts_body, meas, k % sensor_period == 0, sigma, noise, oracle)
+    sense(q, contacts_body, meas, _mod(k, sensor_period) == 0, sigma, noise, oracle)
     eval_reference(ref_terms, ref_tt, ref_tx, t, task)
 
 
@@ -182,10 +193,10 @@ def _team_round(
 ):  # fmt: skip
     """Steps 3-4 at step ``k``: deliver the round's messages, then every ``robot_step``."""
     t = t0 + k * dt
-    if k % comm_period == 0:
-        r = k // comm_period
+    if _mod(k, comm_period) == 0:
+        r = k if comm_period == 1 else k // comm_period
         deliver(r, hist, latency, indptr, indices, inbox, loss, lossu)
-        out = hist[r % hist.shape[0]]
+        out = hist[_mod(r, hist.shape[0])]
     else:
         out = scratch
     team_step(t, task, cfg, state, meas, inbox, n_in, wrench, out)
@@ -198,7 +209,7 @@ def log_step(
 ):  # fmt: skip
     """Step 5 at step ``k``: log the load state, task, wrenches, measurements and the
     robots' logged state fields (every ``log_every`` steps and the last one)."""
-    if k % log_every == 0 or k == n_steps:
+    if _mod(k, log_every) == 0 or k == n_steps:
         n = wrench.shape[0]
         nf = log_idx.shape[0]
         j = log_pos[0]
@@ -257,15 +268,21 @@ def _run_steps(
     ref_terms, ref_tt, ref_tx, task,
     log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
 ):  # fmt: skip
+    # the three parts of _control_step, called here directly: a call of more than 30
+    # arguments compiles to a *args call, which numba cannot inline
+    nl = loss_buf.shape[0]
     for k in range(k0, k1):
-        _control_step(
-            k, n_steps, t0, dt, q, contacts_body,
-            cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-            indptr, indices, latency, loss, comm_period,
-            sigma, sensor_period, oracle, noise_buf[k - kb], loss_buf[(k - kb) % loss_buf.shape[0]],
+        sense_step(
+            k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise_buf[k - kb],
             ref_terms, ref_tt, ref_tx, task,
-            log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx,
-            log_state,
+        )  # fmt: skip
+        _team_round(
+            k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
+            indptr, indices, latency, loss, comm_period, loss_buf[_mod(k - kb, nl)], task,
+        )  # fmt: skip
+        log_step(
+            k, n_steps, t0, dt, q, wrench, meas, state, task,
+            log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
         )  # fmt: skip
         if k < n_steps:
             load_step(q, contacts_body, wrench, mass, inertia, dt, substeps)
