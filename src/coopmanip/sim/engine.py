@@ -241,7 +241,8 @@ def _control_step(
     """Steps 1-5 of the loop at step ``k`` for load state ``q``: everything but physics.
 
     Leaves the team's wrench (to hold over the next step) in ``wrench`` (n, 3). Physics
-    backends (built-in below, MuJoCo) call this once per control step. The networked
+    backends other than the built-in one (MuJoCo) call this once per control step; the
+    built-in loop (``_run_steps``) calls the same three parts itself. The networked
     runtime (``coopmanip.runtime``) runs the same three parts, with steps 3-4 split
     across the robot processes.
     """
