@@ -78,7 +78,6 @@ PARSERS = {("cli.py", "_parser")}
 #: not split yet (compiled numba kernels: one function per schedule step); each entry must
 #: still be over its limit, so the list can only shrink
 PENDING = {
-    "sim/engine.py",
     "estimation/robot.py",
     ("estimation/robot.py", "_enter"),
     ("estimation/robot.py", "estimator_step"),
