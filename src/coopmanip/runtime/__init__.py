@@ -8,3 +8,8 @@
 - :mod:`~coopmanip.runtime.world_node`: ``coopmanip world`` (load physics and sensors);
 - :mod:`~coopmanip.runtime.launcher`: ``coopmanip launch`` (world + n robots on loopback).
 """
+
+#: how the world paces its rounds: ``lockstep`` (as fast as every robot answers) or
+#: ``realtime`` (on the wall clock); here, not in ``runtime.common``, so that building the
+#: command line does not import the engine
+MODES = ("lockstep", "realtime")

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from coopmanip.errors import CoopmanipError
-from coopmanip.runtime.common import MODES
+from coopmanip.runtime import MODES
 
 __all__ = ["add_parser"]
 

@@ -7,14 +7,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip.robot.layout import layout_hash
+from coopmanip.runtime import MODES
 from coopmanip.runtime.wire import hash_to_int
 from coopmanip.scenario.loader import scenario_hash
 from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import SimSpec
 
 __all__ = ["Identity", "MODES", "RobotFault", "identity", "log_index"]
-
-MODES = ("lockstep", "realtime")
 
 
 class RobotFault(RuntimeError):
