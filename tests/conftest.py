@@ -3,12 +3,29 @@
 The compiled kernels are loaded (compiled, on a cold cache) once per test process before
 any test runs, so that tests which start ``coopmanip`` in a subprocess and wait for it
 with a deadline (signals, exit codes, the networked runtime) find the numba cache warm
-instead of racing a first compilation. With ``pytest -n 2`` each worker does this once.
+instead of racing a first compilation. With ``pytest -n 2`` each worker does this once
+(``make test`` compiles before the workers start, so they only load).
+
+Tests marked ``@pytest.mark.slow(seconds)`` run first, longest first: ``pytest -n auto``
+hands the first quarter of the tests out round robin, so the long ones are spread over
+the workers from the start instead of one of them ending the run alone. ``seconds`` is a
+rough wall time on 2 busy cores, used only for this order.
 """
 
 from __future__ import annotations
 
 import pytest
+
+
+def _slow_seconds(item: pytest.Item) -> float:
+    mark = item.get_closest_marker("slow")
+    if mark is None:
+        return 0.0
+    return float(mark.args[0]) if mark.args else 1.0
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    items.sort(key=lambda item: -_slow_seconds(item))  # stable: file order otherwise
 
 
 @pytest.fixture(scope="session", autouse=True)

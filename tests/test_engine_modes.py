@@ -29,17 +29,19 @@ _OVER = ["estimator.enabled=true", "controller.type=\"robust\"", "dt=0.01", "dur
          "estimator.t4=2.05", "network.loss=0.1", "network.latency=2", "log.every=1"]  # fmt: skip
 
 
-def _run(tmp_path, disable: bool):
-    out = tmp_path / f"{'py' if disable else 'jit'}.npz"
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1" if disable else "0")
+def _run_without_jit(tmp_path):
+    out = tmp_path / "py.npz"
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     subprocess.run([sys.executable, "-c", _SCRIPT, json.dumps(_OVER), str(out)], env=env,
                    check=True, timeout=300)  # fmt: skip
     return np.load(out)
 
 
 def test_kernels_run_as_plain_python_with_the_same_results(tmp_path):
-    jit = _run(tmp_path, disable=False)
-    py = _run(tmp_path, disable=True)
+    # the compiled run in this process (kernels already loaded), the plain-Python one in
+    # a process of its own (NUMBA_DISABLE_JIT is read when numba is imported)
+    jit, _ = simulate(build_spec(load_scenario("paper-n4", _OVER)))
+    py = _run_without_jit(tmp_path)
     for k in ("v_C", "omega", "forces", "torques", "phase"):
         np.testing.assert_allclose(py[k], jit[k], rtol=1e-9, atol=1e-12, err_msg=k)
     assert np.abs(jit["torques"]).max() > 0  # Step 1 excitation really ran

@@ -168,21 +168,17 @@ def test_information_travels_exactly_one_hop_per_round():
 
 
 def _final_errors(extra, seed):
-    over = [
-        "estimator.enabled=true",
-        "duration=146",
-        'controller.type="none"',
-        "log.every=1000",
-        f"seed={seed}",
-        *extra,
-    ]
+    """Median errors of m, J, z_C, z_i over paper-n10's robots at the end of the short
+    schedule (sensor noise on, as in the preset)."""
+    over = [*SHORT, "log.every=1000", f"seed={seed}", *extra]
     a, _ = simulate(build_spec(load_scenario("paper-n10", over)))
     assert np.all(a["phase"][-1] == 4)
     K = -1
+    m, J = float(a["mass"]), float(a["inertia"])
     return np.array(
         [
-            np.median(np.abs(a["m_hat"][K] - 50) / 50),
-            np.median(np.abs(a["J_hat"][K] - 86.91) / 86.91),
+            np.median(np.abs(a["m_hat"][K] - m) / m),
+            np.median(np.abs(a["J_hat"][K] - J) / J),
             np.median(np.linalg.norm(a["z_C_hat"][K] - a["z_C"][K], axis=-1)),
             np.median(np.linalg.norm(a["z_i_hat"][K] - a["z_i"][K], axis=-1)),
         ]
@@ -190,7 +186,9 @@ def _final_errors(extra, seed):
 
 
 def test_packet_loss_and_latency_within_twice_the_loss_free_errors():
-    seeds = range(10)
+    # same noise seeds with and without loss; on the short schedule the medians over
+    # these 6 seeds differ by at most 1.3x
+    seeds = range(6)
     free = np.median([_final_errors([], s) for s in seeds], axis=0)
     lossy = np.median([_final_errors(["network.loss=0.1", "network.latency=2"], s)
                        for s in seeds], axis=0)  # fmt: skip

@@ -41,20 +41,18 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
         assert (out / fig).stat().st_size > 10_000
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and len(summary["claims"]) == len(claims)
-    # a rerun reuses finished trials (interrupted work loses nothing)
     stamps = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in out.glob("*/trial-*")}
     assert len(stamps) == 8
     table = pd.read_parquet(out / "results.parquet")
     assert len(table) == 8 and set(table["status"]) == {"ok"}
-    assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q"]) == 0
-    assert {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps} == stamps
     # the trial identity is the hash of its resolved scenario and seed, kept in the trial
     t1 = out / "n4-constant" / "trial-1"
     ident = json.loads((t1 / "trial.json").read_text())
     resolved = trial_scenario("paper-n4-const", 1, quick=True)
     assert ident["trial_id"] == scenario_hash(resolved, resolved.seed)
-    # a trial that does not load, or whose directory holds another run, is run again;
-    # the others are not, and the report uses only the campaign's trials
+    # a rerun reuses finished trials (interrupted work loses nothing); a trial that does
+    # not load, or whose directory holds another run, is run again; the others are not,
+    # and the report uses only the campaign's trials
     t0 = out / "n4-sinusoid" / "trial-1"
     data = (t1 / "trajectory.npz").read_bytes()
     (t1 / "trajectory.npz").write_bytes(data[: len(data) // 2])  # truncated
