@@ -119,6 +119,7 @@ def test_phase_labels():
 # ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow(20)
 def test_gif_frame_count_and_motion(run_dir, tmp_path):
     calls = []
     info = animate_run(
@@ -167,6 +168,7 @@ def test_speed_and_window_subsample(run_dir, tmp_path):
         assert gif.n_frames == 10
 
 
+@pytest.mark.slow(20)
 def test_gif_memory_does_not_grow_with_frames(run_dir, tmp_path):
     """Frames are streamed: 15 more frames cost far less memory than 15 frames."""
     import gc
@@ -395,6 +397,7 @@ def test_cli_bad_options_exit_2(run_dir, tmp_path, capsys, args, match):
     assert len(err) == 1 and err[0].startswith("coopmanip: error: ") and match in err[0]
 
 
+@pytest.mark.slow(15)
 def test_cli_missing_and_corrupt_dir_subprocess(tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()

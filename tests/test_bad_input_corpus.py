@@ -9,6 +9,7 @@ import copy
 import math
 import random
 
+import pytest
 import tomli_w
 
 from coopmanip.cli import main
@@ -127,6 +128,7 @@ def _mutants(rng: random.Random):
                 continue
 
 
+@pytest.mark.slow(10)
 def test_generated_bad_scenarios_are_one_line_errors(tmp_path, capsys):
     rng = random.Random(20261216)
     refused = 0

@@ -60,6 +60,7 @@ def _without_volatile(text: str) -> str:
     return json.dumps(m, sort_keys=True)
 
 
+@pytest.mark.slow(30)
 def test_local_processes_and_dask_give_identical_tables(tmp_path):
     pytest.importorskip("distributed")
     from coopmanip.campaign.executors import DaskExecutor
@@ -120,6 +121,7 @@ def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0)
     raise AssertionError("the campaign did not make progress")
 
 
+@pytest.mark.slow(100)
 def test_killed_or_terminated_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
     psutil = pytest.importorskip("psutil")
     camp_file = _write(tmp_path / "slow.toml", SLOW)

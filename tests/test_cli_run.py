@@ -35,6 +35,7 @@ def test_paper_n10_partial_converges_and_reads_back(preset, tmp_path, capsys):
     np.testing.assert_allclose(d, d[:1].repeat(run.K, 0), atol=1e-12)
 
 
+@pytest.mark.slow(10)
 def test_plot_command_redraws(tmp_path, capsys):
     out = tmp_path / "r"
     assert (

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
@@ -37,6 +38,7 @@ def _run_without_jit(tmp_path):
     return np.load(out)
 
 
+@pytest.mark.slow(30)
 def test_kernels_run_as_plain_python_with_the_same_results(tmp_path):
     # the compiled run in this process (kernels already loaded), the plain-Python one in
     # a process of its own (NUMBA_DISABLE_JIT is read when numba is imported)

@@ -185,6 +185,7 @@ def _final_errors(extra, seed):
     )
 
 
+@pytest.mark.slow(10)
 def test_packet_loss_and_latency_within_twice_the_loss_free_errors():
     # same noise seeds with and without loss; on the short schedule the medians over
     # these 6 seeds differ by at most 1.3x

@@ -7,6 +7,8 @@ Truth is the simulated load; the robots see only their own noisy measurements.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,13 @@ def _run(over: list[str], until: str = "t4") -> tuple[dict, np.ndarray]:
     spec = build_spec(s)
     a, _ = simulate(spec)
     return a, np.asarray(spec.graph.edges, dtype=np.int64).reshape(-1, 2)
+
+
+@functools.cache
+def _noisy(seed: int) -> dict:
+    """paper-n10 at sigma = 0.2 m/s to the end of Step 4 (t4), one run per seed shared by
+    the tests below (in one pytest process: they are one xdist group)."""
+    return _run(["sensors.sigma=0.2", f"seed={seed}"])[0]
 
 
 def _edge_errors(a: dict, edges: np.ndarray) -> np.ndarray:
@@ -44,6 +53,8 @@ def test_step1_filter_leaves_edge_lengths_and_J_unbiased():
     assert np.max(np.abs(a["J_hat"][-1] - J)) / J < 2e-4
 
 
+@pytest.mark.slow(15)
+@pytest.mark.xdist_group("noisy-n10")
 @pytest.mark.parametrize("seeds", [range(6)], ids=["6seeds"])
 def test_noisy_m_and_J_near_their_bounds(seeds):
     # sigma = 0.2 m/s, paper-n10: bounds 0.050 % (m) and 0.076 % (J) in their windows.
@@ -51,7 +62,7 @@ def test_noisy_m_and_J_near_their_bounds(seeds):
     # over these seeds were 0.086 % (m, bias +0.07 %) and about 0.34 % (J, std 0.29 %).
     m_err, J_err = [], []
     for sd in seeds:
-        a, _ = _run(["sensors.sigma=0.2", f"seed={sd}"])
+        a = _noisy(sd)
         assert np.all(a["est_diag"][-1] == 0)
         m, J = float(a["mass"]), float(a["inertia"])
         assert np.ptp(a["m_hat"][-1]) < 1e-6 * m  # the team agrees
@@ -62,6 +73,8 @@ def test_noisy_m_and_J_near_their_bounds(seeds):
     assert rms(J_err) < 0.002, J_err
 
 
+@pytest.mark.slow(15)
+@pytest.mark.xdist_group("noisy-n10")
 def test_worst_z_i_error_from_step1_edges_is_small():
     # sigma = 0.2 m/s, paper-n10, line graph: the centroid of a tree adds the edge errors
     # up along the chain, so the worst robot's z_i (at t4) is set by Step 1's edge directions.
@@ -69,7 +82,7 @@ def test_worst_z_i_error_from_step1_edges_is_small():
     # worst error of 4.9 cm over these seeds; at the window's weighted median, 2.4 cm.
     worst = []
     for sd in (0, 1, 3, 4):
-        a, _ = _run(["sensors.sigma=0.2", f"seed={sd}"])
+        a = _noisy(sd)
         assert np.all(a["est_diag"][-1] == 0)
         err = np.linalg.norm(a["z_i_hat"][-1] - a["z_i"][-1], axis=-1)
         worst.append(float(np.max(err)))

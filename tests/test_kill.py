@@ -78,6 +78,7 @@ def _check_left_behind(root: Path, out: Path, had_old: bool) -> str:
     return "old" if m.get("scenario") == "old" else m["status"]
 
 
+@pytest.mark.slow(60)
 def test_sigterm_at_random_points(tmp_path):
     rng = random.Random(15)
     old = tmp_path / "old-template"

@@ -75,6 +75,7 @@ def _check_files(paths, stem):
     assert pdf.read_bytes()[:5] == b"%PDF-" and pdf.stat().st_size > 2000
 
 
+@pytest.mark.slow(12)
 def test_plot_twist(tmp_path):
     run = make_run(n=10)  # n + 2 > 10 legend entries: compact legend
     run.metrics = {"threshold": 1e-3}
@@ -163,6 +164,7 @@ def test_topview_from_geometry_mapping(tmp_path):
         topview.topview_figure(run, k=run.K)
 
 
+@pytest.mark.slow(15)
 def test_plot_run_writes_every_figure(tmp_path):
     out = tmp_path / "full"
     paths = figures.plot_run(make_run(estimates=True), out)
@@ -195,6 +197,7 @@ def test_decimation_keeps_extremes():
     assert td[0] == 0.0 and td[-1] == 1.0
 
 
+@pytest.mark.slow(12)
 def test_import_does_not_load_pyplot():
     code = (
         "import sys, coopmanip.viz.figures, coopmanip.viz.animate, coopmanip.viz.topview as p\n"

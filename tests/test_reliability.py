@@ -189,6 +189,7 @@ def test_3_known_instability_refused_before_running(tmp_path, capsys, monkeypatc
     assert not (tmp_path / "d").exists()
 
 
+@pytest.mark.slow(20)
 def test_3_diverging_run_saved_up_to_first_nonfinite_state_exit_4(tmp_path):
     out = tmp_path / "d"
     r = cli("run", "paper-n4", "--out", str(out), "-q", "--no-plots", *DIVERGING)
@@ -245,6 +246,7 @@ def _wait_for(pred, timeout: float) -> bool:
     return False
 
 
+@pytest.mark.slow(25)
 def test_5_sigterm_saves_partial_results_and_exits_143(tmp_path):
     out = tmp_path / "long"
     import threading
@@ -290,6 +292,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow(15)
 def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-m", "coopmanip.cli", "plot", str(est_run), "--out", str(tmp_path)],
@@ -355,6 +358,7 @@ def test_8_bad_plot_tune_export_targets_are_one_line_errors(est_run, tmp_path, c
 # -- 9: only user errors are one line; a bug shows its traceback -----------------------------
 
 
+@pytest.mark.slow(20)
 def test_9_bugs_show_a_traceback_and_exit_70():
     code = (
         "import sys, coopmanip.scenario.loader as l, coopmanip.cli as c\n"

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from coopmanip.cli import main
 from coopmanip.reproduce import trial_metrics, trial_scenario
@@ -15,6 +16,7 @@ from coopmanip.scenario.loader import load_scenario, scenario_hash
 from coopmanip.sim.engine import simulate
 
 
+@pytest.mark.slow(200)
 def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q"]) == 0
