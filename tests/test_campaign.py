@@ -107,7 +107,10 @@ def _cli(*args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", code, *args], stderr=subprocess.PIPE)
 
 
-def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 180.0) -> int:
+    """Wait until the table of ``out`` has ``n`` rows; fail if ``proc`` exits first or no
+    progress is seen within ``timeout`` s (generous: a cold process start-up on 2 cores
+    shared with the other test workers can take a minute)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         assert proc.poll() is None, proc.stderr.read().decode()
