@@ -35,13 +35,14 @@ run: $(VENV)/.installed
 # before the test workers start, so the workers (and the coopmanip processes tests start)
 # load the kernels instead of each compiling them. Workers take one test at a time, in
 # the order tests/conftest.py sets (long tests first), so none of them ends the run
-# alone; tests of one xdist_group (sharing an expensive run) go to the same worker.
+# alone; tests of one xdist_group (sharing an expensive run) go to the same worker; the ten
+# longest are listed at the end.
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy & types=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"; warm=$$?; \
 	wait $$types && test $$warm -eq 0
-	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder
+	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
 
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/run_all.py
