@@ -41,8 +41,8 @@ term of ``g21`` has the wrong sign and swapped true/estimated ``z_C`` (it is
 ``-(z_C^perp^T Z / S^) z_C^^perp``); (c) ``g22`` replaces ``sum_i z_i^perp^T z_i^^perp / S^``
 by 1 (the same factor it keeps in ``g21``), which is exact only for ``z_i^ = z_i`` (for
 centred estimates, ``Z = 0``, (c) is the only error left). The general form is checked
-against eq. (1) evaluated on the forces of the robots' own kernel (``tests/test_robust.py``);
-:func:`g_hat_eq11` gives both closed forms.
+against eq. (1) evaluated on the forces of the robots' own kernel
+(``tests/control/test_robust.py``); :func:`g_hat_eq11` gives both closed forms.
 """
 
 from __future__ import annotations

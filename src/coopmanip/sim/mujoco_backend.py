@@ -69,7 +69,7 @@ of ``|v_C|``/``|omega|`` differences (and of ``|p_C|``/``|theta|``) for 1, 2, 4 
 
 So the default (RK4, xfrc, 1 substep) agrees to 1e-10, far inside the 1e-6 acceptance
 bound, and the error falls at the rule's order in h = dt / substeps (x4 per halving for
-the midpoint rule, x2 for the start rule: ``tests/test_mujoco.py::test_convergence_in_dt``).
+the midpoint rule, x2 for the start rule: ``tests/sim/test_mujoco.py::test_convergence_in_dt``).
 With actuators MuJoCo's RK4 integrates the very ODE the built-in engine integrates (RK4 is
 exact for the constant translational force), hence round-off agreement. The Euler-type
 integrators keep velocities exact but move positions at first order (semi-implicit Euler:
