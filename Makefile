@@ -6,17 +6,24 @@ OUT    ?= results
 
 .PHONY: run test bench lint format clean venv
 
-$(VENV)/.installed: pyproject.toml
+# Installs $(1) into the venv in one resolver run. uv (put into the venv by pip, a few
+# seconds) resolves and downloads in parallel: a fresh clone installs the test extras in
+# about a third of pip's time; where uv cannot be had, pip does the same install.
+# Neither byte-compiles at install (modules are compiled when first imported).
+define install
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile --disable-pip-version-check -e .
+	{ $(PY) -m pip install -q --disable-pip-version-check 'uv>=0.4' >/dev/null 2>&1 \
+	  && $(VENV)/bin/uv pip install -q --python $(PY) $(1); } \
+	|| $(PY) -m pip install -q --no-compile --disable-pip-version-check $(1)
+endef
+
+$(VENV)/.installed: pyproject.toml
+	$(call install,-e .)
 	touch $@
 
-# one pip run for the package and the test extras (a fresh clone needs no second pass);
-# --no-compile: modules are byte-compiled when first imported, not all at install (half
-# the install time)
+# one install for the package and the test extras (a fresh clone needs no second pass)
 $(VENV)/.installed-test: pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile --disable-pip-version-check -e '.[test]'
+	$(call install,-e '.[test]')
 	touch $@ $(VENV)/.installed
 
 venv: $(VENV)/.installed
@@ -26,13 +33,16 @@ run: $(VENV)/.installed
 
 # the type check runs beside the one compilation of the kernels into the numba cache,
 # before the test workers start, so the workers (and the coopmanip processes tests start)
-# load the kernels instead of each compiling them
+# load the kernels instead of each compiling them. Workers take one test at a time, in
+# the order tests/conftest.py sets (long tests first), so none of them ends the run
+# alone; tests of one xdist_group (sharing an expensive run) go to the same worker; the ten
+# longest are listed at the end.
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy & types=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"; warm=$$?; \
 	wait $$types && test $$warm -eq 0
-	$(PY) -m pytest -q -n auto
+	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
 
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/run_all.py

@@ -60,6 +60,7 @@ def _without_volatile(text: str) -> str:
     return json.dumps(m, sort_keys=True)
 
 
+@pytest.mark.slow(30)
 def test_local_processes_and_dask_give_identical_tables(tmp_path):
     pytest.importorskip("distributed")
     from coopmanip.campaign.executors import DaskExecutor
@@ -106,7 +107,10 @@ def _cli(*args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", code, *args], stderr=subprocess.PIPE)
 
 
-def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 180.0) -> int:
+    """Wait until the table of ``out`` has ``n`` rows; fail if ``proc`` exits first or no
+    progress is seen within ``timeout`` s (generous: a cold process start-up on 2 cores
+    shared with the other test workers can take a minute)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         assert proc.poll() is None, proc.stderr.read().decode()
@@ -120,6 +124,7 @@ def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0)
     raise AssertionError("the campaign did not make progress")
 
 
+@pytest.mark.slow(100)
 def test_killed_or_terminated_campaign_resumes_and_equals_an_uninterrupted_run(tmp_path):
     psutil = pytest.importorskip("psutil")
     camp_file = _write(tmp_path / "slow.toml", SLOW)
