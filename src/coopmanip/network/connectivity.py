@@ -7,12 +7,13 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
+
+if TYPE_CHECKING:  # scipy is imported where it is used (seconds of CPU per process)
+    import scipy.sparse as sp
 
 from coopmanip.errors import CoopmanipError
 
@@ -111,6 +112,8 @@ def as_edge_array(n: int, edges: Any) -> IntArray:
 
 def adjacency(n: int, edges: IntArray) -> sp.csr_array:
     data = np.ones(edges.shape[0], dtype=np.float64)
+    import scipy.sparse as sp
+
     a = sp.coo_array((data, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
     return a + a.T
 
@@ -133,6 +136,8 @@ def connected_components(n: int, edges: Any) -> list[IntArray]:
     """
     n = check_int(n, "n", 1)
     e = as_edge_array(n, edges)
+    import scipy.sparse.csgraph as csgraph
+
     _, labels = csgraph.connected_components(adjacency(n, e), directed=False)
     order = np.argsort(labels, kind="stable")
     splits = np.nonzero(np.diff(labels[order]))[0] + 1

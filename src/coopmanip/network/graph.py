@@ -25,14 +25,16 @@ from __future__ import annotations
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import networkx as nx
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
-from scipy.spatial import cKDTree
+
+# networkx and scipy are imported where they are used: a process that only parses a
+# scenario or prints a message does not pay for them (seconds of CPU per process)
+if TYPE_CHECKING:
+    import networkx as nx
+    import scipy.sparse as sp
 
 from coopmanip.network.connectivity import (
     GraphError,
@@ -191,6 +193,8 @@ class CommGraph:
 
     @cached_property
     def _distances(self) -> IntArray:
+        import scipy.sparse.csgraph as csgraph
+
         d = csgraph.shortest_path(self.adjacency_sparse(), directed=False, unweighted=True)
         out = np.ascontiguousarray(d, dtype=np.int64)
         out.setflags(write=False)
@@ -294,6 +298,8 @@ class CommGraph:
         radius = check_real(radius, "radius")
         if radius <= 0.0:
             raise GraphError(f"radius must be > 0 (m), got radius={radius!r}")
+        from scipy.spatial import cKDTree
+
         tree = cKDTree(pts)
         cand = tree.query_pairs(radius * (1.0 + 1e-9), output_type="ndarray")
         cand = np.asarray(cand, dtype=np.int64).reshape(-1, 2)
@@ -318,6 +324,8 @@ class CommGraph:
         comparable). Directed graphs are rejected; multi-edges collapse to one edge;
         self loops raise :class:`GraphError`.
         """
+        import networkx as nx
+
         if not isinstance(graph, nx.Graph):
             raise GraphError(f"graph must be a networkx.Graph, got {type(graph).__name__}")
         if graph.is_directed():
@@ -343,6 +351,8 @@ class CommGraph:
 
     def to_networkx(self) -> nx.Graph:
         """The graph as :class:`networkx.Graph` with nodes ``0 .. n-1``."""
+        import networkx as nx
+
         g = nx.Graph()
         g.add_nodes_from(range(self.n))
         g.add_edges_from((int(i), int(j)) for i, j in self.edges)
