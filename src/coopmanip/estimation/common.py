@@ -26,7 +26,12 @@ __all__ = [
     "own_push",
     "pair_edges",
     "propagate_attitude",
+    "rotated",
 ]
+
+#: below this angle increment (rad) ``rotated`` uses its Taylor series (truncation error
+#: under 3e-21, far below the round-off of the cos/sin themselves)
+ROT_TAYLOR_MAX = 1e-2
 
 
 @njit_inline
@@ -85,11 +90,26 @@ def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
 
 
 @njit_inline
-def edge_sums(state: np.ndarray, n_in: int, psi: float) -> tuple:
-    """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world):
+def rotated(c: float, s: float, d: float, angle: float) -> tuple:
+    """``(cos(angle), sin(angle))`` for ``angle = a + d`` from ``c, s = cos(a), sin(a)``.
+
+    For a small increment (``|d| < ROT_TAYLOR_MAX`` rad) by angle addition, with the
+    cosine and sine of ``d`` from their Taylor series (no libm call); the result equals
+    the direct one to round-off. Otherwise (or for a NaN) the direct ``cos``/``sin``.
+    """
+    if abs(d) < ROT_TAYLOR_MAX:
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+        return c * cd - s * sd, s * cd + c * sd
+    return np.cos(angle), np.sin(angle)
+
+
+@njit_inline
+def edge_sums(state: np.ndarray, n_in: int, c: float, s: float) -> tuple:
+    """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world) and
+    ``c, s = cos(psi), sin(psi)``:
     ``(sum z_ij x w_ij, sum z_ij . w_ij, sum |z_ij|^2, number of fresh edges)``."""
-    c = np.cos(psi)
-    s = np.sin(psi)
     cross = 0.0
     dot = 0.0
     zz = 0.0
@@ -116,7 +136,7 @@ def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
     ``omega = sum_j z_ij^perp . w_ij / sum_j |z_ij|^2`` with ``z_ij = R(psi) z_ij^B``;
     NaN if no edge is fresh. First-order insensitive to an error in ``psi``.
     """
-    cross, _dot, zz, _cnt = edge_sums(state, n_in, psi)
+    cross, _dot, zz, _cnt = edge_sums(state, n_in, np.cos(psi), np.sin(psi))
     if zz > 0.0:
         return cross / zz
     return np.nan
@@ -125,8 +145,9 @@ def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
 @njit_inline
 def propagate_attitude(
     cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, ts: float
-) -> None:
-    """Advance ``psi_hat`` to the pair time ``ts`` and update the smoothed ``omega_hat``.
+) -> tuple:
+    """Advance ``psi_hat`` to the pair time ``ts`` and update the smoothed ``omega_hat``;
+    return ``(cos, sin)`` of the new ``psi_hat``.
 
     Predict ``psi`` at ``ts`` with the previous rate, compute this robot's edge rate there,
     smooth it with the neighbours' (if ``C_PSI_GAIN > 0``: one-hop average), then
@@ -136,7 +157,11 @@ def propagate_attitude(
     t_prev = state[E.S_TPSI]
     w_prev = state[E.S_WPAIR]
     psi_pred = state[E.S_PSI] + w_prev * (ts - t_prev)
-    wl = omega_from_edges(state, n_in, psi_pred)
+    # one cos/sin pair per call: the later attitudes are psi_pred + small increments
+    cp = np.cos(psi_pred)
+    sp = np.sin(psi_pred)
+    cross, _dot, zz, _cnt = edge_sums(state, n_in, cp, sp)
+    wl = cross / zz if zz > 0.0 else np.nan  # this robot's edge rate (omega_from_edges)
     if np.isnan(wl):
         wl = w_prev
     state[E.S_WLOC] = wl
@@ -170,6 +195,7 @@ def propagate_attitude(
                 dp = d - np.pi
                 corr += metropolis(di, inbox[sl, E.MSG_DEG]) * dp
         psi += g * corr / (2.0 * cfg[E.C_LAT] - 1.0)  # stable under latency (inertia.py)
+    c, s = rotated(cp, sp, psi - psi_pred, psi)
     # direction correction: every fresh edge measures the attitude directly (its relative
     # velocity must point along omega R(psi) z_ij^B perp); sin of the mismatch, weighted by
     # |omega z_ij|^2 and faded out when that is below the noise level C_PSI_VREF.
@@ -180,11 +206,14 @@ def propagate_attitude(
         tc *= 4.0
     if tc > 0.0:
         # predicted w_ij = omega z_ij^perp; (omega z^perp) x w = -omega (z . w)
-        _cross, dot, zz, cnt = edge_sums(state, n_in, psi)
+        _cross, dot, zz, cnt = edge_sums(state, n_in, c, s)
         num = -w * dot
         den = w * w * zz + cnt * cfg[E.C_PSI_VREF] ** 2
         if den > 0.0:
-            psi += min((ts - t_prev) / tc, 1.0) * num / den
+            psi_new = psi + min((ts - t_prev) / tc, 1.0) * num / den
+            c, s = rotated(c, s, psi_new - psi, psi_new)
+            psi = psi_new
     state[E.S_PSI] = psi
     state[E.S_TPSI] = ts
     state[E.S_WPAIR] = w
+    return c, s

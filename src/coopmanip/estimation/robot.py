@@ -36,7 +36,13 @@ from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_start, avg_step, avg_value
 from coopmanip.estimation.com import common_force, ls3_add, ls3_solve
-from coopmanip.estimation.common import own_get, own_push, pair_edges, propagate_attitude
+from coopmanip.estimation.common import (
+    own_get,
+    own_push,
+    pair_edges,
+    propagate_attitude,
+    rotated,
+)
 from coopmanip.estimation.edges import (
     probe_step,
     step1_agree,
@@ -433,6 +439,10 @@ def estimator_step(
     stage = stage_of(t, cfg)
     stamp = pair_edges(k, state, inbox, n_in)
     ts = stamp * dt
+    # (cos, sin) of state[S_PSI] when propagate_attitude just computed them
+    have_cs = False
+    c0 = 1.0
+    s0 = 0.0
     if stamp >= 0:
         if state[E.S_PSI_OK] <= 0.0:
             if stage == E.STAGE_EDGES:
@@ -442,7 +452,8 @@ def estimator_step(
                 # before the attitude update: the sample must not share its own noise
                 tm = 0.5 * (cfg[E.C_T1] + cfg[E.C_WIN] + cfg[E.C_T2])  # window middle
                 attitude_sample(cfg, state, n_in, stamp, ts, tm)
-            propagate_attitude(cfg, state, inbox, n_in, ts)
+            c0, s0 = propagate_attitude(cfg, state, inbox, n_in, ts)
+            have_cs = True
     if stage != int(state[E.S_STAGE]):
         for s_ in range(int(state[E.S_STAGE]) + 1, stage + 1):
             _enter(s_, t, cfg, state, inbox, n_in)
@@ -460,15 +471,20 @@ def estimator_step(
     in_stage = stamp >= 0 and ts >= stage_start(stage, cfg) - 1e-9 * dt
 
     # attitude now (extrapolated from the last pair)
-    psi = state[E.S_PSI] + state[E.S_WPAIR] * (t - state[E.S_TPSI])
-    c = np.cos(psi)
-    s = np.sin(psi)
+    # (from the pair-time attitude by angle addition when its cos/sin are known)
+    p0 = state[E.S_PSI]
+    psi = p0 + state[E.S_WPAIR] * (t - state[E.S_TPSI])
+    if have_cs:
+        c, s = rotated(c0, s0, psi - p0, psi)
+    else:
+        c = np.cos(psi)
+        s = np.sin(psi)
 
     if stamp >= 0 and stage >= E.STAGE_M_FIT:
         # own v_C estimate at the pair time (docs/paper-notes.md, "Correction 2")
-        p0 = state[E.S_PSI]
-        c0 = np.cos(p0)
-        s0 = np.sin(p0)
+        if not have_cs:
+            c0 = np.cos(p0)
+            s0 = np.sin(p0)
         rbx = state[E.S_ZIB] + state[E.S_ZCB]
         rby = state[E.S_ZIB + 1] + state[E.S_ZCB + 1]
         rx = c0 * rbx - s0 * rby
@@ -526,8 +542,7 @@ def estimator_step(
             _step3_pair(cfg, state, stamp, ts)
         # regressors of this step's impulse (midpoint attitude)
         pm = psi + 0.5 * dt * state[E.S_WPAIR]
-        cm = np.cos(pm)
-        sm = np.sin(pm)
+        cm, sm = rotated(c, s, pm - psi, pm)
         Fx = n * fx
         Fy = n * fy
         state[E.S_PHI] += rate * dt
