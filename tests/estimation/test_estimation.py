@@ -347,9 +347,13 @@ def test_a_quiet_sensor_never_weakens_the_excitation():
     assert np.max(np.abs(h["m_hat"][-1] - 5000.0) / 5000.0) < 0.002
 
 
-def test_a_heavy_load_on_a_light_inertia_is_diagnosed_in_step4():
+def test_a_heavy_load_on_a_light_inertia_raises_step4s_force():
     # m 100x the preset, J as the preset: Step 1's rotation needs no more excitation, so
-    # the common force of Step 4 moves 5,000 kg too little; the failure must name Step 4
+    # Step 4's common force moved 5,000 kg too little and the run failed in Step 4
+    # (DIAG_M_DEGENERATE); Step 4's own probe now raises the force before the fit
     a = _default_schedule(["load.mass=5000"])
-    assert np.all(a["est_diag"][-1] == E.DIAG_M_DEGENERATE)
-    assert np.all(np.isnan(a["m_hat"][-1]))
+    assert np.all(a["est_diag"][-1] == 0) and np.all(a["est_gain"][-1] == 1.0)
+    assert np.max(np.abs(a["m_hat"][-1] - 5000.0) / 5000.0) < 0.005
+    f = np.linalg.norm(a["forces"], axis=-1)
+    t = a["t"]
+    assert f[(t > 130.0) & (t < 139.0)].max() > 10.0 * f[(t > 116.0) & (t < 120.0)].max()

@@ -134,6 +134,7 @@ S_BRAKE_G = S_PROBE_ROUND + 3  #: gain of the profile being mirrored
 S_GAINL = S_PROBE_ROUND + 4  #: excitation gain of Steps 2-4 (nominal-profile equivalent)
 S_WJF = S_GAINL + 1  #: Step 2.3: omega_hat low-passed once and twice (2), rad/s
 S_REGI = S_WJF + 2  #: Step 2.3: sums of the fit of J on the integrated psi_hat (9)
+S_P4REG = S_REGI  #: Step 4 probe: own v_C_hat regressed on the impulse (9 LS sums)
 S_REG5 = S_REGI + 9  #: Step 2.3: weighted normal equations of the attitude fit (20)
 NSTATE_EST = S_REG5 + 20
 
@@ -377,6 +378,11 @@ STATE_TABLE = Segment(
         Field("S_GAINL", 1, "", "excitation gain of Steps 2-4 (nominal-profile equivalent)"),
         Field("S_WJF", 2, "rad/s", "Step 2.3: omega_hat low-passed once and twice"),
         Field("S_REGI", 9, "", "Step 2.3: sums of the fit of J on the integrated psi_hat"),
+        Overlay(
+            "S_REGI",
+            (Field("S_P4REG", 9, "", "Step 4 probe: own v_C_hat on the impulse, LS sums"),),
+            "Step 4 only: Step 2.3's sums are consumed when its consensus starts",
+        ),
         Field("S_REG5", 20, "", "Step 2.3: weighted normal equations of the attitude fit"),
     ),
 )

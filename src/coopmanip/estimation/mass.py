@@ -21,7 +21,14 @@ from coopmanip.estimation import layout as E
 from coopmanip.estimation.common import own_get
 from coopmanip.robot import layout as L
 
-__all__ = ["hold_rotation", "mass_sample", "reg_mass_add", "reg_mass_slope", "reg_mass_speed"]
+__all__ = [
+    "hold_rotation",
+    "mass_sample",
+    "probe4_step",
+    "reg_mass_add",
+    "reg_mass_slope",
+    "reg_mass_speed",
+]
 
 #: rate (1/s) at which Step 4's torque brings the load's rotation rate to ``HOLD_OMEGA``
 HOLD_RATE = 0.5
@@ -64,8 +71,68 @@ def hold_rotation(
     zy = s * state[E.S_ZCB] + c * state[E.S_ZCB + 1]
     w_ref = HOLD_OMEGA * cfg[E.C_NUF]
     tau = -(zx * fy - zy * fx) - HOLD_RATE * (J / n) * (state[E.S_WPAIR] - w_ref)
-    cap = state[E.S_GAINL] * max(cfg[E.C_JTAU], cfg[E.C_TAU0])
+    # the earlier steps' torque amplitude, and always enough to cancel the force's torque
+    cap = state[E.S_GAINL] * max(cfg[E.C_JTAU], cfg[E.C_TAU0]) + abs(zx * fy - zy * fx)
     wrench[2] += min(max(tau, -cap), cap)
+
+
+#: Step 4's probe: at this fraction of its window the team predicts the window's signal ...
+PROBE4_AT = 0.2
+#: ... agrees on its minimum by flooding until this fraction ...
+PROBE4_END = 0.24
+#: ... and, if it falls short of this x the needed speed, raises the force to aim at it
+PROBE4_AIM = 8.0
+
+
+@njit
+def probe4_step(
+    cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, t: float, stamp: int
+) -> None:
+    """Step 4's probe (clock-driven, so the team decides at the same step): the force
+    gain of Step 4 comes from Step 1's rotation, which says nothing of m, so a load heavy
+    for its J would see too little acceleration. Each robot regresses its own
+    ``v_C_hat`` (``S_VLOC``) on the impulse over the first ``PROBE4_AT`` of the window; the
+    slope ``1/m`` times the radius of the impulse circle, ``n g f_bar / nu_f``, predicts the
+    speed the mass fit will see (``reg_mass_speed``); the team floods the minimum; at
+    ``PROBE4_END`` a prediction below ``PROBE4_AIM`` times the needed speed raises
+    ``S_GAINF`` to aim at it (within ``C_GMAX`` and the force limit). The regression
+    ``v = v_0 + P / m`` holds across the change (``P`` is the impulse applied), so the mass
+    sums are kept."""
+    done = state[E.S_PROBE_DONE]
+    if done >= 4.0 or not cfg[E.C_SIG] > 0.0:
+        return
+    t0 = cfg[E.C_T3]
+    t1 = cfg[E.C_T4] - cfg[E.C_WIN]
+    dt = cfg[L.C_DT]
+    if done < 3.0:
+        if stamp >= 0 and stamp * dt >= t0:
+            reg_mass_add(state, E.S_P4REG, own_get(state, stamp, E.OWN_P),
+                         own_get(state, stamp, E.OWN_P + 1), state[E.S_VLOC],
+                         state[E.S_VLOC + 1])  # fmt: skip
+        if t >= t0 + PROBE4_AT * (t1 - t0):
+            slope = reg_mass_slope(state, E.S_P4REG)
+            r = cfg[L.C_N] * state[E.S_GAINF] * cfg[E.C_FBAR] / cfg[E.C_NUF]
+            state[E.S_PROBE] = abs(slope) * r if np.isfinite(slope) else 0.0
+            state[E.S_PROBE_DONE] = 3.0
+        return
+    for sl in range(n_in):  # min-flood: the team agrees on its weakest prediction
+        pj = inbox[sl, E.MSG_PROBE]
+        if inbox[sl, L.MSG_VALID] > 0.0 and pj < state[E.S_PROBE]:
+            state[E.S_PROBE] = pj
+    if t < t0 + PROBE4_END * (t1 - t0):
+        return
+    state[E.S_PROBE_DONE] = 4.0
+    aim = PROBE4_AIM * E.STEP4_SPEED_NEEDED * cfg[E.C_SIG]
+    sp = state[E.S_PROBE]
+    g = state[E.S_GAINF]
+    if sp >= aim:
+        return
+    gmax = cfg[E.C_GMAX]
+    fmax = cfg[L.C_FMAX]
+    if fmax > 0.0 and cfg[E.C_FBAR] > 0.0:
+        gmax = min(gmax, fmax / cfg[E.C_FBAR])
+    gn = g * aim / sp if sp > 0.0 else gmax
+    state[E.S_GAINF] = max(g, min(gn, gmax))
 
 
 @njit

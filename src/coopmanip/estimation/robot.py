@@ -57,7 +57,13 @@ from coopmanip.estimation.inertia import (
     spin_torque,
     whole_periods,
 )
-from coopmanip.estimation.mass import hold_rotation, mass_sample, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.mass import (
+    hold_rotation,
+    mass_sample,
+    probe4_step,
+    reg_mass_slope,
+    reg_mass_speed,
+)
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -273,6 +279,8 @@ def _enter(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in
         state[E.S_ZCB + 1] = avg_value(state, 1)
         for q in range(E.NREG):
             state[E.S_REG + q] = 0.0
+        for q in range(9):  # Step 4's probe sums overlay Step 2.3's, consumed by now
+            state[E.S_P4REG + q] = 0.0
         state[E.S_PHI + 1] = 0.0
         state[E.S_PHI + 2] = 0.0
     elif stage == E.STAGE_M_AVG:
@@ -553,6 +561,7 @@ def estimator_step(
             cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF]
         )
         hold_rotation(cfg, state, n, c, s, fx, fy, wrench)
+        probe4_step(cfg, state, inbox, n_in, t, stamp)
         # every robot samples the same steps (own data, C_LAT rounds old, so the newest
         # pair's attitude and rate apply), so only the velocity sums need a consensus
         q = k - int(cfg[E.C_LAT])
@@ -588,7 +597,9 @@ def estimator_step(
     msg[E.MSG_AVGZ] = state[E.S_SIGZ]
     msg[E.MSG_AVGWIN] = state[E.S_AVGWIN]
     msg[E.MSG_DIAG] = state[E.S_DIAGT]
-    msg[E.MSG_PROBE] = state[E.S_PROBE] if state[E.S_PROBE_DONE] == 1.0 else np.nan
+    msg[E.MSG_PROBE] = (
+        state[E.S_PROBE] if state[E.S_PROBE_DONE] == 1.0 or state[E.S_PROBE_DONE] == 3.0 else np.nan
+    )
     if stage >= E.STAGE_M_FIT:
         msg[E.MSG_VF] = state[E.S_VLOC]
         msg[E.MSG_VF + 1] = state[E.S_VLOC + 1]
