@@ -10,11 +10,18 @@ Tests marked ``@pytest.mark.slow(seconds)`` run first, longest first: ``pytest -
 hands the first quarter of the tests out round robin, so the long ones are spread over
 the workers from the start instead of one of them ending the run alone. ``seconds`` is a
 rough wall time on 2 busy cores, used only for this order.
+
+Hypothesis runs without its per-example deadline: a deadline is a timing assertion, and
+on a shared machine the first example of a property also pays for a kernel's compilation.
 """
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("coopmanip", deadline=None)
+settings.load_profile("coopmanip")
 
 
 def _slow_seconds(item: pytest.Item) -> float:

@@ -497,3 +497,22 @@ def test_17_fields_without_effect_are_named(capsys):
     assert main(["show", "paper-n10", "--set", "controller.type=partial", "--set",
                  'controller.twist_source="sensors"']) == 0  # fmt: skip
     assert "no effect" not in capsys.readouterr().err
+
+
+def test_a_run_stopped_before_its_first_sample_says_so_and_saves_nothing(tmp_path):
+    """Interrupted before step 0 was logged: a one-line error with the interrupt's exit
+    status, not a traceback from the metrics, and no half-written run directory."""
+    from coopmanip.errors import EXIT_SIGINT, NoSamplesError
+    from coopmanip.runner import finish_run
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.engine import EngineRun
+
+    s = load_scenario("paper-n4", ["duration=1"])
+    arrays = EngineRun(build_spec(s)).arrays()  # nothing advanced: no sample
+    out = tmp_path / "run"
+    out.mkdir()
+    with pytest.raises(NoSamplesError, match="before its first logged sample") as info:
+        finish_run(s, arrays, False, out)
+    assert info.value.exit_code == EXIT_SIGINT
+    assert list(out.iterdir()) == []

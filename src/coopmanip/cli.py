@@ -417,6 +417,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"coopmanip: error: {msg}", file=sys.stderr)
         if isinstance(exc, errors.DivergedError):
             return errors.EXIT_DIVERGED
+        if isinstance(exc, errors.NoSamplesError):
+            return exc.exit_code
         return errors.EXIT_USAGE
     except KeyboardInterrupt as exc:
         term = isinstance(exc, signals.Terminated) or signals.last_signal_name() == "SIGTERM"

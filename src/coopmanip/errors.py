@@ -18,6 +18,7 @@ __all__ = [
     "EXIT_BUG",
     "EXIT_SIGINT",
     "EXIT_SIGTERM",
+    "NoSamplesError",
     "CoopmanipError",
     "ScenarioError",
     "InputFileError",
@@ -88,6 +89,15 @@ class RunDirError(OutputError):
 
 class DivergedError(CoopmanipError):
     """A run diverged before anything could be saved (exit :data:`EXIT_DIVERGED`)."""
+
+
+class NoSamplesError(CoopmanipError):
+    """A run stopped before its first logged sample (a fault or an interrupt at once), so
+    there is nothing to measure or save; ``exit_code`` is the status its stop calls for."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_USAGE) -> None:
+        self.exit_code = exit_code
+        super().__init__(message)
 
 
 class AnimationError(CoopmanipError):

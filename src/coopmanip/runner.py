@@ -176,6 +176,8 @@ def finish_run(
     and the run has more than one sample.
     """
     divergence = getattr(arrays, "divergence", None)
+    if len(arrays["t"]) == 0:
+        _no_samples(divergence)
     run = RunResult.from_arrays(arrays)
     if run.G_hat is None and all(
         getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
@@ -212,6 +214,21 @@ def finish_run(
 
             plot_run(run, out, quick=True)  # the first-look figures; the rest: plot DIR
     return run
+
+
+def _no_samples(divergence: Any) -> None:
+    """Raise :class:`NoSamplesError` for a run that logged nothing, saying why it stopped."""
+    from coopmanip import errors, signals
+
+    if divergence is not None:
+        why, code = f"diverged: {divergence.describe()}", errors.EXIT_DIVERGED
+    else:
+        name = signals.last_signal_name() or "KeyboardInterrupt"
+        code = errors.EXIT_SIGTERM if name == "SIGTERM" else errors.EXIT_SIGINT
+        why = f"interrupted ({name})"
+    raise errors.NoSamplesError(
+        f"the run stopped before its first logged sample ({why}): nothing was saved", code
+    )
 
 
 def _staged(out_dir: str | Path, overwrite: bool, need_bytes: int):

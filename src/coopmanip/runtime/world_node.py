@@ -432,7 +432,13 @@ def run_world(
     stats = remote.stats()
     if message:
         stats["fault"] = message
-    run = _save(scenario, driver.arrays(), completed, stats, out_dir, plots, overwrite)
+    arrays = driver.arrays()
+    run = None
+    if len(arrays["t"]) > 0:
+        run = _save(scenario, arrays, completed, stats, out_dir, plots, overwrite)
+    else:  # stopped at the first tick: nothing to save, the stop's cause is the news
+        message = f"{message or 'world: stopped'}; no sample was logged, no run directory written"
+        status = status or EXIT_ROBOT_FAULT
     time.sleep(0.05)  # let the stop packet leave before the session closes
     return WorldResult(status, message, run, stats)
 
