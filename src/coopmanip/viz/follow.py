@@ -34,23 +34,18 @@ renderer (:class:`coopmanip.viz.whole.FrameRenderer`) extend; the side panels ar
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
 import numpy as np
 
-from coopmanip.errors import AnimationError
 from coopmanip.model.geometry import rot
-from coopmanip.results import RunResult
 from coopmanip.viz.frames import (
-    DEFAULT_FPS,
-    DESIGN_WIDTH_IN,
     RunFrames,
     draw_side_panels,
     nice_value,
 )
 from coopmanip.viz.raster import arrow, canvas, font, mpl_color, outward_normals, rgb
-from coopmanip.viz.style import LOG_FLOOR, paper_style, robot_colors
+from coopmanip.viz.style import LOG_FLOOR, robot_colors
 
 __all__ = ["FollowRenderer", "FOLLOW_SIZE", "LOAD_FILL", "LOAD_EDGE", "TRACE_COLOR"]
 
@@ -88,28 +83,13 @@ class FollowRenderer(RunFrames):
     :meth:`label_boxes` gives the robots' label rectangles.
     """
 
-    def __init__(
-        self,
-        run: RunResult | str | os.PathLike,
-        *,
-        fps: float = DEFAULT_FPS,
-        speed: float = 1.0,
-        t_from: float | None = None,
-        t_to: float | None = None,
-        size: tuple[int, int] = FOLLOW_SIZE,
-    ) -> None:
-        super().__init__(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to)
-        width, height = (int(s) for s in size)
-        if width < 320 or height < 180:
-            raise AnimationError(
-                f"frame size of the follow view must be at least 320 x 180 pixels, got {size!r}"
-            )
-        self.size = (width, height)
-        self.dpi = width / DESIGN_WIDTH_IN
-        self._init_data()
+    default_size = FOLLOW_SIZE
+    min_size = (320, 180)
+    size_name = "frame size of the follow view"
+
+    def _build(self, width: int, height: int) -> None:
         self._geometry()
-        with paper_style():
-            self._build_static()
+        self._build_static()
         self._last_state: dict[str, Any] | None = None
 
     # -- geometry ----------------------------------------------------------------------------

@@ -15,8 +15,8 @@ Frame times
 
 :class:`RunFrames` holds all of that for one run; a view
 (:class:`coopmanip.viz.whole.FrameRenderer`, :class:`coopmanip.viz.follow.FollowRenderer`)
-adds the drawing: :meth:`RunFrames.prepare` (static background) and ``_draw(state)`` (one
-frame). States are in the world frame, m and
+adds the drawing: ``_build`` (its figure, once), :meth:`RunFrames.prepare` (static
+background) and ``_draw(state)`` (one frame). States are in the world frame, m and
 rad; forces in N.
 """
 
@@ -25,14 +25,21 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from coopmanip.errors import AnimationError
 from coopmanip.model.geometry import rot
 from coopmanip.results import RunResult
-from coopmanip.viz.style import as_run, decimate, log_axis, mark_control, shade_phases
+from coopmanip.viz.style import (
+    as_run,
+    decimate,
+    log_axis,
+    mark_control,
+    paper_style,
+    shade_phases,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -165,11 +172,21 @@ class RunFrames:
 
     ``run``: a :class:`RunResult` or a run directory. The window ``[t_from, t_to]``
     (default: the whole run) and ``fps``, ``speed`` fix :attr:`times` (see
-    :func:`frame_times`). A view sets :attr:`size` (pixels) and implements ``_draw(state)``
-    returning an ``(H, W, 3)`` uint8 image; :meth:`prepare` draws what does not move.
+    :func:`frame_times`). ``size`` is the frame size in pixels (width, height), by default
+    the view's :attr:`default_size`, at least its :attr:`min_size` (else
+    :class:`AnimationError`); the layout scales with the width (``dpi = width /``
+    :data:`DESIGN_WIDTH_IN`). A view implements ``_build(width, height)`` (its figure and
+    what does not move, run in the paper style) and ``_draw(state)`` returning an
+    ``(H, W, 3)`` uint8 image; :meth:`prepare` draws what does not move.
     """
 
     size: tuple[int, int]
+    #: the view's frame size (width, height) in pixels when none is given
+    default_size: ClassVar[tuple[int, int]]
+    #: the view's smallest frame size (width, height) in pixels
+    min_size: ClassVar[tuple[int, int]] = (64, 64)
+    #: how the error of a too small frame names the size
+    size_name: ClassVar[str] = "frame size"
 
     def __init__(
         self,
@@ -179,12 +196,28 @@ class RunFrames:
         speed: float = 1.0,
         t_from: float | None = None,
         t_to: float | None = None,
+        size: tuple[int, int] | None = None,
     ) -> None:
         self.run = as_run(run)
         self.fps = check_positive("--fps", fps)
         self.speed = check_positive("--speed", speed)
         self.t_from, self.t_to = run_window(self.run, t_from, t_to)
         self.times = frame_times(self.t_from, self.t_to, self.fps, self.speed)
+        size = self.default_size if size is None else size
+        width, height = (int(s) for s in size)
+        min_w, min_h = self.min_size
+        if width < min_w or height < min_h:
+            raise AnimationError(
+                f"{self.size_name} must be at least {min_w} x {min_h} pixels, got {size!r}"
+            )
+        self.size = (width, height)
+        self.dpi = width / DESIGN_WIDTH_IN
+        self._init_data()
+        with paper_style():
+            self._build(width, height)
+
+    def _build(self, width: int, height: int) -> None:
+        raise NotImplementedError
 
     # -- data ------------------------------------------------------------------------------
 

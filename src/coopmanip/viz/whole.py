@@ -20,12 +20,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coopmanip.errors import AnimationError
 from coopmanip.model.geometry import rot
 from coopmanip.results import RunResult
 from coopmanip.viz.frames import (
-    DEFAULT_FPS,
-    DESIGN_WIDTH_IN,
     RunFrames,
     draw_side_panels,
     nice_value,
@@ -59,7 +56,8 @@ class FrameRenderer(RunFrames):
     (default: the whole run) fixes the axis limits (covering the outline over the whole
     window), the force scale (from the largest force in the window) and the side panels;
     ``fps`` and ``speed`` fix :attr:`times` (see :func:`frame_times`). ``size`` is the
-    frame size in pixels (width, height); the layout scales with the width.
+    frame size in pixels (width, height), default :data:`DEFAULT_SIZE`, at least 64 x 64;
+    the layout scales with the width.
 
     :attr:`artists` maps names (``load``, ``trace``, ``edges``, ``body_axis``, ``forces``,
     ``contacts``, ``C``, ``G``, ``labels``, ``e_cursor``, ``e_dot``, ``phase_cursor``,
@@ -67,24 +65,8 @@ class FrameRenderer(RunFrames):
     before rendering. :meth:`world_to_pixel` maps world points to image coordinates.
     """
 
-    def __init__(
-        self,
-        run: RunResult | str | os.PathLike,
-        *,
-        fps: float = DEFAULT_FPS,
-        speed: float = 1.0,
-        t_from: float | None = None,
-        t_to: float | None = None,
-        size: tuple[int, int] = DEFAULT_SIZE,
-    ) -> None:
-        super().__init__(run, fps=fps, speed=speed, t_from=t_from, t_to=t_to)
-        width, height = (int(s) for s in size)
-        if width < 64 or height < 64:
-            raise AnimationError(f"frame size must be at least 64 x 64 pixels, got {size!r}")
-        self.dpi = width / DESIGN_WIDTH_IN
-        self._init_data()
-        with paper_style():
-            self._build(width, height)
+    default_size = DEFAULT_SIZE
+    min_size = (64, 64)
 
     # -- figure ----------------------------------------------------------------------------
 
