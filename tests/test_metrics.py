@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from builders import rectangle, synthetic_run
 from coopmanip.metrics import compute_metrics, metrics_table
 from coopmanip.results import RunResult
 
@@ -18,46 +19,29 @@ RATE = 4.0  # 1/s: e(t) = E0 exp(-RATE (t - T_CONTROL)) u after T_CONTROL
 U = np.array([0.6, 0.0, 0.8])  # unit direction of the error
 
 
-def _rot(theta):
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 def make_run(t_end: float = 6.0, n: int = 4, t_control: float | None = T_CONTROL) -> RunResult:
     """Constant twist x; reference x + e(t), e constant = E0 u before T_CONTROL and
     decaying exponentially after it. Forces: constant per robot, with a spike at T_CONTROL."""
-    t = np.round(np.arange(0.0, t_end + DT / 2, DT), 12)
-    K = t.shape[0]
-    v, w = np.array([0.2, 0.1]), 0.3
-    p_C = np.outer(t, v)
-    theta = w * t
-    outline = np.array([[-2.0, -1.1], [2.0, -1.1], [2.0, 1.1], [-2.0, 1.1]])
-    contacts_body = np.array([[-2.0, -1.0], [1.5, -1.1], [2.0, 1.0], [-1.0, 1.1]])[:n]
-    contacts = p_C[:, None] + np.einsum("kab,nb->kna", _rot(theta), contacts_body)
     tc = 0.0 if t_control is None else t_control
-    decay = E0 * np.exp(-RATE * np.clip(t - tc, 0.0, None))
-    e = decay[:, None] * U
-    forces = np.zeros((K, n, 2))
-    forces[:] = np.array([[1.0, 2.0], [-3.0, 0.5], [0.0, -2.5], [2.0, 2.0]])[:n]
-    forces[(t >= tc) & (t < tc + 0.1), 0] = [7.0, -9.0]  # transient spike, robot 0
-    return RunResult(
-        t=t,
-        p_C=p_C,
-        theta=theta,
-        v_C=np.tile(v, (K, 1)),
-        omega=np.full(K, w),
-        contacts=contacts,
+
+    def forces(t):
+        f = np.zeros((t.size, n, 2))
+        f[:] = np.array([[1.0, 2.0], [-3.0, 0.5], [0.0, -2.5], [2.0, 2.0]])[:n]
+        f[(t >= tc) & (t < tc + 0.1), 0] = [7.0, -9.0]  # transient spike, robot 0
+        return f
+
+    return synthetic_run(
+        n,
+        t_end,
+        DT,
+        outline=rectangle(),
+        contacts_body=np.array([[-2.0, -1.0], [1.5, -1.1], [2.0, 1.0], [-1.0, 1.1]])[:n],
         forces=forces,
-        torques=np.full((K, n), 0.25),
-        v_C_ref=v + e[:, :2],
-        omega_ref=w + e[:, 2],
-        mass=50.0,
-        inertia=86.91,
-        outline_body=outline,
-        contacts_body=contacts_body,
-        edges=np.column_stack([np.arange(n - 1), np.arange(1, n)]),
+        torques=0.25,
+        ref_error=E0 * U,
+        ref_rate=RATE,
         t_control=t_control,
-    ).validate()
+    )
 
 
 def test_convergence_time_matches_analytic():

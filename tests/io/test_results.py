@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from builders import rot, synthetic_run
 from coopmanip.results import (
     ESTIMATOR_ARRAYS,
     METRICS_FILE,
@@ -30,69 +31,28 @@ from coopmanip.results import (
     to_jsonable,
 )
 
-A, B = 2.0, 1.1  # half sides of the 4.0 m x 2.2 m rectangle
-COM_OFFSET = np.array([0.25, 0.10])  # CoM relative to the rectangle's centre
-
-
-def _rot(theta):
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
 
 def make_run(K: int = 101, n: int = 4, dt: float = 0.01, optional: bool = False) -> RunResult:
     """A load translating and rotating at constant rates; contacts on the rectangle."""
-    t = 1.0 + dt * np.arange(K)
-    v = np.array([0.3, -0.2])
-    w = 0.4
-    p_C = np.array([1.0, 2.0]) + np.outer(t, v)
-    theta = 0.2 + w * t
-    outline = np.array([[-A, -B], [A, -B], [A, B], [-A, B]]) - COM_OFFSET
-    s = np.linspace(0.0, 1.0, n, endpoint=False) + 0.05
-    corners = np.vstack([outline, outline[:1]])
-    seg = (s * 4).astype(int)
-    frac = (s * 4 - seg)[:, None]
-    contacts_body = corners[seg] + frac * (corners[seg + 1] - corners[seg])
-    contacts = p_C[:, None, :] + np.einsum("kab,nb->kna", _rot(theta), contacts_body)
-    forces = np.broadcast_to(np.arange(1.0, n + 1)[:, None] * [1.0, -0.5], (K, n, 2)).copy()
-    run = RunResult(
-        t=t,
-        p_C=p_C,
-        theta=theta,
-        v_C=np.tile(v, (K, 1)),
-        omega=np.full(K, w),
-        contacts=contacts,
-        forces=forces,
-        torques=np.zeros((K, n)),
-        v_C_ref=np.tile(v + 0.01, (K, 1)),
-        omega_ref=np.full(K, w - 0.01),
-        mass=50.0,
-        inertia=86.91,
-        outline_body=outline,
-        contacts_body=contacts_body,
-        edges=np.column_stack([np.arange(n - 1), np.arange(1, n)]),
+    run = synthetic_run(
+        n,
+        dt=dt,
+        K=K,
+        t0=1.0,
+        v=(0.3, -0.2),
+        omega=0.4,
+        p0=(1.0, 2.0),
+        theta0=0.2,
+        ref_error=(0.01, 0.01, -0.01),
+        t_control=1.5 if optional else None,
+        phase=30 if optional else None,
+        estimates=optional,
+        all_fields=optional,
+        seed=12345,
     )
     if optional:
-        rng = np.random.default_rng(0)
-        run.v_meas = rng.normal(size=(K, n, 2))
-        run.m_hat = 50.0 + rng.normal(size=(K, n))
         run.m_hat[:10] = np.nan  # not estimated yet
-        run.J_hat = 86.91 + rng.normal(size=(K, n))
-        run.z_C_hat = rng.normal(size=(K, n, 2))
-        run.z_i_hat = rng.normal(size=(K, n, 2))
-        run.v_C_hat = rng.normal(size=(K, n, 2))
-        run.omega_hat = rng.normal(size=(K, n))
-        run.phase = np.repeat(np.minimum(np.arange(K) // 30, 3)[:, None], n, axis=1)
-        run.z_C = run.z_C_true.copy()
-        run.z_i = run.z_i_true.copy()
-        run.G_hat = np.tile(np.eye(3), (K, 1, 1))
-        run.saturated = rng.random((K, n)) < 0.1
-        run.x_hat = rng.normal(size=(K, n, 3))
-        run.t_control = 1.5
-        run.dt = dt
-        run.log_every = 10
-        run.seed = 12345
-        run.extras = {"debug_counter": np.arange(K, dtype=np.int32)}
-    return run.validate()
+    return run
 
 
 # ----------------------------------------------------------------------------------------
@@ -119,12 +79,12 @@ def test_derived_quantities_match_geometry():
     np.testing.assert_allclose(run.e_norm, math.sqrt(3) * 0.01, rtol=1e-9)
     # z_C = p_G - p_C rotates with the load: R(theta) * (body centroid of contacts)
     zc_body = run.contacts_body.mean(axis=0)
-    expected = np.einsum("kab,b->ka", _rot(run.theta), zc_body)
+    expected = np.einsum("kab,b->ka", rot(run.theta), zc_body)
     np.testing.assert_allclose(run.z_C_true, expected, atol=1e-12)
     assert np.linalg.norm(zc_body) > 0.1  # CoM is not the contacts' centroid
     np.testing.assert_allclose(run.z_i_true.sum(axis=1), 0.0, atol=1e-12)
     np.testing.assert_allclose(
-        run.outline_world(3), run.p_C[3] + run.outline_body @ _rot(run.theta[3]).T
+        run.outline_world(3), run.p_C[3] + run.outline_body @ rot(run.theta[3]).T
     )
     # stored truths win over the computed ones
     run.z_C = np.zeros((run.K, 2))

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from builders import ERROR_DIRECTION, rot, synthetic_run
 from coopmanip.cli import main
 from coopmanip.errors import AnimationError
 from coopmanip.results import TRAJECTORY_FILE, RunFormatError, RunResult, save_run
@@ -24,50 +25,36 @@ from coopmanip.viz.whole import FrameRenderer, render_frame
 SMALL = (320, 200)  # frame size used by the fast tests
 
 
-def _rot(theta):
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 def make_run(duration: float = 2.0, dt: float = 0.01, *, phases: bool = True) -> RunResult:
     """A load translating and turning, an estimation phase (Steps 1-3) then control."""
-    K = int(round(duration / dt)) + 1
-    t = dt * np.arange(K)
-    n = 4
-    v, w = np.array([0.5, 0.2]), 0.4
-    p_C = np.outer(t, v) + [0.3, -0.2]
-    theta = 0.2 + w * t
-    outline = np.array([[-1.0, -0.5], [1.2, -0.5], [1.2, 0.6], [-1.0, 0.6]])  # C off-centre
-    contacts_body = np.array([[-1.0, -0.3], [1.2, -0.4], [1.2, 0.5], [-1.0, 0.4]])
-    contacts = p_C[:, None] + np.einsum("kab,nb->kna", _rot(theta), contacts_body)
-    tc = 0.5 * duration
-    e = 0.2 * np.exp(-4.0 * np.clip(t - tc, 0, None))
+    n, tc = 4, 0.5 * duration
     rng = np.random.default_rng(3)
-    forces = np.where(t[:, None, None] >= tc, 3.0, 0.0) + 0.2 * rng.normal(size=(K, n, 2))
-    run = RunResult(
-        t=t,
-        p_C=p_C,
-        theta=theta,
-        v_C=np.tile(v, (K, 1)),
-        omega=np.full(K, w),
-        contacts=contacts,
-        forces=forces,
-        torques=np.zeros((K, n)),
-        v_C_ref=v + e[:, None] * [0.6, 0.0],
-        omega_ref=w + 0.8 * e,
-        mass=50.0,
-        inertia=86.91,
-        outline_body=outline,
-        contacts_body=contacts_body,
-        edges=np.array([[0, 1], [1, 2], [2, 3]]),
-        t_control=tc,
-    )
-    if phases:
+
+    def forces(t):
+        return np.where(t[:, None, None] >= tc, 3.0, 0.0) + 0.2 * rng.normal(size=(t.size, n, 2))
+
+    def phase(t):
         # 0-based paper steps: 0, 1, 2 during estimation, 3 from t_control on
         phase = np.clip((3 * t / tc).astype(np.int64), 0, 3)[:, None].repeat(n, axis=1)
         phase[(t > 0.34 * tc) & (t < 0.4 * tc), 0] -= 1  # robot 1 lags behind for a while
-        run.phase = phase
-    return run.validate()
+        return phase
+
+    return synthetic_run(
+        n,
+        duration,
+        dt,
+        v=(0.5, 0.2),
+        omega=0.4,
+        p0=(0.3, -0.2),
+        theta0=0.2,
+        outline=[[-1.0, -0.5], [1.2, -0.5], [1.2, 0.6], [-1.0, 0.6]],  # C off-centre
+        contacts_body=[[-1.0, -0.3], [1.2, -0.4], [1.2, 0.5], [-1.0, 0.4]],
+        forces=forces,
+        ref_error=0.2 * ERROR_DIRECTION,
+        ref_rate=4.0,
+        t_control=tc,
+        phase=phase if phases else None,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -245,7 +232,7 @@ def test_drawn_load_pose_matches_trajectory(k):
     centroid_px = np.array([cols.mean() + 0.5, rows.mean() + 0.5])
 
     # the outline from p_C, theta and the body-frame outline (not the renderer's own state)
-    outline = np.asarray(run.p_C)[k] + np.asarray(run.outline_body) @ _rot(run.theta[k]).T
+    outline = np.asarray(run.p_C)[k] + np.asarray(run.outline_body) @ rot(run.theta[k]).T
     expected = renderer.world_to_pixel(_polygon_centroid(outline))
     assert np.linalg.norm(centroid_px - expected) < 2.0
     # the body-frame outline's area centroid is not C here, so this also checks theta

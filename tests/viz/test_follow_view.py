@@ -10,16 +10,12 @@ import numpy as np
 import pytest
 from PIL import Image, ImageDraw
 
+from builders import rectangle, rot, synthetic_run
 from coopmanip.results import RunResult, load_run
 from coopmanip.runner import run_scenario
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.viz.animate import MAX_DEFAULT_VIDEO_S, animate_run, default_speed
 from coopmanip.viz.follow import LOAD_EDGE, LOAD_FILL, TRACE_COLOR, FollowRenderer
-
-
-def _rot(theta):
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]])
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +31,7 @@ def _outline_px(r: FollowRenderer, run: RunResult, s: dict) -> np.ndarray:
     t = s["t"]
     p = np.array([np.interp(t, run.t, run.p_C[:, j]) for j in range(2)])
     th = float(np.interp(t, run.t, run.theta))
-    return r.world_to_pixel(p + np.asarray(run.outline_body) @ _rot(th).T, s)
+    return r.world_to_pixel(p + np.asarray(run.outline_body) @ rot(th).T, s)
 
 
 def test_load_fills_half_the_main_view_and_the_inset_shows_the_whole_trace(n10_dir):
@@ -129,28 +125,15 @@ def test_mp4_without_system_ffmpeg_decodes_back(n10_dir, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("duration", [5.0, 3600.0])
 def test_default_speed_keeps_the_video_short(duration, tmp_path):
-    K = 201
-    t = np.linspace(0.0, duration, K)
-    outline = np.array([[-2.0, -1.1], [2.0, -1.1], [2.0, 1.1], [-2.0, 1.1]])
-    cb = np.array([[-2.0, 0.0], [2.0, 0.0], [0.0, 1.1]])
-    p_C = np.column_stack([0.1 * t, 0 * t])
-    contacts = p_C[:, None] + cb[None]
-    run = RunResult(
-        t=t,
-        p_C=p_C,
-        theta=0 * t,
-        v_C=np.tile([0.1, 0.0], (K, 1)),
-        omega=0 * t,
-        contacts=contacts,
-        forces=np.ones((K, 3, 2)),
-        torques=np.zeros((K, 3)),
-        v_C_ref=np.tile([0.1, 0.0], (K, 1)),
-        omega_ref=0 * t,
-        mass=50.0,
-        inertia=86.9,
-        outline_body=outline,
-        contacts_body=cb,
-        edges=np.array([[0, 1], [1, 2]]),
+    run = synthetic_run(
+        3,
+        duration,
+        duration / 200,
+        v=(0.1, 0.0),
+        omega=0.0,
+        outline=rectangle(),
+        contacts_body=[[-2.0, 0.0], [2.0, 0.0], [0.0, 1.1]],
+        forces=1.0,
     )
 
     class Stop(Exception):

@@ -9,63 +9,39 @@ import sys
 import numpy as np
 import pytest
 
+from builders import COM_OFFSET, ERROR_DIRECTION, rot, synthetic_run
 from coopmanip.results import RunResult
 from coopmanip.viz import figures, plots, style, topview
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def _rot(theta):
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 def make_run(
     K: int = 401, n: int = 4, *, estimates: bool = False, t_control: float | None = 2.0
 ) -> RunResult:
-    dt = 0.01
-    t = dt * np.arange(K)
-    v, w = np.array([0.2, 0.1]), 0.3
-    p_C = np.outer(t, v)
-    theta = 0.5 + w * t
-    outline = np.array([[-2.0, -1.1], [2.0, -1.1], [2.0, 1.1], [-2.0, 1.1]]) - [0.25, 0.1]
-    angles = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.3
-    contacts_body = np.column_stack([1.9 * np.cos(angles), 1.0 * np.sin(angles)]) - [0.25, 0.1]
-    contacts = p_C[:, None] + np.einsum("kab,nb->kna", _rot(theta), contacts_body)
     tc = 0.0 if t_control is None else t_control
-    e = 0.3 * np.exp(-3.0 * np.clip(t - tc, 0, None))
     rng = np.random.default_rng(1)
-    forces = 2.0 * np.exp(-(t - tc).clip(0))[:, None, None] + 0.3 * rng.normal(size=(K, n, 2))
-    run = RunResult(
-        t=t,
-        p_C=p_C,
-        theta=theta,
-        v_C=np.tile(v, (K, 1)),
-        omega=np.full(K, w),
-        contacts=contacts,
+
+    def forces(t):
+        return 2.0 * np.exp(-(t - tc).clip(0))[:, None, None] + 0.3 * rng.normal(size=(K, n, 2))
+
+    angles = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.3
+    run = synthetic_run(
+        n,
+        K=K,
+        theta0=0.5,
+        contacts_body=np.column_stack([1.9 * np.cos(angles), 1.0 * np.sin(angles)]) - COM_OFFSET,
         forces=forces,
-        torques=np.zeros((K, n)),
-        v_C_ref=v + e[:, None] * [0.6, 0.0],
-        omega_ref=w + 0.8 * e,
-        mass=50.0,
-        inertia=86.91,
-        outline_body=outline,
-        contacts_body=contacts_body,
-        edges=np.column_stack([np.arange(n - 1), np.arange(1, n)]),
+        ref_error=0.3 * ERROR_DIRECTION,
+        ref_rate=3.0,
         t_control=t_control,
+        phase=100 if estimates else None,
+        estimates=estimates,
+        seed=1,
     )
     if estimates:
-        decay = np.exp(-t / 1.0)[:, None]
-        run.m_hat = 50.0 + 5.0 * decay * rng.normal(size=(1, n))
-        run.m_hat[:20, 0] = np.nan  # robot 1 has no estimate at first
-        run.J_hat = 86.91 + 3.0 * decay + np.zeros((1, n))
-        run.z_C_hat = run.z_C_true[:, None, :] + 0.1 * decay[..., None] + np.zeros((1, n, 1))
-        run.z_i_hat = run.z_i_true + 0.05 * decay[..., None]
-        run.v_C_hat = run.v_C[:, None, :] + 0.01 * rng.normal(size=(K, n, 2))
-        run.omega_hat = run.omega[:, None] + 0.001 * rng.normal(size=(K, n))
-        run.phase = np.repeat(np.minimum(np.arange(K) // 100, 3)[:, None], n, axis=1)
         run.phase[150:170, 2] = 0  # one robot lags behind
-    return run.validate()
+    return run
 
 
 def _check_files(paths, stem):
@@ -126,7 +102,7 @@ def test_topview_frames_rotated_load(tmp_path):
     run = make_run()
     k = 200
     run.theta = run.theta - run.theta[k] + np.pi / 2  # at k: 90 degrees, long side along y
-    run.contacts = run.p_C[:, None] + np.einsum("kab,nb->kna", _rot(run.theta), run.contacts_body)
+    run.contacts = run.p_C[:, None] + np.einsum("kab,nb->kna", rot(run.theta), run.contacts_body)
     _check_files(topview.plot_topview(run, tmp_path / "top", k=k), tmp_path / "top")
     fig = topview.topview_figure(run, k=k)
     fig.savefig(io.BytesIO(), format="png")  # draw: final limits
@@ -153,7 +129,7 @@ def test_topview_from_geometry_mapping(tmp_path):
     fig = topview.topview_figure(geometry)
     fig.savefig(io.BytesIO(), format="png")
     ax = fig.axes[0]
-    contacts = np.array([5.0, -3.0]) + run.contacts_body @ _rot(1.0).T
+    contacts = np.array([5.0, -3.0]) + run.contacts_body @ rot(1.0).T
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert np.all((contacts[:, 0] > x0) & (contacts[:, 0] < x1))
     assert np.all((contacts[:, 1] > y0) & (contacts[:, 1] < y1))
