@@ -9,7 +9,8 @@ robot would hold (its edge blocks, its ring buffer, its attitude), nothing else 
   rounds give each robot its ``z_i^B`` (2.1); the load turns under the known team torque
   ``n tau_J cos(nu t)`` and the attitude read from one contact velocity gives ``1/J`` (2.3).
 - Step 3 (com.py): ``J omega - Phi = J omega_0 + z_C^B . p`` (the integrated moment
-  balance); the least-squares warm start returns ``z_C^B``.
+  balance); the least-squares warm start returns ``z_C^B``, and the Lyapunov observer
+  that follows it, driven alone from a wrong start, converges to it.
 - Step 4 (mass.py): ``m v_C = m v_C(0) + P``; the team mean of the robots' sums gives
   ``1/m`` whatever the lever arms ``z_i``.
 """
@@ -276,3 +277,58 @@ def test_step4_team_mean_of_the_sums_gives_the_mass():
     for _ in range(5):
         flat[E.S_REG : E.S_REG + 9] += [1, 2.0, 1.0, 0.1, 0.2, 4.0, 1.0, 0.2, 0.2]
     assert np.isnan(reg_mass_slope(flat, E.S_REG))
+
+
+# ---------------------------------------------------------------------------- Step 3 observer
+def _observe_step3(z_c, z_start, force: float, w_off: float = 0.05, n_steps: int = 4000):
+    """Drive the Step 3 observer's per-pair update (``robot._step3_pair`` past its warm
+    start) on the integrated moment balance of a load with centre of mass ``z_c`` (frame
+    B, m): ``J omega = J omega_0 + Phi + z_C^B . p``, with the angular impulse ``Phi`` of
+    the torque excitation and ``p`` the impulse of a common force of magnitude ``force``
+    (N) turning in B at ``lam`` (``p_dot = -R(psi)^T F^perp``); ``omega_o`` starts
+    ``w_off`` (rad/s) below ``omega``, every pair ``dt`` = 0.01 s apart. Returns the estimates
+    ``z_hat`` (n_steps + 1, 2) and the Lyapunov function ``V = J e^2 / 2 + |z_C - z_hat|^2
+    / (2 c)``, ``e = omega - omega_o``, after every update."""
+    from coopmanip.estimation.robot import _step3_pair
+
+    big_j, w0, k1, c_obs, lam, dt = 4.0, 0.3, 2.0, 1.0, 0.45, 0.01
+    cfg, state = _records(dt=dt)
+    cfg[E.C_K1], cfg[E.C_COBS] = k1, c_obs
+    t = dt * np.arange(n_steps + 1)
+    phi = 0.6 * np.sin(0.8 * t) / 0.8  # k_z S int cos(nu t) dt
+    p = force * np.column_stack([(1.0 - np.cos(lam * t)) / lam, -np.sin(lam * t) / lam])
+    omega = w0 + (phi + p @ z_c) / big_j
+    state[L.S_J_HAT] = big_j
+    r = E.S_REG  # the observer's memory: the previous pair's Phi, p and time
+    state[r + 9], state[r + 10], state[r + 11], state[r + 12] = phi[0], *p[0], t[0]
+    state[E.S_WOBS] = omega[0] - w_off  # not NaN: past the warm start
+    state[E.S_ZCB : E.S_ZCB + 2] = z_start
+    z_hat, lyap = [np.array(z_start, float)], []
+    for k in range(1, n_steps + 1):
+        _own_slot(state, k, (0.0, 0.0), p=p[k], phi=phi[k])
+        state[E.S_WPAIR] = omega[k]
+        _step3_pair(cfg, state, k, t[k])
+        z_hat.append(state[E.S_ZCB : E.S_ZCB + 2].copy())
+        e_z = z_c - z_hat[-1]
+        lyap.append(big_j * (omega[k] - state[E.S_WOBS]) ** 2 / 2 + e_z @ e_z / (2 * c_obs))
+    return np.array(z_hat), np.array(lyap)
+
+
+def test_step3_observer_converges_to_the_centre_of_mass():
+    """The observer J domega_o/dt = T + z_hat . p_dot + J k_1 e, dz_hat/dt = c e p_dot
+    (docs/paper-notes.md, "Step 3") alone, from a wrong z_hat: V never grows (its
+    derivative is -k_1 J e^2), a turning net force makes p_dot persistently exciting and
+    z_hat -> z_C^B; the true z_C^B is its fixed point; without a net force z_C is not
+    observable and z_hat stays where it started."""
+    z_c = np.array([0.21, -0.13])
+    z_start = np.array([-0.3, 0.25])  # 0.6 m off
+    z_hat, lyap = _observe_step3(z_c, z_start, force=2.0)
+    assert np.all(np.diff(lyap) <= 1e-12 * lyap[:-1])
+    assert lyap[-1] < 1e-6 * lyap[0]
+    err = np.linalg.norm(z_hat - z_c, axis=1)
+    assert err[-1] < 1e-5 * err[0]
+    assert err[len(err) // 2] > err[-1]  # still converging halfway: not a one-step jump
+    at_truth, _ = _observe_step3(z_c, z_c, force=2.0, w_off=0.0, n_steps=500)
+    np.testing.assert_allclose(at_truth, np.broadcast_to(z_c, at_truth.shape), atol=1e-12)
+    no_force, _ = _observe_step3(z_c, z_start, force=0.0, n_steps=500)
+    np.testing.assert_array_equal(no_force[-1], z_start)
