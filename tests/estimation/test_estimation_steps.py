@@ -281,15 +281,18 @@ def test_step4_team_mean_of_the_sums_gives_the_mass():
 
 # ---------------------------------------------------------------------------- Step 3 observer
 def _observe_step3(z_c, z_start, force: float, w_off: float = 0.05, n_steps: int = 4000):
-    """Drive the Step 3 observer's per-pair update (``robot._step3_pair`` past its warm
-    start) on the integrated moment balance of a load with centre of mass ``z_c`` (frame
-    B, m): ``J omega = J omega_0 + Phi + z_C^B . p``, with the angular impulse ``Phi`` of
-    the torque excitation and ``p`` the impulse of a common force of magnitude ``force``
-    (N) turning in B at ``lam`` (``p_dot = -R(psi)^T F^perp``); ``omega_o`` starts
-    ``w_off`` (rad/s) below ``omega``, every pair ``dt`` = 0.01 s apart. Returns the estimates
-    ``z_hat`` (n_steps + 1, 2) and the Lyapunov function ``V = J e^2 / 2 + |z_C - z_hat|^2
-    / (2 c)``, ``e = omega - omega_o``, after every update."""
-    from coopmanip.estimation.robot import _step3_pair
+    """Drive the Step 3 observer's per-pair update alone (past its warm start) on the
+    integrated moment balance of a load with centre of mass ``z_c`` (frame B, m):
+    ``J omega = J omega_0 + Phi + z_C^B . p``, with the angular impulse ``Phi`` of the
+    torque excitation and ``p`` the impulse of a common force of magnitude ``force`` (N)
+    turning in B at ``lam`` (``p_dot = -R(psi)^T F^perp``); ``omega_o`` starts ``w_off``
+    (rad/s) below ``omega``, the pairs are 0.01 s apart. Returns the estimates ``z_hat``
+    (n_steps + 1, 2) and the Lyapunov function ``V = J e^2 / 2 + |z_C - z_hat|^2 / (2 c)``,
+    ``e = omega - omega_o``, after every update."""
+    try:  # the observer's per-pair update: com.step3_pair, or robot._step3_pair unsplit
+        from coopmanip.estimation.com import step3_pair
+    except ImportError:
+        from coopmanip.estimation.robot import _step3_pair as step3_pair
 
     big_j, w0, k1, c_obs, lam, dt = 4.0, 0.3, 2.0, 1.0, 0.45, 0.01
     cfg, state = _records(dt=dt)
@@ -307,7 +310,7 @@ def _observe_step3(z_c, z_start, force: float, w_off: float = 0.05, n_steps: int
     for k in range(1, n_steps + 1):
         _own_slot(state, k, (0.0, 0.0), p=p[k], phi=phi[k])
         state[E.S_WPAIR] = omega[k]
-        _step3_pair(cfg, state, k, t[k])
+        step3_pair(cfg, state, k, t[k])
         z_hat.append(state[E.S_ZCB : E.S_ZCB + 2].copy())
         e_z = z_c - z_hat[-1]
         lyap.append(big_j * (omega[k] - state[E.S_WOBS]) ** 2 / 2 + e_z @ e_z / (2 * c_obs))
