@@ -1,9 +1,8 @@
-"""Builders shared by the tests: synthetic runs in the results schema, and the typed
-scenario and simulation spec of a preset with overrides.
+"""Builders shared by the tests: synthetic runs in the results schema, and the simulation
+spec (and the run) of a preset with overrides.
 
-``tests/`` is on ``sys.path`` (``pythonpath`` in ``pyproject.toml``), so a test module
-imports these as ``from builders import ...``; ``tests/conftest.py`` also offers
-:func:`synthetic_run` as the fixture ``make_synthetic_run``.
+``tests/`` is on ``sys.path`` (``pythonpath`` in ``pyproject.toml``), so any test module,
+run by ``make test`` or alone, imports these as ``from builders import ...``.
 
 A synthetic run is a rigid load moving at a constant twist: ``p_C(t) = p0 + v t``,
 ``theta(t) = theta0 + omega t`` (world frame, m, rad, s), the contacts fixed on the load
@@ -24,6 +23,8 @@ from numpy.typing import ArrayLike
 from coopmanip.results import RunResult
 
 if TYPE_CHECKING:
+    import os
+
     from coopmanip.sim.spec import SimSpec
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "preset_spec",
     "rectangle",
     "rot",
+    "run_preset",
     "simulate_preset",
     "synthetic_run",
 ]
@@ -214,3 +216,14 @@ def simulate_preset(preset: str, overrides: Sequence[str] = ()) -> tuple[dict, b
     from coopmanip.sim.engine import simulate
 
     return simulate(preset_spec(preset, overrides))
+
+
+def run_preset(
+    preset: str, overrides: Sequence[str] = (), out: str | os.PathLike | None = None
+) -> RunResult:
+    """``preset`` with ``overrides`` run end to end as ``coopmanip run --no-plots`` runs it
+    (metrics attached); the run directory is written to ``out`` if given."""
+    from coopmanip.runner import run_scenario
+    from coopmanip.scenario.loader import load_scenario
+
+    return run_scenario(load_scenario(preset, list(overrides)), out, plots=False)

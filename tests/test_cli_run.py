@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from builders import simulate_preset
 from coopmanip import load_run
 from coopmanip.cli import main
 
@@ -67,42 +68,30 @@ def test_plot_of_missing_dir_is_a_clear_error(tmp_path, capsys):
 
 
 def test_runs_are_deterministic_for_a_seed(tmp_path):
-    from coopmanip.scenario.build import build_spec
-    from coopmanip.scenario.loader import load_scenario
-    from coopmanip.sim.engine import simulate
-
     over = [
         "duration=1",
         'controller.type="partial"',
         'controller.twist_source="sensors"',
         "network.loss=0.2",
     ]
-    a, _ = simulate(build_spec(load_scenario("paper-n4", over)))
-    b, _ = simulate(build_spec(load_scenario("paper-n4", over)))
-    c, _ = simulate(build_spec(load_scenario("paper-n4", [*over, "seed=7"])))
+    a, _ = simulate_preset("paper-n4", over)
+    b, _ = simulate_preset("paper-n4", over)
+    c, _ = simulate_preset("paper-n4", [*over, "seed=7"])
     np.testing.assert_array_equal(a["v_C"], b["v_C"])
     np.testing.assert_array_equal(a["v_meas"], b["v_meas"])
     assert not np.array_equal(a["v_meas"], c["v_meas"])
 
 
 def test_twist_from_noisy_sensors_still_tracks(tmp_path):
-    from coopmanip.scenario.build import build_spec
-    from coopmanip.scenario.loader import load_scenario
-    from coopmanip.sim.engine import simulate
-
-    a, _ = simulate(
-        build_spec(
-            load_scenario(
-                "paper-n10",
-                [
-                    'controller.type="partial"',
-                    'controller.twist_source="sensors"',
-                    "duration=10",
-                    "controller.kv=2",
-                    "controller.kw=2",
-                ],
-            )
-        )
+    a, _ = simulate_preset(
+        "paper-n10",
+        [
+            'controller.type="partial"',
+            'controller.twist_source="sensors"',
+            "duration=10",
+            "controller.kv=2",
+            "controller.kw=2",
+        ],
     )
     e = np.hypot(*(a["v_C_ref"] - a["v_C"]).T)
     late = a["t"] > 5
@@ -112,10 +101,6 @@ def test_twist_from_noisy_sensors_still_tracks(tmp_path):
 
 
 def test_sensor_noise_statistics_and_period():
-    from coopmanip.scenario.build import build_spec
-    from coopmanip.scenario.loader import load_scenario
-    from coopmanip.sim.engine import simulate
-
     over = [
         "duration=2",
         "log.every=1",
@@ -124,9 +109,9 @@ def test_sensor_noise_statistics_and_period():
         "load.initial.velocity=[0.1, -0.2]",
         "load.initial.omega=0.0",
     ]
-    a, _ = simulate(build_spec(load_scenario("paper-n4", over)))
+    a, _ = simulate_preset("paper-n4", over)
     noise = a["v_meas"] - np.array([0.1, -0.2])
     assert abs(noise.std() - 0.3) < 0.01 and abs(noise.mean()) < 0.01
-    a2, _ = simulate(build_spec(load_scenario("paper-n4", [*over, "sensors.period_steps=10"])))
+    a2, _ = simulate_preset("paper-n4", [*over, "sensors.period_steps=10"])
     vm = a2["v_meas"][:, 0, 0]
     assert np.all(vm[1:10] == vm[0]) and vm[10] != vm[0]

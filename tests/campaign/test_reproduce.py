@@ -8,11 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from builders import preset_spec
 from coopmanip.cli import main
 from coopmanip.reproduce import trial_metrics, trial_scenario
 from coopmanip.results import RunResult
-from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario, scenario_hash
+from coopmanip.scenario.loader import scenario_hash
 from coopmanip.sim.engine import simulate
 
 
@@ -81,7 +81,7 @@ def test_robots_learn_the_load_rather_than_read_it():
     }
     cfgs = {}
     for name, over in loads.items():
-        spec = build_spec(load_scenario("paper-n4", over))
+        spec = preset_spec("paper-n4", over)
         cfgs[name] = spec.cfg.tobytes() + spec.state0.tobytes()
         a, ok = simulate(spec)
         assert ok

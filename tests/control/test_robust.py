@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from builders import run_preset, simulate_preset
 from coopmanip.cli import main
 from coopmanip.control import tuning as T
 from coopmanip.control.partial import partial_force
@@ -350,7 +351,7 @@ def test_tune_flags_rho_below_the_bound_and_the_run_agrees():
 
 
 def _tv_and_error(over, t_ss):
-    a, _ = simulate(build_spec(load_scenario("paper-n10", over)))
+    a, _ = simulate_preset("paper-n10", over)
     ss = a["t"] >= t_ss
     f = a["forces"][ss]
     tv = float(np.sum(np.linalg.norm(np.diff(f, axis=0), axis=-1)))
@@ -400,9 +401,7 @@ EST = [
 
 @pytest.fixture(scope="module")
 def est_run():
-    from coopmanip.runner import run_scenario
-
-    return run_scenario(load_scenario("paper-n4", EST), None, plots=False)
+    return run_preset("paper-n4", EST)
 
 
 def test_g_hat_of_an_estimator_run(est_run):

@@ -9,10 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from builders import run_preset
 from coopmanip.cli import main
 from coopmanip.results import load_run, save_run
-from coopmanip.runner import run_scenario
-from coopmanip.scenario.loader import load_scenario
 
 STANDARD = {
     "/load/pose": "geometry_msgs/msg/PoseStamped",
@@ -34,7 +33,7 @@ def run_dir(tmp_path_factory):
     """A short paper-n10 run; its estimates (all NaN so early) replaced by random values
     with NaN holes, so that the export of every estimate field is checked on numbers."""
     d = tmp_path_factory.mktemp("exp") / "n10"
-    run_scenario(load_scenario("paper-n10", ["duration=2.0"]), d, plots=False)
+    run_preset("paper-n10", ["duration=2.0"], out=d)
     run = load_run(d)
     rng = np.random.default_rng(5)
     for name in ("m_hat", "J_hat", "z_C_hat", "z_i_hat", "v_C_hat", "omega_hat"):

@@ -5,26 +5,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from builders import preset_spec
 from coopmanip.network.graph import CommGraph
 from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import robot_step, team_step
-from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import EngineRun
 
 
 def _setup(twist_source="sensors", n=6):
-    s = load_scenario(
-        "paper-n10",
-        [
-            'controller.type="partial"',
-            f"team.n={n}",
-            f"controller.twist_source={twist_source!r}".replace("'", '"'),
-            "duration=0.05",
-        ],
-    )
-    run = EngineRun(build_spec(s))
+    over = [
+        'controller.type="partial"',
+        f"team.n={n}",
+        f"controller.twist_source={twist_source!r}".replace("'", '"'),
+        "duration=0.05",
+    ]
+    run = EngineRun(preset_spec("paper-n10", over))
     run.advance(10)  # some history in states, inboxes and messages
     return run
 

@@ -16,12 +16,10 @@ import pytest
 pytest.importorskip("zenoh")
 pytestmark = pytest.mark.slow(40)  # each test starts 5 processes (about 10-50 s)
 
+from builders import preset_spec, simulate_preset  # noqa: E402
 from coopmanip.results import load_run  # noqa: E402
 from coopmanip.runtime.common import warm_kernels  # noqa: E402
 from coopmanip.runtime.launcher import Launch, launch  # noqa: E402
-from coopmanip.scenario.build import build_spec  # noqa: E402
-from coopmanip.scenario.loader import load_scenario  # noqa: E402
-from coopmanip.sim.engine import simulate  # noqa: E402
 
 # estimator on (Step 1 into Step 4), robust law, sensor noise, loss 0.1, latency 2 rounds
 ESTIMATOR = ["estimator.enabled=true", 'controller.type="robust"', "dt=0.01", "duration=2.2",
@@ -32,7 +30,7 @@ ESTIMATOR = ["estimator.enabled=true", 'controller.type="robust"', "dt=0.01", "d
 @pytest.fixture(scope="module", autouse=True)
 def _warm():
     """Compile (or load) the kernels in this process so every child finds them cached."""
-    warm_kernels(build_spec(load_scenario("paper-n4", ESTIMATOR)))
+    warm_kernels(preset_spec("paper-n4", ESTIMATOR))
 
 
 def _alive(pid: int) -> bool:
@@ -64,7 +62,7 @@ def test_lockstep_processes_equal_the_in_process_engine_with_the_estimator(tmp_p
     run = load_run(tmp_path / "run")
     assert run.metrics["completed"] is True
     assert (tmp_path / "run" / "run.mcap").stat().st_size > 0  # launch --format mcap
-    ref, _ = simulate(build_spec(load_scenario("paper-n4", ESTIMATOR)))
+    ref, _ = simulate_preset("paper-n4", ESTIMATOR)
     got = np.load(tmp_path / "run" / "trajectory.npz")
     for k in ("p_C", "theta", "v_C", "omega", "forces", "torques", "v_meas", "m_hat",
               "z_i_hat", "omega_hat", "phase"):  # fmt: skip

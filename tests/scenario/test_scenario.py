@@ -8,6 +8,7 @@ import tomllib
 
 import pytest
 
+from builders import preset_spec
 from coopmanip.cli import main
 from coopmanip.errors import ScenarioError
 from coopmanip.scenario.build import build_spec
@@ -55,7 +56,7 @@ BAD = [
 @pytest.mark.parametrize("overrides,field,words", BAD)
 def test_bad_scenarios_are_named(overrides, field, words):
     with pytest.raises(ScenarioError) as exc:
-        build_spec(load_scenario("paper-n10", overrides))
+        preset_spec("paper-n10", overrides)
     msg = str(exc.value)
     assert f"'{field}'" in msg, msg
     assert words in msg, msg

@@ -10,11 +10,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from builders import simulate_preset
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import team_step
-from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
-from coopmanip.sim.engine import simulate
 
 
 def perp(a):
@@ -110,7 +108,7 @@ def test_wrong_knowledge_breaks_the_identity():
 
 
 def _const_run(kv, kw, duration=3.0, dt=1e-3):
-    s = load_scenario(
+    arrays, ok = simulate_preset(
         "paper-n4-const",
         [
             'controller.type="partial"',
@@ -122,7 +120,6 @@ def _const_run(kv, kw, duration=3.0, dt=1e-3):
             "sensors.sigma=0.0",
         ],
     )
-    arrays, ok = simulate(build_spec(s))
     assert ok
     return arrays
 

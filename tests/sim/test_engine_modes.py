@@ -10,8 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
+from builders import preset_spec, simulate_preset
 from coopmanip.sim.engine import simulate
 
 _SCRIPT = """
@@ -42,7 +41,7 @@ def _run_without_jit(tmp_path):
 def test_kernels_run_as_plain_python_with_the_same_results(tmp_path):
     # the compiled run in this process (kernels already loaded), the plain-Python one in
     # a process of its own (NUMBA_DISABLE_JIT is read when numba is imported)
-    jit, _ = simulate(build_spec(load_scenario("paper-n4", _OVER)))
+    jit, _ = simulate_preset("paper-n4", _OVER)
     py = _run_without_jit(tmp_path)
     for k in ("v_C", "omega", "forces", "torques", "phase"):
         np.testing.assert_allclose(py[k], jit[k], rtol=1e-9, atol=1e-12, err_msg=k)
@@ -51,19 +50,19 @@ def test_kernels_run_as_plain_python_with_the_same_results(tmp_path):
 
 def test_force_limit_saturates_and_is_logged():
     over = ['controller.type="partial"', "duration=3", "controller.force_limit=1.5"]
-    a, _ = simulate(build_spec(load_scenario("paper-n10", over)))
+    a, _ = simulate_preset("paper-n10", over)
     fn = np.linalg.norm(a["forces"], axis=-1)
     assert fn.max() <= 1.5 + 1e-12
     assert a["saturated"].any() and not a["saturated"][-1].any()
     assert np.all(fn[a["saturated"]] > 1.5 - 1e-9)  # flagged exactly when at the limit
-    free, _ = simulate(build_spec(load_scenario("paper-n10", over[:2])))
+    free, _ = simulate_preset("paper-n10", over[:2])
     assert np.linalg.norm(free["forces"], axis=-1).max() > 1.5
 
 
 def test_certainty_equivalence_partial_law_on_estimates():
     """Prop. III.1 on each robot's own estimates after the estimation phase."""
     over = ['controller.type="partial"', "estimator.enabled=true", "duration=120"]
-    spec = build_spec(load_scenario("paper-n4", over))
+    spec = preset_spec("paper-n4", over)
     assert not spec.oracle  # the robots get no load state from the simulator
     a, _ = simulate(spec)
     t = a["t"]

@@ -15,9 +15,10 @@ import typing
 import numpy as np
 import pytest
 
+from builders import preset_spec, run_preset
 from coopmanip.errors import ScenarioError
 from coopmanip.runner import mujoco_options, scenario_mjcf
-from coopmanip.scenario.build import build_load, build_spec
+from coopmanip.scenario.build import build_load
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.scenario.models import Controller
 from coopmanip.sim.mjcf import MujocoOptions, load_mjcf
@@ -40,7 +41,7 @@ def _err(a, b) -> float:
 
 @functools.cache
 def _spec(preset: str, duration: float):
-    return build_spec(load_scenario(preset, [PARTIAL, f"duration={duration}"]))
+    return preset_spec(preset, [PARTIAL, f"duration={duration}"])
 
 
 @functools.cache
@@ -53,9 +54,7 @@ def _builtin(preset: str, duration: float):
 
 
 def _run(overrides: list[str], preset: str = "paper-n4"):
-    from coopmanip.runner import run_scenario
-
-    return run_scenario(load_scenario(preset, [PARTIAL, *overrides]), plots=False)
+    return run_preset(preset, [PARTIAL, *overrides])
 
 
 def _error(run, t_from: float, t_to: float = math.inf) -> np.ndarray:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from builders import preset_spec
 from coopmanip.model.load import load_step
-from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import EngineRun, run_in_chunks, simulate
 from coopmanip.sim.physics import Physics
 
@@ -37,7 +36,7 @@ class _OwnLoop:
 def test_a_physics_written_outside_the_package_gives_the_engines_run():
     # the estimator, the robust law and noise on: the compiled loop and a Python loop
     # through the interface must produce the same run (same draws, same order)
-    spec = build_spec(load_scenario("paper-n4", ["duration=3", "log.every=10"]))
+    spec = preset_spec("paper-n4", ["duration=3", "log.every=10"])
     ref, done = simulate(spec)
     assert done
     phys: Physics = _OwnLoop(EngineRun(spec))
@@ -48,7 +47,7 @@ def test_a_physics_written_outside_the_package_gives_the_engines_run():
 
 
 def test_the_driver_stops_a_physics_whose_state_diverges():
-    spec = build_spec(load_scenario("paper-n4", ["duration=3", "log.every=10"]))
+    spec = preset_spec("paper-n4", ["duration=3", "log.every=10"])
     phys = _OwnLoop(EngineRun(spec))
 
     def advance(k1: int) -> None:

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image, ImageDraw
 
-from builders import rectangle, rot, synthetic_run
+from builders import rectangle, rot, run_preset, synthetic_run
 from coopmanip.results import RunResult, load_run
-from coopmanip.runner import run_scenario
-from coopmanip.scenario.loader import load_scenario
 from coopmanip.viz.animate import MAX_DEFAULT_VIDEO_S, animate_run, default_speed
 from coopmanip.viz.follow import LOAD_EDGE, LOAD_FILL, TRACE_COLOR, FollowRenderer
 
@@ -22,7 +20,7 @@ from coopmanip.viz.follow import LOAD_EDGE, LOAD_FILL, TRACE_COLOR, FollowRender
 def n10_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("follow") / "n10"
     # the whole run: the load only turns about C during Step 1, it travels afterwards
-    run_scenario(load_scenario("paper-n10"), d, plots=False)
+    run_preset("paper-n10", out=d)
     return d
 
 
