@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from coopmanip.estimation.common import ROT_TAYLOR_MAX, rotated
@@ -12,8 +12,6 @@ angles = st.floats(-50.0, 50.0, allow_nan=False)
 small = st.floats(-0.999 * ROT_TAYLOR_MAX, 0.999 * ROT_TAYLOR_MAX, allow_nan=False)
 
 
-# no deadline: the first example also loads the compiled kernel (0.5 s on a busy machine)
-@settings(deadline=None)
 @given(a=angles, d=small)
 def test_small_increment_matches_direct_cos_sin(a: float, d: float) -> None:
     b = a + d
@@ -22,7 +20,6 @@ def test_small_increment_matches_direct_cos_sin(a: float, d: float) -> None:
     assert abs(s - np.sin(b)) <= 4e-16 * (1.0 + abs(b))
 
 
-@settings(deadline=None)
 @given(a=angles, d=st.floats(ROT_TAYLOR_MAX, 10.0) | st.floats(-10.0, -ROT_TAYLOR_MAX))
 def test_large_increment_is_the_direct_call(a: float, d: float) -> None:
     b = a + d
