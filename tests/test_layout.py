@@ -78,9 +78,6 @@ PARSERS = {("cli.py", "_parser")}
 #: not split yet (compiled numba kernels: one function per schedule step); each entry must
 #: still be over its limit, so the list can only shrink
 PENDING = {
-    "estimation/robot.py",
-    ("estimation/robot.py", "_enter"),
-    ("estimation/robot.py", "estimator_step"),
     ("estimation/edges.py", "step1_update"),
     ("estimation/bound.py", "_integrate_info"),
     ("robot/step.py", "robot_step"),

@@ -23,7 +23,7 @@ Quantities: ``m``, ``J``, ``z_C = mean(r_i)`` (the CoM seen from the contacts' c
 body frame), the length ``|r_i - r_j|`` of every graph edge; also ``m`` and ``J`` with the
 geometry known (the information a window holds beyond the geometry).
 
-Windows are those of the estimator (``estimation/robot.py``): Step 1's fit window, Step
+Windows are those of the estimator (``estimation/schedule.py``): Step 1's fit window, Step
 2.3's J regression, Step 3's z_C window, Step 4's mass regression, and the whole schedule
 ``[0, t4]``.
 """

@@ -27,9 +27,14 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
+from coopmanip.estimation.common import own_get
+from coopmanip.estimation.diagnosis import flag_failure, record_info
 from coopmanip.estimation.inertia import whole_periods
+from coopmanip.robot import layout as L
 
-__all__ = ["common_force", "ls3_add", "ls3_solve"]
+__all__ = ["LS_FRACTION", "common_force", "ls3_add", "ls3_solve", "step3_pair"]
+
+LS_FRACTION = 0.4  #: share of Step 3's excitation used for the least-squares warm start
 
 
 @njit
@@ -83,3 +88,44 @@ def ls3_solve(state: np.ndarray, base: int, out: np.ndarray) -> bool:
     out[0] = (ayy * bx - axy * by) / det
     out[1] = (axx * by - axy * bx) / det
     return True
+
+
+@njit
+def step3_pair(cfg: np.ndarray, state: np.ndarray, stamp: int, ts: float) -> None:
+    """Step 3 at a fresh pair: least-squares warm start, then the observer."""
+    J = state[L.S_J_HAT]
+    phi = own_get(state, stamp, E.OWN_PHI)
+    px = own_get(state, stamp, E.OWN_P)
+    py = own_get(state, stamp, E.OWN_P + 1)
+    w = state[E.S_WPAIR]
+    t_split = cfg[E.C_T2] + LS_FRACTION * (cfg[E.C_T3] - cfg[E.C_WIN] - cfg[E.C_T2])
+    r = E.S_REG
+    if np.isnan(state[E.S_WOBS]):
+        if ts < t_split:
+            ls3_add(state, r, px, py, J * w - phi)
+            return
+        z = state[E.S_ZCB : E.S_ZCB + 2]
+        solved = ls3_solve(state, r, z)
+        nn = max(state[r], 1.0)
+        axx = state[r + 3] - state[r + 1] ** 2 / nn
+        axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+        ayy = state[r + 5] - state[r + 2] ** 2 / nn
+        den = axx * ayy
+        record_info(state, 3, (axx * ayy - axy * axy) / den if den > 0.0 else 0.0, 1e-12)
+        if not solved:
+            flag_failure(state, E.DIAG_ZC_DEGENERATE)
+        state[E.S_WOBS] = w
+    else:
+        dphi = phi - state[r + 9]
+        dpx = px - state[r + 10]
+        dpy = py - state[r + 11]
+        h = ts - state[r + 12]
+        wo = state[E.S_WOBS] + (dphi + state[E.S_ZCB] * dpx + state[E.S_ZCB + 1] * dpy) / J
+        e = w - wo
+        state[E.S_WOBS] = wo + cfg[E.C_K1] * h * e
+        state[E.S_ZCB] += cfg[E.C_COBS] * e * dpx
+        state[E.S_ZCB + 1] += cfg[E.C_COBS] * e * dpy
+    state[r + 9] = phi
+    state[r + 10] = px
+    state[r + 11] = py
+    state[r + 12] = ts

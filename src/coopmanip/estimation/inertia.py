@@ -21,7 +21,7 @@
   lengths one for one. ``1/J`` is the weighted least-squares coefficient of ``Phi2``;
   the team agrees on the information-weighted average of the local ``1/J_i`` (weights:
   the residual weighted spread of ``Phi2``, the information each robot's fit holds),
-  fused with the fit on the integrated ``psi_hat`` (``robot.py``).
+  fused with the fit on the integrated ``psi_hat`` (``fuse_inertia``).
 """
 
 from __future__ import annotations
@@ -30,16 +30,19 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
+from coopmanip.estimation.averaging import avg_value
 from coopmanip.estimation.common import metropolis, omega_from_edges, own_get
 from coopmanip.robot import layout as L
 
 __all__ = [
     "attitude_sample",
     "centroid_step",
+    "fuse_inertia",
     "reg5_add",
     "reg5_solve",
     "spin_excitation",
     "spin_torque",
+    "walk_variance",
     "whole_periods",
 ]
 
@@ -222,7 +225,7 @@ def attitude_sample(
         state[f] += alpha * (wp - state[f])
         state[f + 1] += alpha * (state[f] - state[f + 1])
         w = 2.0 * state[f] - state[f + 1]
-        # spread of the pair rate about its low-passed value (robot._walk_variance)
+        # spread of the pair rate about its low-passed value (walk_variance)
         state[E.S_REG + 6] += (wp - w) ** 2
         state[E.S_REG + 7] += 1.0
     else:
@@ -241,3 +244,68 @@ def attitude_sample(
     y = psi - dot / (w * zz)
     p2 = own_get(state, stamp, E.OWN_P)
     reg5_add(state, E.S_REG5, wt, 1.0, ts - tm, p2, -zx / (w * zz), -zy / (w * zz), y)
+
+
+@njit
+def fuse_inertia(cfg: np.ndarray, state: np.ndarray) -> float:
+    """The team's ``J`` (kg m^2) from the averages of Step 2.3's window (``STAGE_J_AVG``).
+
+    Two independent estimates of ``1/J``: from the direction-measured attitude (no length
+    scale; information ``n avg(I_i) / sigma^2``, each robot's own measurements) and
+    from the integrated ``psi_hat``, whose error is the team's edge-length scale error of
+    Step 1 (variance ``avg(eps_i^2) / (n - 1)``, ``eps_i`` the predicted relative error
+    of robot i's weakest edge, over at least ``n - 1`` edges) plus the random walk of the
+    integrated rate noise (``walk_variance``). Fused by inverse variance:
+    with many edges the directions dominate, with few (paper-n4) the carried-over scale.
+    Noise-free (``sigma = 0``): the directions alone.
+    """
+    n = cfg[L.C_N]
+    a = avg_value(state, 1)
+    bd = avg_value(state, 0) / a if a > 0.0 else np.nan
+    sig = cfg[E.C_SIG]
+    bi = avg_value(state, 2)
+    e2 = avg_value(state, 3)
+    have_d = bd > 0.0
+    have_i = bi > 0.0 and e2 > 0.0 and sig > 0.0
+    if have_d and have_i:
+        i_d = n * a / (sig * sig)
+        i_i = 1.0 / (bi * bi * e2)
+        b = (i_d * bd + i_i * bi) / (i_d + i_i)
+    elif have_d:
+        b = bd
+    elif bi > 0.0:
+        b = bi
+    else:
+        return np.nan
+    return 1.0 / b if b > 0.0 else np.nan
+
+
+@njit
+def walk_variance(cfg: np.ndarray, state: np.ndarray, b: float) -> float:
+    """Relative variance of the fit of ``1/J`` (``b``) on the integrated ``psi_hat`` due
+    to the random walk of the integrated rate noise.
+
+    With white rate noise of variance ``s^2`` per sample (measured in the window: the
+    spread of the pair rate about its low-passed value) and the regressor ``Phi2``
+    residualised to ``x`` (``-A cos(nu t)`` over whole periods), the coefficient's
+    variance is ``s^2 / (nu^2 sum x^2)``, times ``nu^2 / (nu^2 + 1 / t_c^2)``: the pull
+    towards the edge directions (time constant ``t_c``) removes the slower part of the
+    walk. 0 without noise or data.
+    """
+    cnt = state[E.S_REG + 7]
+    r = E.S_REGI
+    nn = state[r]
+    if not (cnt > 0.0 and nn > 3.0 and b > 0.0):
+        return 0.0
+    s2 = state[E.S_REG + 6] / cnt
+    axx = state[r + 3] - state[r + 1] ** 2 / nn
+    axy = state[r + 4] - state[r + 1] * state[r + 2] / nn
+    ayy = state[r + 5] - state[r + 2] ** 2 / nn
+    sxx = ayy - axy * axy / axx if axx > 0.0 else 0.0
+    t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
+    nu = whole_periods(cfg[E.C_NU], cfg[E.C_T2] - cfg[E.C_WIN] - t0)
+    if not (sxx > 0.0 and nu > 0.0):
+        return 0.0
+    tc = 4.0 * cfg[E.C_PSI_TAU]  # the lock of Step 2.3 (common.propagate_attitude)
+    lock = nu * nu / (nu * nu + 1.0 / (tc * tc)) if tc > 0.0 else 1.0
+    return lock * s2 / (nu * nu * sxx) / (b * b)

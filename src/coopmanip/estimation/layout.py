@@ -78,7 +78,7 @@ S_REG = _s + 83  #: regression sums and observer memory (14 floats), meaning per
 NREG = 14
 S_VLOC = _s + 97  #: this robot's own v_C estimate at S_TPSI, 2 floats
 S_PSI_OK = _s + 99  #: 1 once psi_hat is defined (after Step 1's fit)
-S_STAGE = _s + 100  #: current stage of the schedule (see estimation/robot.py), -1 before
+S_STAGE = _s + 100  #: current stage of the schedule (see estimation/schedule.py), -1 before
 S_DIAG = _s + 101  #: diagnosis bit flags (DIAG_*), 0 when all is well
 S_AVGWIN = _s + 102  #: id of the static-consensus window in progress (0: none)
 S_CX_K0 = _s + 103  #: first round of the centroid iteration (older values are not its)
@@ -160,7 +160,7 @@ MSG_EDGES = MSG_PROBE + 1
 MSG_WIDTH_EST = MSG_EDGES + 3 * DMAX
 
 # ---------------------------------------------------------------------------- stages
-# The estimator's schedule (estimation/robot.py: stage_of), stored in S_STAGE
+# The estimator's schedule (estimation/schedule.py: stage_of), stored in S_STAGE
 STAGE_EDGES = 0  #: [0, T1) Step 1: torque excitation, fit z_ij per edge
 STAGE_CENTROID = 1  #: [T1, T1+W) Step 2.1: agree z_ij^B, centroid iterations -> z_i^B
 STAGE_S_AVG = 2  #: [T1+W, T1+2W) Step 2.1: average consensus -> S
