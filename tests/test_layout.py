@@ -75,13 +75,9 @@ def test_no_module_imports_another_modules_private_names():
 MAX_MODULE, MAX_FUNCTION = 500, 80
 #: exceptions the guide allows: argument parsers (one add_argument per option)
 PARSERS = {("cli.py", "_parser")}
-#: not split yet (compiled numba kernels: one function per schedule step); each entry must
-#: still be over its limit, so the list can only shrink
-PENDING = {
-    ("estimation/edges.py", "step1_update"),
-    ("estimation/bound.py", "_integrate_info"),
-    ("robot/step.py", "robot_step"),
-}
+#: not split yet (none left: the compiled kernels are split into inlined helpers along
+#: the paper's steps); an entry must still be over its limit, so the list can only shrink
+PENDING: set = set()
 
 
 def _too_long() -> set:

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 
 if TYPE_CHECKING:
     from coopmanip.scenario.models import Scenario
@@ -52,6 +52,116 @@ __all__ = [
 
 #: names of the parameters in the order of ``fisher_information``
 BASE_PARAMS = ("m", "J", "v_x", "v_y", "omega")
+
+
+@njit_inline
+def _perturbed_copies(p0: np.ndarray, par: np.ndarray, delta: np.ndarray, st: np.ndarray) -> None:
+    """The central-difference copies of ``p0``: ``par[2j] = p0 + delta_j e_j``,
+    ``par[2j+1] = p0 - delta_j e_j`` (steps relative to each parameter's scale), and each
+    copy's state ``st = (v_x, v_y, omega, theta)`` at the window's start."""
+    P = p0.shape[0]
+    n = (P - 5) // 2
+    scale_r = 0.0
+    for i in range(n):
+        scale_r = max(scale_r, abs(p0[5 + 2 * i]), abs(p0[6 + 2 * i]))
+    for j in range(P):
+        if j < 2:
+            delta[j] = 1e-5 * abs(p0[j])
+        elif j < 5:
+            delta[j] = 1e-5 * (1.0 + abs(p0[j]))
+        else:
+            delta[j] = 1e-5 * max(scale_r, 1e-3)
+    for c in range(2 * P):
+        for j in range(P):
+            par[c, j] = p0[j]
+        jj = c // 2
+        par[c, jj] += delta[jj] if c % 2 == 0 else -delta[jj]
+    for c in range(2 * P):
+        st[0, c] = par[c, 2]
+        st[1, c] = par[c, 3]
+        st[2, c] = par[c, 4]
+        st[3, c] = 0.0
+
+
+@njit_inline
+def _add_sample(
+    par: np.ndarray,
+    st: np.ndarray,
+    delta: np.ndarray,
+    D: np.ndarray,
+    out: np.ndarray,
+    inv_s2: float,
+) -> None:
+    """One sample of every contact velocity: its derivatives ``D`` (2n, P) by central
+    differences of the copies, ``D^T D / sigma^2`` added to the upper triangle of
+    ``out``."""
+    P = par.shape[1]
+    n = (P - 5) // 2
+    vx = st[0]
+    vy = st[1]
+    w = st[2]
+    th = st[3]
+    for j in range(P):
+        cp = 2 * j
+        cm = 2 * j + 1
+        ccp = math.cos(th[cp])
+        scp = math.sin(th[cp])
+        ccm = math.cos(th[cm])
+        scm = math.sin(th[cm])
+        for i in range(n):
+            rxp = ccp * par[cp, 5 + 2 * i] - scp * par[cp, 6 + 2 * i]
+            ryp = scp * par[cp, 5 + 2 * i] + ccp * par[cp, 6 + 2 * i]
+            rxm = ccm * par[cm, 5 + 2 * i] - scm * par[cm, 6 + 2 * i]
+            rym = scm * par[cm, 5 + 2 * i] + ccm * par[cm, 6 + 2 * i]
+            hxp = vx[cp] - w[cp] * ryp
+            hyp = vy[cp] + w[cp] * rxp
+            hxm = vx[cm] - w[cm] * rym
+            hym = vy[cm] + w[cm] * rxm
+            D[2 * i, j] = (hxp - hxm) / (2.0 * delta[j])
+            D[2 * i + 1, j] = (hyp - hym) / (2.0 * delta[j])
+    for a in range(P):
+        for b in range(a, P):
+            acc = 0.0
+            for r in range(2 * n):
+                acc += D[r, a] * D[r, b]
+            out[a, b] += acc * inv_s2
+
+
+@njit_inline
+def _advance(
+    par: np.ndarray, st: np.ndarray, forces: np.ndarray, torques: np.ndarray, k: int, dt: float
+) -> None:
+    """Advance every copy by control step ``k`` (zero-order-hold wrench, midpoint
+    attitude)."""
+    P = par.shape[1]
+    n = (P - 5) // 2
+    vx = st[0]
+    vy = st[1]
+    w = st[2]
+    th = st[3]
+    Fx = 0.0
+    Fy = 0.0
+    Tq = 0.0
+    for i in range(n):
+        Fx += forces[k, i, 0]
+        Fy += forces[k, i, 1]
+        Tq += torques[k, i]
+    for c in range(2 * P):
+        m = par[c, 0]
+        J = par[c, 1]
+        thm = th[c] + 0.5 * dt * w[c]
+        cm_ = math.cos(thm)
+        sm_ = math.sin(thm)
+        T = Tq
+        for i in range(n):
+            rx = cm_ * par[c, 5 + 2 * i] - sm_ * par[c, 6 + 2 * i]
+            ry = sm_ * par[c, 5 + 2 * i] + cm_ * par[c, 6 + 2 * i]
+            T += -ry * forces[k, i, 0] + rx * forces[k, i, 1]
+        wn = w[c] + dt * T / J
+        th[c] += 0.5 * dt * (w[c] + wn)
+        w[c] = wn
+        vx[c] += dt * Fx / m
+        vy[c] += dt * Fy / m
 
 
 @njit
@@ -78,86 +188,14 @@ def _integrate_info(
     (4, 2P) and ``D`` (2n, P) are work arrays (the kernel does not allocate).
     """
     P = p0.shape[0]
-    n = (P - 5) // 2
-    ncp = 2 * P
-    # parameter copies: 2j = +delta_j, 2j+1 = -delta_j
-    scale_r = 0.0
-    for i in range(n):
-        scale_r = max(scale_r, abs(p0[5 + 2 * i]), abs(p0[6 + 2 * i]))
-    for j in range(P):
-        if j < 2:
-            delta[j] = 1e-5 * abs(p0[j])
-        elif j < 5:
-            delta[j] = 1e-5 * (1.0 + abs(p0[j]))
-        else:
-            delta[j] = 1e-5 * max(scale_r, 1e-3)
-    for c in range(ncp):
-        for j in range(P):
-            par[c, j] = p0[j]
-        jj = c // 2
-        par[c, jj] += delta[jj] if c % 2 == 0 else -delta[jj]
-    vx = st[0]
-    vy = st[1]
-    w = st[2]
-    th = st[3]
-    for c in range(ncp):
-        vx[c] = par[c, 2]
-        vy[c] = par[c, 3]
-        w[c] = par[c, 4]
-        th[c] = 0.0
+    _perturbed_copies(p0, par, delta, st)
     inv_s2 = 1.0 / (sigma * sigma)
     k0 = steps[0]
     k1 = steps[1]
     for k in range(k0, k1):
         if (k - k0) % every == 0:
-            for j in range(P):
-                cp = 2 * j
-                cm = 2 * j + 1
-                ccp = math.cos(th[cp])
-                scp = math.sin(th[cp])
-                ccm = math.cos(th[cm])
-                scm = math.sin(th[cm])
-                for i in range(n):
-                    rxp = ccp * par[cp, 5 + 2 * i] - scp * par[cp, 6 + 2 * i]
-                    ryp = scp * par[cp, 5 + 2 * i] + ccp * par[cp, 6 + 2 * i]
-                    rxm = ccm * par[cm, 5 + 2 * i] - scm * par[cm, 6 + 2 * i]
-                    rym = scm * par[cm, 5 + 2 * i] + ccm * par[cm, 6 + 2 * i]
-                    hxp = vx[cp] - w[cp] * ryp
-                    hyp = vy[cp] + w[cp] * rxp
-                    hxm = vx[cm] - w[cm] * rym
-                    hym = vy[cm] + w[cm] * rxm
-                    D[2 * i, j] = (hxp - hxm) / (2.0 * delta[j])
-                    D[2 * i + 1, j] = (hyp - hym) / (2.0 * delta[j])
-            for a in range(P):
-                for b in range(a, P):
-                    acc = 0.0
-                    for r in range(2 * n):
-                        acc += D[r, a] * D[r, b]
-                    out[a, b] += acc * inv_s2
-        # advance every copy by one step (zero-order-hold wrench, midpoint attitude)
-        Fx = 0.0
-        Fy = 0.0
-        Tq = 0.0
-        for i in range(n):
-            Fx += forces[k, i, 0]
-            Fy += forces[k, i, 1]
-            Tq += torques[k, i]
-        for c in range(ncp):
-            m = par[c, 0]
-            J = par[c, 1]
-            thm = th[c] + 0.5 * dt * w[c]
-            cm_ = math.cos(thm)
-            sm_ = math.sin(thm)
-            T = Tq
-            for i in range(n):
-                rx = cm_ * par[c, 5 + 2 * i] - sm_ * par[c, 6 + 2 * i]
-                ry = sm_ * par[c, 5 + 2 * i] + cm_ * par[c, 6 + 2 * i]
-                T += -ry * forces[k, i, 0] + rx * forces[k, i, 1]
-            wn = w[c] + dt * T / J
-            th[c] += 0.5 * dt * (w[c] + wn)
-            w[c] = wn
-            vx[c] += dt * Fx / m
-            vy[c] += dt * Fy / m
+            _add_sample(par, st, delta, D, out, inv_s2)
+        _advance(par, st, forces, torques, k, dt)
     for a in range(P):
         for b in range(a):
             out[a, b] = out[b, a]

@@ -21,6 +21,7 @@ from coopmanip.robot import layout as L
 __all__ = [
     "edge_sums",
     "metropolis",
+    "min_flood",
     "omega_from_edges",
     "own_get",
     "own_push",
@@ -55,6 +56,17 @@ def own_get(state: np.ndarray, k: int, field: int) -> float:
 def metropolis(d_i: float, d_j: float) -> float:
     """Metropolis weight ``1 / (1 + max(d_i, d_j))`` from the two ends' degrees."""
     return 1.0 / (1.0 + max(d_i, d_j))
+
+
+@njit_inline
+def min_flood(state: np.ndarray, slot: int, inbox: np.ndarray, n_in: int, field: int) -> None:
+    """One round of min-flooding: ``state[slot]`` becomes the smallest of itself and the
+    neighbours' ``field`` in the valid inbox rows (a NaN received is ignored; the team
+    agrees on its minimum within a graph diameter of rounds)."""
+    for sl in range(n_in):
+        pj = inbox[sl, field]
+        if inbox[sl, L.MSG_VALID] > 0.0 and pj < state[slot]:
+            state[slot] = pj
 
 
 @njit_inline

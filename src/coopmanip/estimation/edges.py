@@ -59,8 +59,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
+from coopmanip.estimation.common import min_flood
 from coopmanip.robot import layout as L
 
 __all__ = ["fit_length", "probe_step", "step1_agree", "step1_excitation", "step1_update"]
@@ -229,10 +230,7 @@ def probe_step(cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int,
         state[E.S_PROBE] = probe_own(cfg, state, n_in, t)
         state[E.S_PROBE_DONE] = 1.0
     if state[E.S_PROBE_DONE] == 1.0:
-        for sl in range(n_in):  # min-flood: the team agrees on its weakest edge
-            pj = inbox[sl, E.MSG_PROBE]
-            if inbox[sl, L.MSG_VALID] > 0.0 and pj < state[E.S_PROBE]:
-                state[E.S_PROBE] = pj
+        min_flood(state, E.S_PROBE, inbox, n_in, E.MSG_PROBE)  # the team's weakest edge
         if t >= t0 + PROBE_END * t1:
             probe_decide(cfg, state, n_in, t)
 
@@ -270,6 +268,160 @@ def fit_length(state: np.ndarray, b: int, d_f: float, tau: float, noise: float) 
     return d_f * np.sqrt(1.0 + tau * tau * om2) / (1.0 - 0.5 * sd2 / su)
 
 
+@njit_inline
+def _feed_edge(
+    state: np.ndarray, b: int, ts: float, ts0: float, tm: float, alpha: float, dt: float
+) -> bool:
+    """One fresh pair (time ``ts``) of the edge block at ``state[b:]``: the axis filter,
+    the raw integral (restarted at the fit's start ``ts0``), its low-passed copy and frame
+    B's sample at ``tm``. Returns whether the pair belongs to the fit's integral."""
+    wx = state[b + E.E_W]
+    wy = state[b + E.E_W + 1]
+    # the axis filter runs from the start of Step 1 so it has settled by t_a
+    state[b + E.E_WF] += alpha * (wx - state[b + E.E_WF])
+    state[b + E.E_WF + 1] += alpha * (wy - state[b + E.E_WF + 1])
+    if ts < ts0:
+        # raw integral since the start (the probe's signal); restarted at t_s
+        if state[b + E.E_TLAST] >= 0.0:
+            h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
+            state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
+            state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
+        return False
+    if state[b + E.E_HAVE] <= 0.0:
+        state[b + E.E_IR] = 0.0
+        state[b + E.E_IR + 1] = 0.0
+        state[b + E.E_IF] = 0.0
+        state[b + E.E_IF + 1] = 0.0
+        for q in range(2):  # slots shared with the consensus: clear before use
+            state[b + E.E_SW2A + q] = 0.0
+            state[b + E.E_SA0 + q] = 0.0
+        state[b + E.E_TM] = -1.0
+        state[b + E.E_HAVE] = 1.0
+    else:
+        h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
+        state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
+        state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
+        state[b + E.E_IF] += alpha * (state[b + E.E_IR] - state[b + E.E_IF])
+        state[b + E.E_IF + 1] += alpha * (state[b + E.E_IR + 1] - state[b + E.E_IF + 1])
+    if state[b + E.E_TM] < 0.0 and ts >= tm:
+        # frame B's instant: keep the raw (unlagged) integral, z_ij(t_m) - z_ij(t_s)
+        state[b + E.E_IM] = state[b + E.E_IR]
+        state[b + E.E_IM + 1] = state[b + E.E_IR + 1]
+        state[b + E.E_TM] = ts
+    return True
+
+
+@njit_inline
+def _add_fit_sample(state: np.ndarray, b: int) -> None:
+    """Add the edge's filtered pair to its fit: weighted LS with intercept,
+    ``I_f = d a + c``, weights ``|w_f|^2`` (noisy axes count less)."""
+    fx = state[b + E.E_WF]
+    fy = state[b + E.E_WF + 1]
+    w2 = fx * fx + fy * fy
+    if w2 <= 0.0:
+        return
+    nf = np.sqrt(w2)
+    ax = fy / nf  # a = -w_hat^perp
+    ay = -fx / nf
+    state[b + E.E_SW] += w2
+    state[b + E.E_SW2] += w2 * w2
+    state[b + E.E_SW2A] += w2 * w2 * ax
+    state[b + E.E_SW2A + 1] += w2 * w2 * ay
+    state[b + E.E_SA0] += ax
+    state[b + E.E_SA0 + 1] += ay
+    state[b + E.E_N] += 1.0
+    state[b + E.E_SA] += w2 * ax
+    state[b + E.E_SA + 1] += w2 * ay
+    state[b + E.E_SI] += w2 * state[b + E.E_IF]
+    state[b + E.E_SI + 1] += w2 * state[b + E.E_IF + 1]
+    state[b + E.E_SXX] += w2 * (ax * ax + ay * ay)
+    state[b + E.E_SXY] += w2 * (state[b + E.E_IF] * ax + state[b + E.E_IF + 1] * ay)
+
+
+@njit_inline
+def _fit_edge(
+    cfg: np.ndarray, state: np.ndarray, b: int, tau: float, noise: float, needed: float
+) -> float:
+    """At ``t_b``: the edge's length ``E_D`` and ``z_ij^B`` (``E_ZB``) from its fit, if its
+    rotation was seen (mean ``|w_f|^2`` above ``needed``). Returns the predicted relative
+    error of its length (inf when not resolved)."""
+    fx = state[b + E.E_WF]
+    fy = state[b + E.E_WF + 1]
+    nf = np.sqrt(fx * fx + fy * fy)
+    sw = state[b + E.E_SW]
+    nn = state[b + E.E_N]
+    power = sw / nn if nn > 0.0 else 0.0
+    # predicted relative error of the length: noise 2 sigma^2 per sample component
+    # against the summed signal power N P (amplitude estimation), divided by the
+    # spread of the axis over the window (a short arc leaves d and the intercept
+    # confounded: var(a) ~ arc^2 / 12)
+    sxx_ = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
+    var_a = sxx_ / sw if sw > 0.0 else 0.0
+    eps = np.inf
+    if power > needed and var_a > 0.0:
+        eps = np.sqrt(2.0 * cfg[E.C_SIG] ** 2 / (nn * power) / min(var_a, 1.0))
+    # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
+    if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0 or not power > needed:
+        return eps
+    sxx = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
+    sxy = (
+        state[b + E.E_SXY]
+        - (state[b + E.E_SI] * state[b + E.E_SA] + state[b + E.E_SI + 1] * state[b + E.E_SA + 1])
+        / sw
+    )
+    if not sxx > 1e-12 * sw:
+        return eps
+    d = fit_length(state, b, sxy / sxx, tau, noise)
+    state[b + E.E_D] = d
+    # the LS intercept is c = -z_ij(t_s) (a constant, so it passes the filter unlagged)
+    # plus the window mean of the integrated noise. Frame B = the load at t_m:
+    # z_ij(t_m) = I(t_m) - c, the raw integral at t_m less the intercept, whose noise is
+    # the integrated noise between t_m and the window's samples (about 0.4x the
+    # intercept's own, referred to t_s); scaled to the fitted length d
+    cx = (state[b + E.E_SI] - d * state[b + E.E_SA]) / sw
+    cy = (state[b + E.E_SI + 1] - d * state[b + E.E_SA + 1]) / sw
+    if state[b + E.E_TM] >= 0.0:
+        cx -= state[b + E.E_IM]
+        cy -= state[b + E.E_IM + 1]
+    nc = np.sqrt(cx * cx + cy * cy)
+    if nc > 0.0:
+        state[b + E.E_ZB] = -cx * d / nc
+        state[b + E.E_ZB + 1] = -cy * d / nc
+    return eps
+
+
+@njit_inline
+def _attitude_at_tb(state: np.ndarray, n_in: int, tau: float) -> tuple:
+    """``(psi_hat(t_b), omega)``: each fitted edge's filtered axis has turned from
+    ``z_ij^B`` by ``psi(t_b) - atan(omega tau)`` (the filter's lag); the circular mean over
+    the edges, and the mean of their rates (rad, rad/s)."""
+    sx = 0.0
+    sy = 0.0
+    acc = 0.0
+    cnt = 0.0
+    for sl in range(n_in):
+        b = E.S_EDGE + sl * E.EW
+        d = state[b + E.E_D]
+        if d > 0.0:
+            fx = state[b + E.E_WF]
+            fy = state[b + E.E_WF + 1]
+            nf = np.sqrt(fx * fx + fy * fy)
+            w = nf / d
+            w = w * np.sqrt(1.0 + (w * tau) ** 2)
+            acc += w
+            cnt += 1.0
+            ax = fy / nf
+            ay = -fx / nf
+            zx = state[b + E.E_ZB]
+            zy = state[b + E.E_ZB + 1]
+            # rotation from z^B to a: cos = z.a/|z|, sin = z x a / |z|
+            sx += (zx * ax + zy * ay) / d
+            sy += (zx * ay - zy * ax) / d
+    w = acc / cnt if cnt > 0 else 0.0
+    psi = np.arctan2(sy, sx) if cnt > 0 else 0.0
+    return psi + np.arctan(w * tau), w
+
+
 @njit
 def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: float) -> None:
     """Feed the fresh pairs (time ``ts``) into each edge's filters and LS sums; at
@@ -290,142 +442,16 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         b = E.S_EDGE + sl * E.EW
         if state[b + E.E_FRESH] <= 0.0:
             continue
-        wx = state[b + E.E_W]
-        wy = state[b + E.E_W + 1]
-        # the axis filter runs from the start of Step 1 so it has settled by t_a
-        state[b + E.E_WF] += alpha * (wx - state[b + E.E_WF])
-        state[b + E.E_WF + 1] += alpha * (wy - state[b + E.E_WF + 1])
-        if ts < ts0:
-            # raw integral since the start (the probe's signal); restarted at t_s
-            if state[b + E.E_TLAST] >= 0.0:
-                h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
-                state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
-                state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
-            continue
-        if state[b + E.E_HAVE] <= 0.0:
-            state[b + E.E_IR] = 0.0
-            state[b + E.E_IR + 1] = 0.0
-            state[b + E.E_IF] = 0.0
-            state[b + E.E_IF + 1] = 0.0
-            for q in range(2):  # slots shared with the consensus: clear before use
-                state[b + E.E_SW2A + q] = 0.0
-                state[b + E.E_SA0 + q] = 0.0
-            state[b + E.E_TM] = -1.0
-            state[b + E.E_HAVE] = 1.0
-        else:
-            h = (state[b + E.E_STAMP] - state[b + E.E_TLAST]) * dt
-            state[b + E.E_IR] += 0.5 * h * (wx + state[b + E.E_WLAST])
-            state[b + E.E_IR + 1] += 0.5 * h * (wy + state[b + E.E_WLAST + 1])
-            state[b + E.E_IF] += alpha * (state[b + E.E_IR] - state[b + E.E_IF])
-            state[b + E.E_IF + 1] += alpha * (state[b + E.E_IR + 1] - state[b + E.E_IF + 1])
-        if state[b + E.E_TM] < 0.0 and ts >= tm:
-            # frame B's instant: keep the raw (unlagged) integral, z_ij(t_m) - z_ij(t_s)
-            state[b + E.E_IM] = state[b + E.E_IR]
-            state[b + E.E_IM + 1] = state[b + E.E_IR + 1]
-            state[b + E.E_TM] = ts
-        fx = state[b + E.E_WF]
-        fy = state[b + E.E_WF + 1]
-        w2 = fx * fx + fy * fy
-        if w2 <= 0.0 or ts < ta:
-            continue
-        nf = np.sqrt(w2)
-        ax = fy / nf  # a = -w_hat^perp
-        ay = -fx / nf
-        # weighted LS with intercept: I_f = d a + c, weights |w_f|^2 (noisy axes count less)
-        state[b + E.E_SW] += w2
-        state[b + E.E_SW2] += w2 * w2
-        state[b + E.E_SW2A] += w2 * w2 * ax
-        state[b + E.E_SW2A + 1] += w2 * w2 * ay
-        state[b + E.E_SA0] += ax
-        state[b + E.E_SA0 + 1] += ay
-        state[b + E.E_N] += 1.0
-        state[b + E.E_SA] += w2 * ax
-        state[b + E.E_SA + 1] += w2 * ay
-        state[b + E.E_SI] += w2 * state[b + E.E_IF]
-        state[b + E.E_SI + 1] += w2 * state[b + E.E_IF + 1]
-        state[b + E.E_SXX] += w2 * (ax * ax + ay * ay)
-        state[b + E.E_SXY] += w2 * (state[b + E.E_IF] * ax + state[b + E.E_IF + 1] * ay)
+        if _feed_edge(state, b, ts, ts0, tm, alpha, dt) and ts >= ta:
+            _add_fit_sample(state, b)
     if ts >= tb:
         noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
         needed = E.STEP1_SNR_NEEDED * noise + 1e-12
         worst = 0.0  # largest predicted relative error of an edge length
         for sl in range(n_in):
-            b = E.S_EDGE + sl * E.EW
-            fx = state[b + E.E_WF]
-            fy = state[b + E.E_WF + 1]
-            nf = np.sqrt(fx * fx + fy * fy)
-            sw = state[b + E.E_SW]
-            nn = state[b + E.E_N]
-            power = sw / nn if nn > 0.0 else 0.0
-            # predicted relative error of the length: noise 2 sigma^2 per sample component
-            # against the summed signal power N P (amplitude estimation), divided by the
-            # spread of the axis over the window (a short arc leaves d and the intercept
-            # confounded: var(a) ~ arc^2 / 12)
-            sxx_ = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
-            var_a = sxx_ / sw if sw > 0.0 else 0.0
-            eps = np.inf
-            if power > needed and var_a > 0.0:
-                eps = np.sqrt(2.0 * cfg[E.C_SIG] ** 2 / (nn * power) / min(var_a, 1.0))
-            worst = max(worst, eps)
-            if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0:
-                continue
-            # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
-            if not power > needed:
-                continue
-            sxx = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
-            sxy = (
-                state[b + E.E_SXY]
-                - (
-                    state[b + E.E_SI] * state[b + E.E_SA]
-                    + state[b + E.E_SI + 1] * state[b + E.E_SA + 1]
-                )
-                / sw
-            )
-            if not sxx > 1e-12 * sw:
-                continue
-            d = fit_length(state, b, sxy / sxx, tau, noise)
-            state[b + E.E_D] = d
-            # the LS intercept is c = -z_ij(t_s) (a constant, so it passes the filter
-            # unlagged) plus the window mean of the integrated noise. Frame B = the load at
-            # t_m: z_ij(t_m) = I(t_m) - c, the raw integral at t_m less the intercept, whose
-            # noise is the integrated noise between t_m and the window's samples (about
-            # 0.4x the intercept's own, referred to t_s); scaled to the fitted length d
-            cx = (state[b + E.E_SI] - d * state[b + E.E_SA]) / sw
-            cy = (state[b + E.E_SI + 1] - d * state[b + E.E_SA + 1]) / sw
-            if state[b + E.E_TM] >= 0.0:
-                cx -= state[b + E.E_IM]
-                cy -= state[b + E.E_IM + 1]
-            nc = np.sqrt(cx * cx + cy * cy)
-            if nc > 0.0:
-                state[b + E.E_ZB] = -cx * d / nc
-                state[b + E.E_ZB + 1] = -cy * d / nc
-        # attitude at t_b relative to frame B: each edge's filtered axis has turned from
-        # z_ij^B by psi(t_b) - atan(omega tau) (the filter's lag); circular mean over edges
-        sx = 0.0
-        sy = 0.0
-        acc = 0.0
-        cnt = 0.0
-        for sl in range(n_in):
-            b = E.S_EDGE + sl * E.EW
-            d = state[b + E.E_D]
-            if d > 0.0:
-                fx = state[b + E.E_WF]
-                fy = state[b + E.E_WF + 1]
-                nf = np.sqrt(fx * fx + fy * fy)
-                w = nf / d
-                w = w * np.sqrt(1.0 + (w * tau) ** 2)
-                acc += w
-                cnt += 1.0
-                ax = fy / nf
-                ay = -fx / nf
-                zx = state[b + E.E_ZB]
-                zy = state[b + E.E_ZB + 1]
-                # rotation from z^B to a: cos = z.a/|z|, sin = z x a / |z|
-                sx += (zx * ax + zy * ay) / d
-                sy += (zx * ay - zy * ax) / d
-        w = acc / cnt if cnt > 0 else 0.0
-        psi = np.arctan2(sy, sx) if cnt > 0 else 0.0
-        state[E.S_PSI] = psi + np.arctan(w * tau)
+            worst = max(worst, _fit_edge(cfg, state, E.S_EDGE + sl * E.EW, tau, noise, needed))
+        psi, w = _attitude_at_tb(state, n_in, tau)
+        state[E.S_PSI] = psi
         state[E.S_INFO] = worst if n_in > 0 else np.inf
         state[E.S_INFO + 1] = E.STEP1_REL_NEEDED
         state[E.S_TPSI] = ts

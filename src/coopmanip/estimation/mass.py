@@ -18,7 +18,7 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import own_get
+from coopmanip.estimation.common import min_flood, own_get
 from coopmanip.robot import layout as L
 
 __all__ = [
@@ -115,10 +115,7 @@ def probe4_step(
             state[E.S_PROBE] = abs(slope) * r if np.isfinite(slope) else 0.0
             state[E.S_PROBE_DONE] = 3.0
         return
-    for sl in range(n_in):  # min-flood: the team agrees on its weakest prediction
-        pj = inbox[sl, E.MSG_PROBE]
-        if inbox[sl, L.MSG_VALID] > 0.0 and pj < state[E.S_PROBE]:
-            state[E.S_PROBE] = pj
+    min_flood(state, E.S_PROBE, inbox, n_in, E.MSG_PROBE)  # the team's weakest prediction
     if t < t0 + PROBE4_END * (t1 - t0):
         return
     state[E.S_PROBE_DONE] = 4.0

@@ -71,6 +71,82 @@ def twist_from_sensors(
 
 
 @njit_inline
+def _estimated_load(
+    t: float,
+    cfg: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    inbox: np.ndarray,
+    n_in: int,
+    wrench: np.ndarray,
+    msg: np.ndarray,
+) -> tuple:
+    """Fully decentralized: everything about the load comes from the robot's estimator
+    (run for this step). Sets the twist estimate ``S_XHAT`` and returns
+    ``(ready, m, J, S, z_ix, z_iy, z_Cx, z_Cy)`` (world frame, SI units)."""
+    estimator_step(t, cfg, state, meas, inbox, n_in, wrench, msg)
+    out = (
+        state[L.S_EST_OK] > 0.0, state[L.S_M_HAT], state[L.S_J_HAT], state[L.S_S_HAT],
+        state[L.S_ZI_HAT], state[L.S_ZI_HAT + 1], state[L.S_ZC_HAT], state[L.S_ZC_HAT + 1],
+    )  # fmt: skip
+    xh = L.S_XHAT
+    state[xh] = state[L.S_VC_HAT]
+    state[xh + 1] = state[L.S_VC_HAT + 1]
+    state[xh + 2] = state[L.S_W_HAT]
+    return out
+
+
+@njit_inline
+def _given_load(
+    cfg: np.ndarray, state: np.ndarray, meas: np.ndarray, inbox: np.ndarray, n_in: int
+) -> tuple:
+    """Sec. III: load parameters from cfg, attitude (and twist) from the oracle fields.
+    Sets the twist ``S_XHAT`` (measured or from the sensors) and returns
+    ``(ready, m, J, S, z_ix, z_iy, z_Cx, z_Cy)`` (world frame, SI units)."""
+    xh = L.S_XHAT
+    c = meas[L.M_OCOS]
+    s = meas[L.M_OSIN]
+    if cfg[L.C_TWIST_SOURCE] == L.TWIST_SENSORS:
+        twist_from_sensors(cfg, state, meas, inbox, n_in, c, s, state, xh)
+    else:
+        state[xh] = meas[L.M_OVX]
+        state[xh + 1] = meas[L.M_OVY]
+        state[xh + 2] = meas[L.M_OW]
+    zix = c * cfg[L.C_ZI] - s * cfg[L.C_ZI + 1]
+    ziy = s * cfg[L.C_ZI] + c * cfg[L.C_ZI + 1]
+    zcx = c * cfg[L.C_ZC] - s * cfg[L.C_ZC + 1]
+    zcy = s * cfg[L.C_ZC] + c * cfg[L.C_ZC + 1]
+    return True, cfg[L.C_M], cfg[L.C_J], cfg[L.C_S], zix, ziy, zcx, zcy
+
+
+@njit_inline
+def _controller_input(task: np.ndarray, cfg: np.ndarray, state: np.ndarray) -> None:
+    """The controller's input ``u`` into ``S_U`` from the twist estimate ``S_XHAT``:
+    Prop. IV.1 on its low-passed copy ``S_XF`` (robust law), else the tracking law."""
+    xh = L.S_XHAT
+    if cfg[L.C_CONTROLLER] == L.CTRL_ROBUST:
+        xf = L.S_XF
+        tau = cfg[L.C_XHAT_TAU]
+        if tau > 0.0 and state[L.S_XF_INIT] > 0.0:
+            a = cfg[L.C_DT] / (tau + cfg[L.C_DT])
+            for k in range(3):
+                state[xf + k] += a * (state[xh + k] - state[xf + k])
+        else:
+            for k in range(3):
+                state[xf + k] = state[xh + k]
+            state[L.S_XF_INIT] = 1.0
+        robust_input(
+            task, state[xf], state[xf + 1], state[xf + 2], cfg[L.C_RHO], cfg[L.C_RHO_XD],
+            cfg[L.C_SMOOTH], cfg[L.C_DELTA], state, L.S_U,
+        )  # fmt: skip
+    else:
+        tracking_input(
+            task, state[xh], state[xh + 1], state[xh + 2], cfg[L.C_KV], cfg[L.C_KW], state,
+            L.S_U,
+        )  # fmt: skip
+
+
+@njit_inline
 def robot_step(
     t: float,
     task: np.ndarray,
@@ -106,63 +182,16 @@ def robot_step(
     wrench[2] = 0.0  # eq. (4): no robot applies a torque (estimation may excite with one)
     # state fields are indexed in place, never sliced: slices of the record handed to the
     # control kernels cost more than the control law (measured: 77 -> 54 ns per robot-step)
-    xh = L.S_XHAT
     if cfg[L.C_ESTIMATOR] > 0.0:
-        # Fully decentralized: everything about the load comes from the robot's estimator.
-        estimator_step(t, cfg, state, meas, inbox, n_in, wrench, msg)
-        ready = state[L.S_EST_OK] > 0.0
-        m = state[L.S_M_HAT]
-        J = state[L.S_J_HAT]
-        S = state[L.S_S_HAT]
-        zix = state[L.S_ZI_HAT]
-        ziy = state[L.S_ZI_HAT + 1]
-        zcx = state[L.S_ZC_HAT]
-        zcy = state[L.S_ZC_HAT + 1]
-        state[xh] = state[L.S_VC_HAT]
-        state[xh + 1] = state[L.S_VC_HAT + 1]
-        state[xh + 2] = state[L.S_W_HAT]
+        ready, m, J, S, zix, ziy, zcx, zcy = _estimated_load(
+            t, cfg, state, meas, inbox, n_in, wrench, msg
+        )
     else:
-        # Sec. III: load parameters from cfg, attitude (and twist) from the oracle fields.
-        c = meas[L.M_OCOS]
-        s = meas[L.M_OSIN]
-        if cfg[L.C_TWIST_SOURCE] == L.TWIST_SENSORS:
-            twist_from_sensors(cfg, state, meas, inbox, n_in, c, s, state, xh)
-        else:
-            state[xh] = meas[L.M_OVX]
-            state[xh + 1] = meas[L.M_OVY]
-            state[xh + 2] = meas[L.M_OW]
-        ready = True
-        m = cfg[L.C_M]
-        J = cfg[L.C_J]
-        S = cfg[L.C_S]
-        zix = c * cfg[L.C_ZI] - s * cfg[L.C_ZI + 1]
-        ziy = s * cfg[L.C_ZI] + c * cfg[L.C_ZI + 1]
-        zcx = c * cfg[L.C_ZC] - s * cfg[L.C_ZC + 1]
-        zcy = s * cfg[L.C_ZC] + c * cfg[L.C_ZC + 1]
-
+        ready, m, J, S, zix, ziy, zcx, zcy = _given_load(cfg, state, meas, inbox, n_in)
     ctrl = cfg[L.C_CONTROLLER]
     state[L.S_SAT] = 0.0
     if ctrl != L.CTRL_NONE and ready and t >= cfg[L.C_T_CONTROL]:
-        if ctrl == L.CTRL_ROBUST:
-            xf = L.S_XF
-            tau = cfg[L.C_XHAT_TAU]
-            if tau > 0.0 and state[L.S_XF_INIT] > 0.0:
-                a = cfg[L.C_DT] / (tau + cfg[L.C_DT])
-                for k in range(3):
-                    state[xf + k] += a * (state[xh + k] - state[xf + k])
-            else:
-                for k in range(3):
-                    state[xf + k] = state[xh + k]
-                state[L.S_XF_INIT] = 1.0
-            robust_input(
-                task, state[xf], state[xf + 1], state[xf + 2], cfg[L.C_RHO], cfg[L.C_RHO_XD],
-                cfg[L.C_SMOOTH], cfg[L.C_DELTA], state, L.S_U,
-            )  # fmt: skip
-        else:
-            tracking_input(
-                task, state[xh], state[xh + 1], state[xh + 2], cfg[L.C_KV], cfg[L.C_KW], state,
-                L.S_U,
-            )  # fmt: skip
+        _controller_input(task, cfg, state)
         # eq. (3) / (9)
         partial_force(cfg[L.C_N], m, J, S, zix, ziy, zcx, zcy, state, wrench, L.S_U)
         state[L.S_SAT] = saturate_force(wrench, cfg[L.C_FMAX])
