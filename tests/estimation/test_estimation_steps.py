@@ -289,10 +289,7 @@ def _observe_step3(z_c, z_start, force: float, w_off: float = 0.05, n_steps: int
     (rad/s) below ``omega``, the pairs are 0.01 s apart. Returns the estimates ``z_hat``
     (n_steps + 1, 2) and the Lyapunov function ``V = J e^2 / 2 + |z_C - z_hat|^2 / (2 c)``,
     ``e = omega - omega_o``, after every update."""
-    try:  # the observer's per-pair update: com.step3_pair, or robot._step3_pair unsplit
-        from coopmanip.estimation.com import step3_pair
-    except ImportError:
-        from coopmanip.estimation.robot import _step3_pair as step3_pair
+    from coopmanip.estimation.com import step3_pair  # the observer's per-pair update
 
     big_j, w0, k1, c_obs, lam, dt = 4.0, 0.3, 2.0, 1.0, 0.45, 0.01
     cfg, state = _records(dt=dt)
