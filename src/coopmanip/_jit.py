@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numba
 
-__all__ = ["njit", "njit_inline", "CACHE_DIR"]
+__all__ = ["njit", "njit_inline", "CACHE_DIR", "FixedTypesCall"]
 
 
 def _source_hash() -> str:
@@ -74,3 +76,34 @@ njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 #: partial-law robot step: 72 -> 36 ns per robot-step for ``robot_step`` inlined into
 #: the team loop. Called from Python, such a kernel is an ordinary compiled function.
 njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+
+
+class FixedTypesCall:
+    """Calls a compiled kernel from Python, once per step, with arguments whose types never
+    change between calls (the same arrays, dtypes and layouts; ints stay ints).
+
+    numba's dispatcher finds the types of every argument on every call before it picks
+    the machine code; for a named tuple it does so in Python, field by field (measured:
+    a named tuple of 8 arrays and 2 scalars costs twice the call of the same 10 values
+    as separate arguments). The first call goes through the dispatcher (compiling or
+    loading the kernel); later calls go straight to the entry point of the machine code
+    for the first call's types (``Dispatcher.get_overload``), which converts each
+    argument without checking its type. Under ``NUMBA_DISABLE_JIT=1`` (no dispatcher)
+    it calls the plain function.
+    """
+
+    def __init__(self, kernel: Callable[..., Any]) -> None:
+        self.kernel = kernel
+        self._entry: Callable[..., Any] | None = None
+
+    def __call__(self, *args: Any) -> Any:
+        if self._entry is not None:
+            return self._entry(*args)
+        out = self.kernel(*args)
+        get_overload = getattr(self.kernel, "get_overload", None)
+        if get_overload is not None:
+            try:
+                self._entry = get_overload(tuple(numba.typeof(a) for a in args))
+            except KeyError:  # the dispatcher converted an argument: keep dispatching
+                pass
+        return out

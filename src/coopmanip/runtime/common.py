@@ -65,16 +65,8 @@ def warm_kernels(spec: SimSpec) -> None:
     run = EngineRun(spec)
     s = spec
     run._draws(0)
-    sense_step(
-        0, float(s.t0), float(s.dt), run.q, run.contacts_body, run.meas, float(s.sigma),
-        int(s.sensor_period), bool(s.oracle), run.noise_buf[0], run.ref_terms, run.ref_tt,
-        run.ref_tx, run.task,
-    )  # fmt: skip
-    log_step(
-        0, s.n_steps, float(s.t0), float(s.dt), run.q, run.wrench, run.meas, run.state,
-        run.task, int(s.log_every), run.log_pos, run.log_t, run.log_q, run.log_wrench,
-        run.log_task, run.log_vmeas, run.log_idx, run.log_state,
-    )  # fmt: skip
+    sense_step(0, run.clock, run.q, run.sensors, run.team, run.ref, run.noise_buf[0])
+    log_step(0, run.clock, run.q, run.team, run.ref, run.logs)
     load_step(
         run.q, run.contacts_body, run.wrench, float(s.load.mass), float(s.load.inertia),
         float(s.dt), int(s.substeps),

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip._jit import FixedTypesCall
 from coopmanip.errors import EXIT_ROBOT_FAULT, CoopmanipError
 from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
@@ -41,7 +42,14 @@ from coopmanip.runtime.common import (
 from coopmanip.runtime.transport import Transport, zenoh_version
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.models import Scenario
-from coopmanip.sim.engine import EngineRun, SimSpec, log_step, run_in_chunks, sense_step
+from coopmanip.sim.bundles import state_arg
+from coopmanip.sim.engine import (
+    EngineRun,
+    SimSpec,
+    log_step,
+    run_in_chunks,
+    sense_step,
+)
 from coopmanip.sim.physics import Physics
 
 __all__ = ["RemoteTeamRun", "WorldResult", "run_world"]
@@ -118,6 +126,9 @@ class RemoteTeamRun(EngineRun):
         self.t_start: float | None = None
         self.k_first = 0
         self.refusals: list[str] = []
+        # the engine's sensing and logging parts, called once per tick with the run's bundles
+        self._sense = FixedTypesCall(sense_step)
+        self._log = FixedTypesCall(log_step)
         self.wall = 0.0
 
     # -- handshake -----------------------------------------------------------------------
@@ -207,11 +218,8 @@ class RemoteTeamRun(EngineRun):
             deadline = 0.0
         self._draws(k)
         j = k - self.noise_k0
-        sense_step(
-            k, float(s.t0), float(s.dt), q, self.contacts_body, self.meas, float(s.sigma),
-            int(s.sensor_period), bool(s.oracle), self.noise_buf[j], self.ref_terms,
-            self.ref_tt, self.ref_tx, self.task,
-        )  # fmt: skip
+        q = state_arg(q)
+        self._sense(int(k), self.clock, q, self.sensors, self.team, self.ref, self.noise_buf[j])
         is_round = k % s.round_period == 0
         if is_round and s.loss > 0.0:
             delivered = (self.loss_buf[j % self.loss_buf.shape[0]] >= s.loss).astype(np.float64)
@@ -227,11 +235,7 @@ class RemoteTeamRun(EngineRun):
                 o[L.NMEAS :] = delivered[a : a + d]  # else: all 1.0 since __init__
             pubs[i].put(pks[i].at(k))
         self._collect(k, t_sent, deadline)
-        log_step(
-            k, s.n_steps, float(s.t0), float(s.dt), q, self.wrench, self.meas, self.state,
-            self.task, int(s.log_every), self.log_pos, self.log_t, self.log_q,
-            self.log_wrench, self.log_task, self.log_vmeas, self.log_idx, self.log_state,
-        )  # fmt: skip
+        self._log(int(k), self.clock, q, self.team, self.ref, self.logs)
         self.ticks += 1
         self.k = k + 1
         self.wall = time.monotonic() - self.t_start

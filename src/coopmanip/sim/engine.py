@@ -24,11 +24,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coopmanip._jit import njit, njit_inline
+from coopmanip._jit import FixedTypesCall, njit, njit_inline
 from coopmanip.model.load import NQ, load_step
-from coopmanip.network.rounds import deliver, history_depth
+from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import team_step
+from coopmanip.sim.bundles import bundles, log_slots, state_arg
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.reference import eval_reference
 from coopmanip.sim.sensors import sense
@@ -58,117 +59,92 @@ def _mod(a: int, b: int) -> int:
 
 
 @njit_inline
-def sense_step(
-    k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
-    ref_terms, ref_tt, ref_tx, task,
-):  # fmt: skip
-    """Steps 1-2 at step ``k``: every robot's sensor record (``meas``) and the task."""
-    t = t0 + k * dt
-    sense(q, contacts_body, meas, _mod(k, sensor_period) == 0, sigma, noise, oracle)
-    eval_reference(ref_terms, ref_tt, ref_tx, t, task)
+def sense_step(k, clock, q, sensors, team, ref, noise):
+    """Steps 1-2 at step ``k`` for load state ``q`` (6,): every robot's sensor record
+    (``team.meas``) from ``noise`` (n, 2) standard normals, and the task record
+    (``ref.task``) at ``t_k``."""
+    t = clock.t0 + k * clock.dt
+    s = sensors
+    fresh = _mod(k, s.sensor_period) == 0
+    sense(q, s.contacts_body, team.meas, fresh, s.sigma, noise, s.oracle)
+    eval_reference(ref.terms, ref.table_t, ref.table_x, t, ref.task)
 
 
 @njit_inline
-def _team_round(
-    k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-    indptr, indices, latency, loss, comm_period, lossu, task,
-):  # fmt: skip
-    """Steps 3-4 at step ``k``: deliver the round's messages, then every ``robot_step``."""
-    t = t0 + k * dt
-    if _mod(k, comm_period) == 0:
-        r = k if comm_period == 1 else k // comm_period
-        deliver(r, hist, latency, indptr, indices, inbox, loss, lossu)
-        out = hist[_mod(r, hist.shape[0])]
+def _team_round(k, clock, team, net, ref, lossu):
+    """Steps 3-4 at step ``k``: deliver the round's messages (``lossu``: one uniform draw
+    per delivery, in CSR order), then every ``robot_step``."""
+    t = clock.t0 + k * clock.dt
+    tm = team
+    if _mod(k, net.comm_period) == 0:
+        r = k if net.comm_period == 1 else k // net.comm_period
+        deliver(r, tm.hist, net.latency, net.indptr, net.indices, tm.inbox, net.loss, lossu)
+        out = tm.hist[_mod(r, tm.hist.shape[0])]
     else:
-        out = scratch
-    team_step(t, task, cfg, state, meas, inbox, n_in, wrench, out)
+        out = tm.scratch
+    team_step(t, ref.task, tm.cfg, tm.state, tm.meas, tm.inbox, tm.n_in, tm.wrench, out)
 
 
 @njit_inline
-def log_step(
-    k, n_steps, t0, dt, q, wrench, meas, state, task,
-    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
-):  # fmt: skip
-    """Step 5 at step ``k``: log the load state, task, wrenches, measurements and the
-    robots' logged state fields (every ``log_every`` steps and the last one)."""
-    if _mod(k, log_every) == 0 or k == n_steps:
+def log_step(k, clock, q, team, ref, logs):
+    """Step 5 at step ``k``: log the load state ``q``, the task, the wrenches, the
+    measurements and the robots' logged state slots (every ``logs.every`` steps and at
+    the last step)."""
+    if _mod(k, logs.every) == 0 or k == clock.n_steps:
+        wrench, meas, state, x = team.wrench, team.meas, team.state, ref.task
         n = wrench.shape[0]
-        nf = log_idx.shape[0]
-        j = log_pos[0]
-        log_t[j] = t0 + k * dt
+        idx = logs.idx
+        nf = idx.shape[0]
+        j = logs.pos[0]
+        logs.t[j] = clock.t0 + k * clock.dt
         for a in range(NQ):
-            log_q[j, a] = q[a]
+            logs.q[j, a] = q[a]
         for a in range(6):
-            log_task[j, a] = task[a]
+            logs.task[j, a] = x[a]
         for i in range(n):
-            log_wrench[j, i, 0] = wrench[i, 0]
-            log_wrench[j, i, 1] = wrench[i, 1]
-            log_wrench[j, i, 2] = wrench[i, 2]
-            log_vmeas[j, i, 0] = meas[i, L.M_VX]
-            log_vmeas[j, i, 1] = meas[i, L.M_VY]
+            logs.wrench[j, i, 0] = wrench[i, 0]
+            logs.wrench[j, i, 1] = wrench[i, 1]
+            logs.wrench[j, i, 2] = wrench[i, 2]
+            logs.vmeas[j, i, 0] = meas[i, L.M_VX]
+            logs.vmeas[j, i, 1] = meas[i, L.M_VY]
             for f in range(nf):
-                log_state[j, i, f] = state[i, log_idx[f]]
-        log_pos[0] = j + 1
+                logs.state[j, i, f] = state[i, idx[f]]
+        logs.pos[0] = j + 1
 
 
-@njit
-def _control_step(
-    k, n_steps, t0, dt, q, contacts_body,
-    cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-    indptr, indices, latency, loss, comm_period,
-    sigma, sensor_period, oracle, noise, lossu,
-    ref_terms, ref_tt, ref_tx, task,
-    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
-):  # fmt: skip
-    """Steps 1-5 of the loop at step ``k`` for load state ``q``: everything but physics.
+@njit_inline
+def _control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
+    """Steps 1-5 of the loop at step ``k`` for load state ``q`` (6,): everything but
+    physics. ``noise`` (n, 2): this step's standard normals; ``lossu`` (E2,): its
+    uniform draws for the deliveries.
 
-    Leaves the team's wrench (to hold over the next step) in ``wrench`` (n, 3). Physics
-    backends other than the built-in one (MuJoCo) call this once per control step; the
-    built-in loop (``_run_steps``) calls the same three parts itself. The networked
-    runtime (``coopmanip.runtime``) runs the same three parts, with steps 3-4 split
+    Leaves the team's wrench (to hold over the next step) in ``team.wrench`` (n, 3). The
+    built-in loop (``_run_steps``) inlines it; physics backends other than the built-in
+    one (MuJoCo) call it once per control step through :meth:`EngineRun.control`. The
+    networked runtime (``coopmanip.runtime``) runs the same parts, with steps 3-4 split
     across the robot processes.
     """
-    sense_step(
-        k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise,
-        ref_terms, ref_tt, ref_tx, task,
-    )  # fmt: skip
-    _team_round(
-        k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-        indptr, indices, latency, loss, comm_period, lossu, task,
-    )  # fmt: skip
-    log_step(
-        k, n_steps, t0, dt, q, wrench, meas, state, task,
-        log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
-    )  # fmt: skip
+    sense_step(k, clock, q, sensors, team, ref, noise)
+    _team_round(k, clock, team, net, ref, lossu)
+    log_step(k, clock, q, team, ref, logs)
 
 
 @njit
 def _run_steps(
-    k0, k1, n_steps, t0, dt, substeps, q, contacts_body, mass, inertia,
-    cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-    indptr, indices, latency, loss, comm_period,
-    sigma, sensor_period, oracle, noise_buf, loss_buf, kb,
-    ref_terms, ref_tt, ref_tx, task,
-    log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
+    k0, k1, kb, clock, q, team, net, sensors, ref, logs, noise_buf, loss_buf,
+    mass, inertia, substeps,
 ):  # fmt: skip
-    # the three parts of _control_step, called here directly: a call of more than 30
-    # arguments compiles to a *args call, which numba cannot inline
+    """Steps ``k0 .. k1 - 1`` with the built-in physics: the control step, then eq. (1)
+    over ``[t_k, t_k+1)`` (mass kg, inertia kg m^2, ``substeps`` RK4 substeps). The
+    random draws of step ``k`` are ``noise_buf[k - kb]`` and ``loss_buf[k - kb]`` (a
+    single row of ones when there is no loss)."""
     nl = loss_buf.shape[0]
     for k in range(k0, k1):
-        sense_step(
-            k, t0, dt, q, contacts_body, meas, sigma, sensor_period, oracle, noise_buf[k - kb],
-            ref_terms, ref_tt, ref_tx, task,
-        )  # fmt: skip
-        _team_round(
-            k, t0, dt, cfg, state, meas, inbox, n_in, wrench, scratch, hist,
-            indptr, indices, latency, loss, comm_period, loss_buf[_mod(k - kb, nl)], task,
-        )  # fmt: skip
-        log_step(
-            k, n_steps, t0, dt, q, wrench, meas, state, task,
-            log_every, log_pos, log_t, log_q, log_wrench, log_task, log_vmeas, log_idx, log_state,
-        )  # fmt: skip
-        if k < n_steps:
-            load_step(q, contacts_body, wrench, mass, inertia, dt, substeps)
+        j = k - kb
+        lossu = loss_buf[_mod(j, nl)]
+        _control_step(k, clock, q, team, net, sensors, ref, logs, noise_buf[j], lossu)
+        if k < clock.n_steps:
+            load_step(q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps)
 
 
 @njit
@@ -200,18 +176,20 @@ class EngineRun:
             raise ValueError(f"graph has {g.n} nodes but the load has {n} contact points")
         self.spec = spec
         self.q = np.array(spec.q0, dtype=np.float64).copy()
-        self.contacts_body = np.ascontiguousarray(spec.load.contacts_body, dtype=np.float64)
-        self.cfg = np.ascontiguousarray(spec.cfg, dtype=np.float64).copy()
-        self.state = np.ascontiguousarray(spec.state0, dtype=np.float64).copy()
-        w = int(spec.msg_width)
-        self.meas = np.zeros((n, L.NMEAS))
-        self.inbox = np.zeros((n, max(g.max_degree, 1), w))
-        self.n_in = np.ascontiguousarray(g.degrees, dtype=np.int64)
-        self.wrench = np.zeros((n, 3))
-        self.scratch = np.zeros((n, w))
-        self.hist = np.zeros((history_depth(spec.latency), n, w))
-        self.indptr = np.ascontiguousarray(g.indptr, dtype=np.int64)
-        self.indices = np.ascontiguousarray(g.indices, dtype=np.int64)
+        self.clock, self.team, self.net, self.sensors, self.ref, self.logs = bundles(spec)
+        self.field_slices: dict[str, slice] = log_slots(spec.log_fields)[1]
+        # the bundles' arrays under their own names (the same arrays: changed in place)
+        self.contacts_body = self.sensors.contacts_body
+        tm = self.team
+        self.cfg, self.state, self.meas, self.inbox = tm.cfg, tm.state, tm.meas, tm.inbox
+        self.n_in, self.wrench, self.scratch, self.hist = tm.n_in, tm.wrench, tm.scratch, tm.hist
+        self.indptr, self.indices = self.net.indptr, self.net.indices
+        self.ref_terms, self.ref_tt, self.ref_tx, self.task = self.ref
+        lg = self.logs
+        self.log_pos, self.log_t, self.log_q, self.log_wrench = lg.pos, lg.t, lg.q, lg.wrench
+        self.log_task, self.log_vmeas, self.log_idx, self.log_state = (
+            lg.task, lg.vmeas, lg.idx, lg.state,
+        )  # fmt: skip
         ss = np.random.SeedSequence(int(spec.seed))
         s_sense, s_net = ss.spawn(2)
         self.rng_sense = np.random.default_rng(s_sense)
@@ -220,22 +198,7 @@ class EngineRun:
         self.noise_k0 = -1
         self.noise_buf = np.zeros((0, n, 2))
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
-        self.ref_terms, self.ref_tt, self.ref_tx = spec.reference.to_arrays()
-        self.task = np.zeros(L.NTASK)
-        K = spec.n_log
-        self.log_pos = np.zeros(1, dtype=np.int64)
-        self.log_t = np.zeros(K)
-        self.log_q = np.zeros((K, NQ))
-        self.log_wrench = np.zeros((K, n, 3))
-        self.log_task = np.zeros((K, 6))
-        self.log_vmeas = np.zeros((K, n, 2))
-        idx: list[int] = []
-        self.field_slices: dict[str, slice] = {}
-        for name, (start, width) in spec.log_fields.items():
-            self.field_slices[name] = slice(len(idx), len(idx) + width)
-            idx.extend(range(start, start + width))
-        self.log_idx = np.array(idx, dtype=np.int64)
-        self.log_state = np.zeros((K, n, len(idx)))
+        self._step = FixedTypesCall(_control_step)
         self.k = 0  # next step to run
         self.divergence: Divergence | None = None
         self._checked = 0  # logged samples already checked for finiteness
@@ -335,15 +298,9 @@ class EngineRun:
             self._draws(self.k)
             kend = min(k1, self.noise_k0 + self.noise_buf.shape[0])
             _run_steps(
-                self.k, kend, s.n_steps, float(s.t0), float(s.dt), int(s.substeps), self.q,
-                self.contacts_body, float(s.load.mass), float(s.load.inertia),
-                self.cfg, self.state, self.meas, self.inbox, self.n_in, self.wrench,
-                self.scratch, self.hist, self.indptr, self.indices, int(s.latency),
-                float(s.loss), s.round_period, float(s.sigma), int(s.sensor_period),
-                bool(s.oracle), self.noise_buf, self.loss_buf, self.noise_k0,
-                self.ref_terms, self.ref_tt, self.ref_tx, self.task,
-                int(s.log_every), self.log_pos, self.log_t, self.log_q, self.log_wrench,
-                self.log_task, self.log_vmeas, self.log_idx, self.log_state,
+                self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
+                self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
+                float(s.load.mass), float(s.load.inertia), int(s.substeps),
             )  # fmt: skip
             self.k = kend
 
@@ -353,20 +310,14 @@ class EngineRun:
         For backends that own the physics: returns the team's wrench ``(n, 3)`` (world
         frame, N and N m) to apply at the contact points over ``[t_k, t_k+1)``. ``q`` is
         ``[p_Cx, p_Cy, theta, v_Cx, v_Cy, omega]`` at ``t_k`` as the backend sees it.
-        Random draws are made in blocks, so this call passes only arrays to compiled code.
+        Random draws are made in blocks, so this call passes only the run's bundles and
+        arrays to the compiled step (``_control_step``, the code the built-in loop inlines).
         """
-        s = self.spec
         self._draws(k)
         j = k - self.noise_k0
-        _control_step(
-            k, s.n_steps, float(s.t0), float(s.dt), q, self.contacts_body,
-            self.cfg, self.state, self.meas, self.inbox, self.n_in, self.wrench,
-            self.scratch, self.hist, self.indptr, self.indices, int(s.latency),
-            float(s.loss), s.round_period, float(s.sigma), int(s.sensor_period),
-            bool(s.oracle), self.noise_buf[j], self.loss_buf[j % self.loss_buf.shape[0]],
-            self.ref_terms, self.ref_tt, self.ref_tx, self.task,
-            int(s.log_every), self.log_pos, self.log_t, self.log_q, self.log_wrench,
-            self.log_task, self.log_vmeas, self.log_idx, self.log_state,
+        self._step(
+            int(k), self.clock, state_arg(q), self.team, self.net, self.sensors, self.ref,
+            self.logs, self.noise_buf[j], self.loss_buf[j % self.loss_buf.shape[0]],
         )  # fmt: skip
         self.k = k + 1
         return self.wrench
