@@ -220,12 +220,18 @@ def run_trial(task) -> dict[str, Any]:
 
 def warm_up() -> None:
     """Run two tiny simulations (the partial law, and estimation + robust law) so that
-    the compiled kernels are loaded in this process."""
+    the compiled kernels are loaded in this process, then call once every kernel Python
+    enters directly (the per-step entry point MuJoCo uses, the networked nodes' kernels,
+    the standalone team step and sensors: ``sim.warm``), so that later processes (test
+    workers, ``coopmanip`` subprocesses) load them from the numba cache."""
     from coopmanip.runner import run_scenario
+    from coopmanip.scenario.build import build_spec
     from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.warm import warm_entry_points
 
     for over in (["controller.type=partial"], []):
         run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
+    warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
 
 
 def _in_worker() -> bool:
