@@ -192,3 +192,27 @@ def test_stage_names_follow_the_schedule():
     starts = (0.0, 10.0, 15.0, 20.0, 35.0, 40.0, 65.0, 70.0, 95.0, 100.0)
     got = [stage_of(t + 0.5, cfg) for t in starts]
     assert got == list(E.STAGES.values()) == list(range(len(PHASE_OF_STAGE)))
+
+
+#: numba compiles a call of more than 30 arguments as a ``*args`` call, which it cannot
+#: inline; the engine's kernels take the run's bundles (``sim/bundles.py``) instead
+MAX_KERNEL_ARGS = 16
+
+
+def test_engine_kernels_take_bundles_and_the_loop_inlines_the_control_step():
+    tree = ast.parse((PKG / "sim" / "engine.py").read_text(encoding="utf-8"))
+    kernels = {
+        f.name: f
+        for f in tree.body
+        if isinstance(f, ast.FunctionDef)
+        and any(isinstance(d, ast.Name) and d.id.startswith("njit") for d in f.decorator_list)
+    }
+    assert {"sense_step", "_team_round", "log_step", "_control_step", "_run_steps"} <= set(kernels)
+    wide = {name: len(f.args.args) for name, f in kernels.items()}
+    assert max(wide.values()) <= MAX_KERNEL_ARGS, wide
+    called = {
+        c.func.id
+        for c in ast.walk(kernels["_run_steps"])
+        if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)
+    }
+    assert "_control_step" in called and not called & {"sense_step", "_team_round", "log_step"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from coopmanip.model.load import load_step
 from coopmanip.scenario.build import build_spec
@@ -59,3 +60,47 @@ def test_the_driver_stops_a_physics_whose_state_diverges():
     # tiny chunks (the smallest the driver allows: 100 steps) so it checks early
     assert not run_in_chunks(phys, spec.n_steps + 1, advance, None, 1e-9, first=200)
     assert 500 < phys.k <= 700  # stopped at the first check after the state went bad
+
+
+NETWORK = ["network.loss=0.2", "network.latency=2", "log.every=7"]
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        ["duration=2"],  # the estimator's first phase: noise, its messages, a spin
+        ['controller.type="partial"', 'controller.twist_source="sensors"', "duration=1"],
+    ],
+    ids=["estimator", "partial"],
+)
+def test_the_per_step_entry_point_gives_the_built_in_loops_run_bit_for_bit(over):
+    # the compiled loop inlines the same _control_step that control() calls once per step:
+    # with noise, packet loss and latency, every array must be identical
+    spec = build_spec(load_scenario("paper-n4", [*NETWORK, *over]))
+    assert spec.sigma > 0 and spec.loss > 0 and spec.latency == 2
+    ref, done = simulate(spec)
+    assert done
+    phys = _OwnLoop(EngineRun(spec))
+    assert run_in_chunks(phys, spec.n_steps + 1, phys.advance, None, 0.05)
+    out = phys.arrays()
+    assert set(out) == set(ref)
+    for key in ref:
+        np.testing.assert_array_equal(out[key], ref[key], err_msg=key)
+    # the robots acted (the estimator's first phase spins the load: torques only)
+    assert max(np.abs(ref["forces"]).max(), np.abs(ref["torques"]).max()) > 0.1
+
+
+def test_control_takes_any_state_vector_and_keeps_the_run():
+    # a backend may hand over its state as a strided view, float32 or a list: control()
+    # converts it to the float64 vector the compiled step takes, the run is unchanged
+    spec = build_spec(load_scenario("paper-n4", ["duration=0.05", 'controller.type="partial"']))
+    a, b = EngineRun(spec), EngineRun(spec)
+    q32 = (np.array(spec.q0) + [0.1, -0.2, 0.3, 0.4, -0.5, 0.6]).astype(np.float32)
+    q = q32.astype(np.float64)  # the same values in every form below
+    wide = np.zeros((6, 2))
+    wide[:, 0] = q
+    for k, given in enumerate([wide[:, 0], q.tolist(), q32]):
+        np.testing.assert_array_equal(b.control(k, given), a.control(k, q.copy()))
+    np.testing.assert_array_equal(b.log_q, a.log_q)
+    np.testing.assert_array_equal(b.log_wrench, a.log_wrench)
+    assert np.abs(a.log_wrench).max() > 0  # the robots acted on the given state

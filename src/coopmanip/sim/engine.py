@@ -15,6 +15,10 @@ returns everything computed so far. Deterministic for a seed: sensor noise and p
 use two independent numpy ``Generator`` streams spawned from it, drawn in blocks of
 steps outside the compiled loop (so the per-step entry point for other physics backends
 passes only arrays).
+
+The compiled parts take the run's working arrays grouped into typed bundles
+(``sim.bundles``: the clock, the team's records, the network, the sensors, the task and
+the logs), built once per run by :class:`EngineRun`.
 """
 
 from __future__ import annotations
@@ -167,6 +171,10 @@ class EngineRun:
     The built-in physics advances it with :meth:`advance` (compiled, many steps per call);
     other physics backends call :meth:`control` once per step and integrate the load
     themselves, so the robots, the network and the logs are the same code everywhere.
+
+    Its arrays are held as bundles (``clock``, ``team``, ``net``, ``sensors``, ``ref``,
+    ``logs``; see :mod:`coopmanip.sim.bundles`) and, for callers in Python, under their
+    own names (``state``, ``wrench``, ``log_q``, ...): the same arrays, changed in place.
     """
 
     def __init__(self, spec: SimSpec) -> None:
