@@ -75,7 +75,7 @@ NETWORK = ["network.loss=0.2", "network.latency=2", "log.every=7"]
 def test_the_per_step_entry_point_gives_the_built_in_loops_run_bit_for_bit(over):
     # the compiled loop inlines the same _control_step that control() calls once per step:
     # with noise, packet loss and latency, every array must be identical
-    spec = build_spec(load_scenario("paper-n4", [*NETWORK, *over]))
+    spec = preset_spec("paper-n4", [*NETWORK, *over])
     assert spec.sigma > 0 and spec.loss > 0 and spec.latency == 2
     ref, done = simulate(spec)
     assert done
@@ -92,7 +92,7 @@ def test_the_per_step_entry_point_gives_the_built_in_loops_run_bit_for_bit(over)
 def test_control_takes_any_state_vector_and_keeps_the_run():
     # a backend may hand over its state as a strided view, float32 or a list: control()
     # converts it to the float64 vector the compiled step takes, the run is unchanged
-    spec = build_spec(load_scenario("paper-n4", ["duration=0.05", 'controller.type="partial"']))
+    spec = preset_spec("paper-n4", ["duration=0.05", 'controller.type="partial"'])
     a, b = EngineRun(spec), EngineRun(spec)
     q32 = (np.array(spec.q0) + [0.1, -0.2, 0.3, 0.4, -0.5, 0.6]).astype(np.float32)
     q = q32.astype(np.float64)  # the same values in every form below
