@@ -31,8 +31,9 @@ venv: $(VENV)/.installed
 run: $(VENV)/.installed
 	$(VENV)/bin/coopmanip reproduce --out $(OUT)
 
-# the type check runs beside the one compilation of the kernels into the numba cache,
-# before the test workers start, so the workers (and the coopmanip processes tests start)
+# the type check runs beside the compilation of the kernels into the numba cache (the
+# engine's loop in one process, the kernels Python enters directly in another), before
+# the test workers start, so the workers (and the coopmanip processes tests start)
 # load the kernels instead of each compiling them. Workers take one test at a time, in
 # the order tests/conftest.py sets (long tests first), so none of them ends the run
 # alone; tests of one xdist_group (sharing an expensive run) go to the same worker; the ten
@@ -40,8 +41,10 @@ run: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy & types=$$!; \
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True)" & \
+	entries=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"; warm=$$?; \
-	wait $$types && test $$warm -eq 0
+	wait $$entries && wait $$types && test $$warm -eq 0
 	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
 
 bench: $(VENV)/.installed-test

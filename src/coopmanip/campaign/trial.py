@@ -218,20 +218,28 @@ def run_trial(task) -> dict[str, Any]:
     }
 
 
-def warm_up() -> None:
+def warm_up(*, entry_points: bool = False) -> None:
     """Run two tiny simulations (the partial law, and estimation + robust law) so that
-    the compiled kernels are loaded in this process, then call once every kernel Python
-    enters directly (the per-step entry point MuJoCo uses, the networked nodes' kernels,
-    the standalone team step and sensors: ``sim.warm``), so that later processes (test
-    workers, ``coopmanip`` subprocesses) load them from the numba cache."""
-    from coopmanip.runner import run_scenario
+    the engine's compiled kernels are loaded in this process (compiled into the numba
+    cache on a cold one); campaign workers call this before their first trial.
+
+    With ``entry_points``, instead call once every kernel Python enters directly (the
+    per-step entry point MuJoCo uses, the networked nodes' kernels, the standalone team
+    step and sensors: ``sim.warm``), which the engine's loop does not compile; ``make
+    test`` runs both at once, in two processes, so that the test workers and the
+    ``coopmanip`` processes they start load every kernel from the cache."""
     from coopmanip.scenario.build import build_spec
     from coopmanip.scenario.loader import load_scenario
-    from coopmanip.sim.warm import warm_entry_points
+
+    if entry_points:
+        from coopmanip.sim.warm import warm_entry_points
+
+        warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
+        return
+    from coopmanip.runner import run_scenario
 
     for over in (["controller.type=partial"], []):
         run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
-    warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
 
 
 def _in_worker() -> bool:

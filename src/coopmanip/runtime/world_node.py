@@ -480,25 +480,3 @@ def _save(
         )  # fmt: skip
     run.directory = Path(out_dir).absolute()
     return run
-
-
-def summary(stats: dict[str, Any]) -> str:
-    """A few lines on the run's timing for the terminal."""
-    lines = [
-        f"{stats['ticks']} steps in {stats['wall_seconds']:.2f} s "
-        f"({stats['ticks_per_second'] or 0:.0f} steps/s, {stats['mode']}"
-        + (f" at {stats['rate_hz']:g} Hz" if stats["rate_hz"] else "")
-        + f"); missed deadlines: {stats['missed_total']} "
-        f"({100 * stats['missed_fraction']:.3f} %), world overruns: {stats['world_overruns']}"
-    ]
-    for r in stats["robots"]:
-        med = r["response_ms_median"]
-        p99 = r["response_ms_p99"]
-        age = r["msg_age_rounds_max"]
-        lines.append(
-            f"  robot {r['id']}: on time {r['on_time']}, missed {r['missed']}, late "
-            f"{r['late']}, response median {med if med is None else round(med, 3)} ms, p99 "
-            f"{p99 if p99 is None else round(p99, 3)} ms, max message age "
-            f"{age if age is None else int(age)} rounds"
-        )
-    return "\n".join(lines)
