@@ -1,4 +1,6 @@
-"""Shared test set-up.
+"""Shared test set-up. The shared builders (a synthetic run in the results schema, a
+preset's spec, its engine run and its end-to-end run) are plain functions in
+``tests/builders.py``, importable from any test file (``from builders import ...``).
 
 The compiled kernels are loaded (compiled, on a cold cache) once per test process before
 any test runs, so that tests which start ``coopmanip`` in a subprocess and wait for it
