@@ -138,14 +138,16 @@ def bundles(
         state=np.ascontiguousarray(spec.state0, dtype=np.float64).copy(),
         meas=np.zeros((n, L.NMEAS)),
         inbox=np.zeros((n, max(g.max_degree, 1), w)),
-        n_in=np.ascontiguousarray(g.degrees, dtype=np.int64),
+        # own writable copies: numba types a read-only array (the graph's are) apart, and
+        # tools and tests call the standalone kernels with writable ones
+        n_in=np.array(g.degrees, dtype=np.int64),
         wrench=np.zeros((n, 3)),
         scratch=np.zeros((n, w)),
         hist=np.zeros((history_depth(spec.latency), n, w)),
     )
     net = NetworkArrays(
-        indptr=np.ascontiguousarray(g.indptr, dtype=np.int64),
-        indices=np.ascontiguousarray(g.indices, dtype=np.int64),
+        indptr=np.array(g.indptr, dtype=np.int64),
+        indices=np.array(g.indices, dtype=np.int64),
         latency=int(spec.latency),
         loss=float(spec.loss),
         comm_period=int(spec.round_period),
