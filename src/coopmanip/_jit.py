@@ -12,15 +12,23 @@ Set ``NUMBA_CACHE_DIR`` to choose the location yourself.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numba
 
-__all__ = ["njit", "njit_inline", "CACHE_DIR", "FixedTypesCall"]
+__all__ = [
+    "njit",
+    "njit_inline",
+    "njit_inline_in_loop",
+    "compiling_the_loop",
+    "CACHE_DIR",
+    "FixedTypesCall",
+]
 
 
 def _source_hash() -> str:
@@ -76,6 +84,38 @@ njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 #: partial-law robot step: 72 -> 36 ns per robot-step for ``robot_step`` inlined into
 #: the team loop. Called from Python, such a kernel is an ordinary compiled function.
 njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+
+#: > 0 while the engine's compiled loop is being called (and so compiled, on its first call)
+_IN_LOOP = [0]
+
+
+@contextlib.contextmanager
+def compiling_the_loop() -> Iterator[None]:
+    """Around a call of the engine's compiled loop: a first call compiles it, and the
+    :data:`njit_inline_in_loop` kernels are then inlined into it."""
+    _IN_LOOP[0] += 1
+    try:
+        yield
+    finally:
+        _IN_LOOP[0] -= 1
+
+
+def _into_the_loop(expr: Any, caller_ir: Any, callee_ir: Any) -> bool:  # noqa: ARG001
+    """numba's inlining cost model for :data:`njit_inline_in_loop` (consulted while a
+    caller is compiled): inline while the engine's loop is compiled, else an ordinary call."""
+    return _IN_LOOP[0] > 0
+
+
+#: For a large kernel on the hot path (the estimator's step): inlined into the engine's
+#: compiled loop (``sim.engine._run_steps``, compiled inside :func:`compiling_the_loop`),
+#: where the call would cost a few percent of a run; an ordinary call from every other
+#: compiled entry point (the per-step entry point of other physics backends, the
+#: standalone robot and team steps), which then share one compilation of it per process
+#: instead of compiling it into each (that tripled their cold compilation). Only where
+#: the kernel's machine code sits differs: the arithmetic is the same.
+njit_inline_in_loop = numba.njit(
+    cache=True, nogil=True, error_model="numpy", _nrt=False, inline=_into_the_loop
+)
 
 
 class FixedTypesCall:

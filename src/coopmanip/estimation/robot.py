@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit_inline
+from coopmanip._jit import njit_inline, njit_inline_in_loop
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_step
 from coopmanip.estimation.com import common_force, ls3_add, step3_pair
@@ -304,7 +304,7 @@ def _write_message(
             msg[mb + 2] = np.nan
 
 
-@njit_inline
+@njit_inline_in_loop
 def estimator_step(
     t: float,
     cfg: np.ndarray,

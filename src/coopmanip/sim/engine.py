@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coopmanip._jit import FixedTypesCall, njit, njit_inline
+from coopmanip._jit import FixedTypesCall, compiling_the_loop, njit, njit_inline
 from coopmanip.model.load import NQ, load_step
 from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
@@ -305,11 +305,12 @@ class EngineRun:
         while self.k < k1:
             self._draws(self.k)
             kend = min(k1, self.noise_k0 + self.noise_buf.shape[0])
-            _run_steps(
-                self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
-                self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
-                float(s.load.mass), float(s.load.inertia), int(s.substeps),
-            )  # fmt: skip
+            with compiling_the_loop():  # the estimator is inlined into this loop only
+                _run_steps(
+                    self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
+                    self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
+                    float(s.load.mass), float(s.load.inertia), int(s.substeps),
+                )  # fmt: skip
             self.k = kend
 
     def control(self, k: int, q: np.ndarray) -> np.ndarray:
