@@ -32,7 +32,7 @@ import hashlib
 import shlex
 import sys
 from collections.abc import Mapping, Sequence
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -81,7 +81,10 @@ def _package_source_hash() -> str:
     return source_hash()
 
 
+@cache
 def _dist_version(name: str) -> str | None:
+    # read once per process: parsing a distribution's metadata costs about 6 ms, and a
+    # campaign worker asks for the same versions at every trial
     try:
         return version(name)
     except PackageNotFoundError:

@@ -1,4 +1,4 @@
-"""``estimation.common.rotated``: cos/sin of a + d by angle addition equal the direct ones."""
+"""``model.geometry.rotated``: cos/sin of a + d by angle addition equal the direct ones."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from coopmanip.estimation.common import ROT_TAYLOR_MAX, rotated
+from coopmanip.model.geometry import ROT_TAYLOR_MAX, rotated
 
 angles = st.floats(-50.0, 50.0, allow_nan=False)
 small = st.floats(-0.999 * ROT_TAYLOR_MAX, 0.999 * ROT_TAYLOR_MAX, allow_nan=False)

@@ -16,6 +16,7 @@ import numpy as np
 
 from coopmanip._jit import njit_inline
 from coopmanip.estimation import layout as E
+from coopmanip.model.geometry import rotated
 from coopmanip.robot import layout as L
 
 __all__ = [
@@ -26,13 +27,9 @@ __all__ = [
     "own_get",
     "own_push",
     "pair_edges",
+    "attitude_cos_sin",
     "propagate_attitude",
-    "rotated",
 ]
-
-#: below this angle increment (rad) ``rotated`` uses its Taylor series (truncation error
-#: under 3e-21, far below the round-off of the cos/sin themselves)
-ROT_TAYLOR_MAX = 1e-2
 
 
 @njit_inline
@@ -102,22 +99,6 @@ def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
 
 
 @njit_inline
-def rotated(c: float, s: float, d: float, angle: float) -> tuple:
-    """``(cos(angle), sin(angle))`` for ``angle = a + d`` from ``c, s = cos(a), sin(a)``.
-
-    For a small increment (``|d| < ROT_TAYLOR_MAX`` rad) by angle addition, with the
-    cosine and sine of ``d`` from their Taylor series (no libm call); the result equals
-    the direct one to round-off. Otherwise (or for a NaN) the direct ``cos``/``sin``.
-    """
-    if abs(d) < ROT_TAYLOR_MAX:
-        d2 = d * d
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
-        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
-        return c * cd - s * sd, s * cd + c * sd
-    return np.cos(angle), np.sin(angle)
-
-
-@njit_inline
 def edge_sums(state: np.ndarray, n_in: int, c: float, s: float) -> tuple:
     """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world) and
     ``c, s = cos(psi), sin(psi)``:
@@ -155,6 +136,17 @@ def omega_from_edges(state: np.ndarray, n_in: int, psi: float) -> float:
 
 
 @njit_inline
+def attitude_cos_sin(state: np.ndarray, angle: float) -> tuple:
+    """``(cos(angle), sin(angle))``; by angle addition from the cosine and sine kept in
+    ``S_PSI_CS`` when ``S_PSI`` still holds the angle they belong to (an attitude
+    extrapolated from ``S_PSI`` is a small increment away), else directly."""
+    p = state[E.S_PSI_CS]
+    if p == state[E.S_PSI]:  # (NaN until the first propagation: never equal)
+        return rotated(state[E.S_PSI_CS + 1], state[E.S_PSI_CS + 2], angle - p, angle)
+    return np.cos(angle), np.sin(angle)
+
+
+@njit_inline
 def propagate_attitude(
     cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, ts: float
 ) -> tuple:
@@ -169,9 +161,8 @@ def propagate_attitude(
     t_prev = state[E.S_TPSI]
     w_prev = state[E.S_WPAIR]
     psi_pred = state[E.S_PSI] + w_prev * (ts - t_prev)
-    # one cos/sin pair per call: the later attitudes are psi_pred + small increments
-    cp = np.cos(psi_pred)
-    sp = np.sin(psi_pred)
+    # the later attitudes are psi_pred + small increments, psi_pred is S_PSI + one
+    cp, sp = attitude_cos_sin(state, psi_pred)
     cross, _dot, zz, _cnt = edge_sums(state, n_in, cp, sp)
     wl = cross / zz if zz > 0.0 else np.nan  # this robot's edge rate (omega_from_edges)
     if np.isnan(wl):
@@ -226,6 +217,9 @@ def propagate_attitude(
             c, s = rotated(c, s, psi_new - psi, psi_new)
             psi = psi_new
     state[E.S_PSI] = psi
+    state[E.S_PSI_CS] = psi
+    state[E.S_PSI_CS + 1] = c
+    state[E.S_PSI_CS + 2] = s
     state[E.S_TPSI] = ts
     state[E.S_WPAIR] = w
     return c, s

@@ -31,7 +31,7 @@ import numpy as np
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_value
-from coopmanip.estimation.common import metropolis, omega_from_edges, own_get
+from coopmanip.estimation.common import attitude_cos_sin, metropolis, omega_from_edges, own_get
 from coopmanip.robot import layout as L
 
 __all__ = [
@@ -232,8 +232,7 @@ def attitude_sample(
         w = omega_from_edges(state, n_in, psi)
         if np.isnan(w):
             return
-    c = np.cos(psi)
-    s = np.sin(psi)
+    c, s = attitude_cos_sin(state, psi)
     zx = c * state[E.S_ZIB] - s * state[E.S_ZIB + 1]
     zy = s * state[E.S_ZIB] + c * state[E.S_ZIB + 1]
     zz = zx * zx + zy * zy

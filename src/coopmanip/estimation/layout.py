@@ -136,7 +136,10 @@ S_WJF = S_GAINL + 1  #: Step 2.3: omega_hat low-passed once and twice (2), rad/s
 S_REGI = S_WJF + 2  #: Step 2.3: sums of the fit of J on the integrated psi_hat (9)
 S_P4REG = S_REGI  #: Step 4 probe: own v_C_hat regressed on the impulse (9 LS sums)
 S_REG5 = S_REGI + 9  #: Step 2.3: weighted normal equations of the attitude fit (20)
-NSTATE_EST = S_REG5 + 20
+#: an angle (rad) and its cosine and sine (3): those of S_PSI when it was last propagated,
+#: so that attitudes a small increment away need no libm call (common.attitude_cos_sin)
+S_PSI_CS = S_REG5 + 20
+NSTATE_EST = S_PSI_CS + 3 + 5  # (5 reserved)
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE
@@ -384,6 +387,8 @@ STATE_TABLE = Segment(
             "Step 4 only: Step 2.3's sums are consumed when its consensus starts",
         ),
         Field("S_REG5", 20, "", "Step 2.3: weighted normal equations of the attitude fit"),
+        Field("S_PSI_CS", 3, "rad, -, -", "S_PSI when last propagated, its cosine and sine"),
+        Reserved(L.NSTATE - L.S_EST_BASE - 483),
     ),
 )
 MSG_TABLE = Segment(

@@ -18,7 +18,7 @@ import numpy as np
 
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import min_flood, own_get
+from coopmanip.estimation.common import attitude_cos_sin, min_flood, own_get
 from coopmanip.robot import layout as L
 
 __all__ = [
@@ -140,8 +140,7 @@ def mass_sample(state: np.ndarray, q: int, tq: float) -> None:
     extrapolated from the newest pair (world frame, m/s)."""
     w = state[E.S_WPAIR]
     psi = state[E.S_PSI] + w * (tq - state[E.S_TPSI])
-    c = np.cos(psi)
-    s = np.sin(psi)
+    c, s = attitude_cos_sin(state, psi)
     zx = c * state[E.S_ZCB] - s * state[E.S_ZCB + 1]
     zy = s * state[E.S_ZCB] + c * state[E.S_ZCB + 1]
     ux = own_get(state, q, E.OWN_VX) + w * zy

@@ -40,11 +40,11 @@ from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_step
 from coopmanip.estimation.com import common_force, ls3_add, step3_pair
 from coopmanip.estimation.common import (
+    attitude_cos_sin,
     own_get,
     own_push,
     pair_edges,
     propagate_attitude,
-    rotated,
 )
 from coopmanip.estimation.diagnosis import flood_diagnosis
 from coopmanip.estimation.edges import probe_step, step1_excitation, step1_update
@@ -57,6 +57,7 @@ from coopmanip.estimation.inertia import (
 from coopmanip.estimation.mass import hold_rotation, mass_sample, probe4_step
 from coopmanip.estimation.schedule import PHASE_OF_STAGE, stage_of, stage_phase, stage_start
 from coopmanip.estimation.stages import enter_stage
+from coopmanip.model.geometry import rotated
 from coopmanip.robot import layout as L
 
 __all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
@@ -86,6 +87,7 @@ def init_state(state: np.ndarray) -> None:
     state[E.S_PROBE_DONE] = 0.0
     state[E.S_DIAGT] = 0.0
     state[E.S_INFO : E.S_INFO + E.NINFO] = np.nan
+    state[E.S_PSI_CS : E.S_PSI_CS + 3] = np.nan
 
 
 @njit_inline
@@ -343,12 +345,10 @@ def estimator_step(
     if have_cs:
         c, s = rotated(c0, s0, psi - p0, psi)
     else:
-        c = np.cos(psi)
-        s = np.sin(psi)
+        c, s = attitude_cos_sin(state, psi)
     if stamp >= 0 and stage >= E.STAGE_M_FIT:
         if not have_cs:
-            c0 = np.cos(p0)
-            s0 = np.sin(p0)
+            c0, s0 = attitude_cos_sin(state, p0)
         _velocity_estimate(cfg, state, inbox, n_in, stamp, c0, s0)
 
     # ---- stage work: excitation, regressors (for this step), pair-time updates

@@ -6,14 +6,22 @@ the planar cross product is ``r x f = (r^perp)^T f`` and the velocity of a body 
 ``theta``: body-frame vectors become world-frame vectors as ``R(theta) a``. Angles in rad,
 lengths in m. :func:`rot` is the rotation every module outside the compiled kernels uses;
 the numba kernels (``sim/sensors.py``, ``sim/mujoco_backend.py``, ``sim/engine.py``'s log,
-``estimation/``, ``robot/``) write the same two lines inline on scalars.
+``estimation/``, ``robot/``) write the same two lines inline on scalars, and get the cosine
+and sine of an angle a small increment away from one they hold from :func:`rotated`
+(angle addition, no libm call).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["gamma", "perp", "rot"]
+from coopmanip._jit import njit_inline
+
+__all__ = ["ROT_TAYLOR_MAX", "gamma", "perp", "rot", "rotated"]
+
+#: below this angle increment (rad) ``rotated`` uses its Taylor series (truncation error
+#: under 3e-21, far below the round-off of the cos/sin themselves)
+ROT_TAYLOR_MAX = 1e-2
 
 
 def perp(a: np.ndarray) -> np.ndarray:
@@ -56,3 +64,19 @@ def gamma(p1_then: np.ndarray, p2_then: np.ndarray, p1_now: np.ndarray) -> np.nd
     alpha = float(p2_then @ p1_then) / nrm2
     beta = float(p2_then @ perp(p1_then)) / nrm2
     return alpha * p1_now + beta * perp(p1_now)
+
+
+@njit_inline
+def rotated(c: float, s: float, d: float, angle: float) -> tuple:
+    """``(cos(angle), sin(angle))`` for ``angle = a + d`` from ``c, s = cos(a), sin(a)``.
+
+    For a small increment (``|d| < ROT_TAYLOR_MAX`` rad) by angle addition, with the
+    cosine and sine of ``d`` from their Taylor series (no libm call); the result equals
+    the direct one to round-off. Otherwise (or for a NaN) the direct ``cos``/``sin``.
+    """
+    if abs(d) < ROT_TAYLOR_MAX:
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+        return c * cd - s * sd, s * cd + c * sd
+    return np.cos(angle), np.sin(angle)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.model.geometry import rotated
 
 __all__ = [
     "LoadModel",
@@ -145,20 +146,30 @@ def integrate_zoh(
     th = q[TH]
     om = q[OM]
     inv_j = 1.0 / inertia
-    for _ in range(substeps):
+    # one cos/sin per call: the stage attitudes are small increments from the substep's
+    # start, whose cos/sin follow from the previous substep's (angle addition)
+    c1 = np.cos(th)
+    s1 = np.sin(th)
+    for i in range(substeps):
         k1t = om
-        k1w = (a * np.cos(th) - b * np.sin(th) + tt) * inv_j
+        k1w = (a * c1 - b * s1 + tt) * inv_j
         th2 = th + 0.5 * h * k1t
+        c, s = rotated(c1, s1, th2 - th, th2)
         k2t = om + 0.5 * h * k1w
-        k2w = (a * np.cos(th2) - b * np.sin(th2) + tt) * inv_j
+        k2w = (a * c - b * s + tt) * inv_j
         th3 = th + 0.5 * h * k2t
+        c, s = rotated(c1, s1, th3 - th, th3)
         k3t = om + 0.5 * h * k2w
-        k3w = (a * np.cos(th3) - b * np.sin(th3) + tt) * inv_j
+        k3w = (a * c - b * s + tt) * inv_j
         th4 = th + h * k3t
+        c, s = rotated(c1, s1, th4 - th, th4)
         k4t = om + h * k3w
-        k4w = (a * np.cos(th4) - b * np.sin(th4) + tt) * inv_j
-        th += h * (k1t + 2.0 * k2t + 2.0 * k3t + k4t) / 6.0
+        k4w = (a * c - b * s + tt) * inv_j
+        th_new = th + h * (k1t + 2.0 * k2t + 2.0 * k3t + k4t) / 6.0
         om += h * (k1w + 2.0 * k2w + 2.0 * k3w + k4w) / 6.0
+        if i + 1 < substeps:
+            c1, s1 = rotated(c1, s1, th_new - th, th_new)
+        th = th_new
     q[TH] = th
     q[OM] = om
 
