@@ -3,9 +3,15 @@
 ``DIR/results.parquet`` is the table. It is only ever replaced whole (written beside it,
 then renamed over it), so pandas (``pd.read_parquet``) and polars (``pl.read_parquet``)
 can read it at any moment and see a complete table. Each finished trial is first written
-as its own fragment, ``DIR/fragments/<trial_id>.parquet`` (also written then renamed), so
-a killed campaign loses no finished trial; :meth:`ResultsTable.compact` folds the
-fragments into the table (during a sweep every few seconds, and at its end).
+as its own fragment, ``DIR/fragments/<trial_id>.json`` (the row as one JSON object, also
+written then renamed), so a killed campaign loses no finished trial;
+:meth:`ResultsTable.compact` folds the fragments into the table (during a sweep every few
+seconds, and at its end). A fragment is JSON rather than a one-row Parquet file because
+it is written and read once per trial by the process that runs the campaign: about 0.3 ms
+each way against 7-8 ms for Parquet, time the trials' workers would otherwise lose on
+two cores. JSON keeps what a row holds (text, integers, floats, booleans, null); the
+table's column types are decided when fragments are folded in. Fragments written as
+Parquet (``*.parquet``) are read as well.
 :func:`read_table` returns the table with any fragments not yet folded in.
 
 Columns: ``campaign``, ``trial_id`` (``scenario_hash(resolved, seed)``), ``point``,
@@ -22,6 +28,7 @@ to ``DIR/superseded.parquet`` rather than deleted.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -104,6 +111,31 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
     return pq.read_table(path).to_pylist()
 
 
+def _plain(v: Any) -> Any:
+    """A value JSON has no type for: a numpy scalar as its Python value, else its text."""
+    item = getattr(v, "item", None)
+    return item() if callable(item) else str(v)
+
+
+def _write_fragment(row: dict[str, Any], path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(row, default=_plain), encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _read_fragment(path: Path) -> list[dict[str, Any]]:
+    if path.suffix == ".parquet":  # written by an earlier version
+        return _read_rows(path)
+    row = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(row, dict) or "trial_id" not in row:
+        raise ValueError(f"{path}: not a fragment of a results table")
+    return [row]
+
+
 class ResultsTable:
     """The table of the campaign directory ``out`` (see the module docstring).
 
@@ -125,13 +157,13 @@ class ResultsTable:
     def append(self, row: dict[str, Any]) -> None:
         """Record one finished trial (atomically, as its own fragment)."""
         self.fragments.mkdir(parents=True, exist_ok=True)
-        _write_atomic(rows_to_table([row]), self.fragments / f"{row['trial_id']}.parquet")
+        _write_fragment(row, self.fragments / f"{row['trial_id']}.json")
 
     def _fragment_rows(self, writer: bool = False) -> tuple[list[dict[str, Any]], list[Path]]:
         if not self.fragments.is_dir():
             return [], []
         stamped = []
-        for p in self.fragments.glob("*.parquet"):
+        for p in (*self.fragments.glob("*.json"), *self.fragments.glob("*.parquet")):
             try:
                 stamped.append((p.stat().st_mtime_ns, p))
             except FileNotFoundError:  # folded into the table meanwhile
@@ -139,7 +171,7 @@ class ResultsTable:
         rows, read = [], []
         for _, p in sorted(stamped):
             try:
-                rows.extend(_read_rows(p))
+                rows.extend(_read_fragment(p))
                 read.append(p)
             except FileNotFoundError:
                 pass
