@@ -6,10 +6,17 @@ OUT    ?= results
 
 .PHONY: run test bench lint format clean venv
 
+# Python writes the bytecode of each module it imports (.pyc, beside it in .venv and src),
+# as it does by default, also where the environment turns that off (PYTHONDONTWRITEBYTECODE,
+# common in container images): without it every new process compiles every module it
+# imports again, measured 7.8 s against 2.2 s to import coopmanip, numba, matplotlib and
+# pandas; the test suite starts dozens of processes (robots, campaign workers, CLI runs).
+unexport PYTHONDONTWRITEBYTECODE
+
 # Installs $(1) into the venv in one resolver run. uv (put into the venv by pip, a few
 # seconds) resolves and downloads in parallel: a fresh clone installs the test extras in
 # about a third of pip's time; where uv cannot be had, pip does the same install.
-# Neither byte-compiles at install (modules are compiled when first imported).
+# Neither byte-compiles at install: a module is compiled when first imported (see above).
 define install
 	$(PYTHON) -m venv $(VENV)
 	{ $(PY) -m pip install -q --disable-pip-version-check 'uv>=0.4' >/dev/null 2>&1 \

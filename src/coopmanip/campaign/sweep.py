@@ -291,8 +291,11 @@ def _record(
     compact_every: float,
 ) -> None:
     """Append each (task, outcome) to ``table`` as it arrives (and to ``done``), update
-    ``counts`` and the bar; ``compact()`` the table every ``compact_every`` s."""
+    ``counts`` and the bar; ``compact()`` the table every ``compact_every`` s, or less
+    often once a compaction (which rewrites the whole table) takes more than
+    1/:data:`COMPACT_SHARE` of that: this process shares the machine with the workers."""
     last = time.monotonic()
+    every = compact_every
     for task, outcome in outcomes:
         row = _row(task, outcome, out)
         table.append(row)
@@ -300,9 +303,15 @@ def _record(
         done.append(task)
         if bar is not None:
             _tick(bar, counts, total)
-        if time.monotonic() - last > compact_every:
+        if time.monotonic() - last > every:
+            t0 = time.monotonic()
             compact()
             last = time.monotonic()
+            every = max(compact_every, COMPACT_SHARE * (last - t0))
+
+
+#: a compaction during a sweep takes at most 1/COMPACT_SHARE of the time between two
+COMPACT_SHARE = 20.0
 
 
 def _bar(name: str, total: int, initial: int):
