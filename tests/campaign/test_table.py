@@ -56,3 +56,39 @@ def test_a_file_that_is_not_a_fragment_is_dropped_by_the_writer(tmp_path):
     (tmp_path / "fragments" / "junk.json").write_text("[1, 2]")
     assert table.compact() == 1
     assert not (tmp_path / "fragments" / "junk.json").exists()
+
+
+def test_a_slow_compaction_is_repeated_less_often(monkeypatch):
+    """The sweep compacts every ``compact_every`` s of wall time, but a compaction that
+    takes long (it rewrites the whole table) is repeated at most every
+    ``COMPACT_SHARE`` times its own duration."""
+    import types
+    from collections import Counter
+
+    from coopmanip.campaign import sweep as sw
+
+    clock = [0.0]
+    monkeypatch.setattr(sw, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
+    monkeypatch.setattr(sw, "_row", lambda task, outcome, out: {"status": "ok"})
+    table = types.SimpleNamespace(append=lambda row: None)
+
+    def outcomes(n):
+        for i in range(n):
+            clock[0] += 1.0  # a trial finishes every second
+            yield i, None
+
+    def run(cost: float) -> int:
+        calls = []
+
+        def compact():
+            calls.append(clock[0])
+            clock[0] += cost
+
+        clock[0] = 0.0
+        sw._record(outcomes(400), None, table, Counter(), [], None, 400, compact, 5.0)
+        return len(calls)
+
+    fast, slow = run(0.01), run(4.0)
+    assert 60 <= fast <= 70  # every 5 s of the 400 s: a cheap compaction keeps the cadence
+    # a 4 s compaction: every max(5, 20 x 4) = 80 s, so about 400 / (80 + 4) times
+    assert 4 <= slow <= 5 and slow < fast / 10
