@@ -15,7 +15,8 @@ start-up; throughput is trials per second after the first result. The per-trial 
 path is ``wall * workers / trials`` (CPU-seconds of workers per trial); its overhead is
 that minus the bare in-process ``run_scenario`` time of the same trial.
 
-Run: ``.venv/bin/python benchmarks/bench_campaign.py [--quick] [--trials N]``.
+Run: ``.venv/bin/python benchmarks/bench_campaign.py [--quick] [--trials N] [--only PATHS]``
+(``--trials 1000 --only local_2``: the target itself, measured rather than extrapolated).
 """
 
 from __future__ import annotations
@@ -84,7 +85,9 @@ def _sweep(campaign, make_executor) -> dict:
     }
 
 
-def main(quick: bool = False, trials: int | None = None) -> dict:
+def main(quick: bool = False, trials: int | None = None, only: tuple[str, ...] = ()) -> dict:
+    """``only``: run just these paper-n4 paths (``serial_1``, ``local_1``, ``local_2``,
+    ``dask_2``) and no tiny trials, e.g. ``--trials 1000 --only local_2`` for the target."""
     n_big = trials or (6 if quick else 12)
     n_tiny = 20 if quick else 40
     out: dict = {"trials": n_big, "tiny_trials": n_tiny}
@@ -98,18 +101,26 @@ def main(quick: bool = False, trials: int | None = None) -> dict:
     out["tiny_run_scenario_s"] = median_time(lambda: run_scenario(tiny, None, plots=False), 20)
 
     camp = _campaign("bench-n4", n_big, [])
-    out["paper_n4"] = {
-        "serial_1": _sweep(camp, SerialExecutor),
-        "local_1": _sweep(camp, lambda: LocalExecutor(1)),
-        "local_2": _sweep(camp, lambda: LocalExecutor(2)),
-        "dask_2": _sweep(camp, lambda: DaskExecutor("local", 2)),
+    paths = {
+        "serial_1": SerialExecutor,
+        "local_1": lambda: LocalExecutor(1),
+        "local_2": lambda: LocalExecutor(2),
+        "dask_2": lambda: DaskExecutor("local", 2),
     }
+    unknown = set(only) - set(paths)
+    if unknown:
+        raise SystemExit(f"--only: unknown path(s) {sorted(unknown)}; allowed: {list(paths)}")
+    out["paper_n4"] = {k: _sweep(camp, f) for k, f in paths.items() if not only or k in only}
     camp_t = _campaign("bench-tiny", n_tiny, tiny_over)
-    out["tiny"] = {
-        "serial_1": _sweep(camp_t, SerialExecutor),
-        "local_2": _sweep(camp_t, lambda: LocalExecutor(2)),
-        "dask_2": _sweep(camp_t, lambda: DaskExecutor("local", 2)),
-    }
+    out["tiny"] = (
+        {}
+        if only
+        else {
+            "serial_1": _sweep(camp_t, SerialExecutor),
+            "local_2": _sweep(camp_t, lambda: LocalExecutor(2)),
+            "dask_2": _sweep(camp_t, lambda: DaskExecutor("local", 2)),
+        }
+    )
     bare = out["bare_run_scenario_s"]["median_s"]
     bare_t = out["tiny_run_scenario_s"]["median_s"]
     for key, r in out["paper_n4"].items():
@@ -120,14 +131,15 @@ def main(quick: bool = False, trials: int | None = None) -> dict:
     for key, r in out["tiny"].items():
         r["overhead_s_per_trial"] = r["worker_s_per_trial"] - bare_t
         r["path"] = key
-    l1, l2 = out["paper_n4"]["local_1"], out["paper_n4"]["local_2"]
-    if l1["throughput_per_s"] and l2["throughput_per_s"]:
+    l1, l2 = out["paper_n4"].get("local_1"), out["paper_n4"].get("local_2")
+    if l1 and l2 and l1["throughput_per_s"] and l2["throughput_per_s"]:
         out["speedup_2_vs_1"] = l2["throughput_per_s"] / l1["throughput_per_s"]
     t = out["tiny"]
-    out["dask_vs_local_overhead_s"] = (
-        t["dask_2"]["overhead_s_per_trial"] - t["local_2"]["overhead_s_per_trial"]
-    )
-    save("campaign_quick" if quick else "campaign", out)
+    if t:
+        out["dask_vs_local_overhead_s"] = (
+            t["dask_2"]["overhead_s_per_trial"] - t["local_2"]["overhead_s_per_trial"]
+        )
+    save(("campaign_quick" if quick else "campaign") + ("_" + "_".join(only) if only else ""), out)
     return out
 
 
@@ -156,6 +168,8 @@ def report(out: dict) -> str:
             + ("n/a" if ext is None else f"{ext:.0f} s")
             + f" | <= {TARGET_1000_S:.0f} s: {verdict} |"
         )
+    if not out["tiny"]:
+        return "\n".join(lines)
     lines += [
         "",
         f"| tiny trial, {out['tiny_trials']} trials | workers | wall | start-up | trials/s | "
@@ -180,4 +194,5 @@ def report(out: dict) -> str:
 if __name__ == "__main__":
     args = sys.argv[1:]
     n = int(args[args.index("--trials") + 1]) if "--trials" in args else None
-    print(report(main(quick="--quick" in args, trials=n)))
+    only = tuple(args[args.index("--only") + 1].split(",")) if "--only" in args else ()
+    print(report(main(quick="--quick" in args, trials=n, only=only)))

@@ -13,6 +13,7 @@ Set ``NUMBA_CACHE_DIR`` to choose the location yourself.
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import os
 from collections.abc import Callable, Iterator
@@ -87,6 +88,56 @@ njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False
 
 #: > 0 while the engine's compiled loop is being called (and so compiled, on its first call)
 _IN_LOOP = [0]
+
+
+class _InlineCopy:
+    """Stands in for the ``copy`` module inside ``numba.core.inline_closurecall``, whose
+    only use of it is to deep-copy, block by block, the IR of a kernel it inlines.
+
+    Each block's variables refer to the function's scope, whose variable map holds every
+    variable of the function, so numba's deep copy of one block also deep-copied all of
+    them (and each of their locations): an inlined kernel of B blocks and V variables
+    cost B x V copies. That was about two thirds of the compilation of the engine's loop,
+    which inlines the robot, estimator, network and sensor steps. Here a block's scope is
+    copied with a new variable map holding the same variables (the inliner reads only their
+    names and locations, defines new ones in the copy, and then moves the blocks to the
+    caller's scope); everything else is deep-copied as numba does.
+    """
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(copy, name)
+
+    @staticmethod
+    def deepcopy(x: Any, memo: dict | None = None) -> Any:
+        from numba.core import ir
+
+        if memo is None and isinstance(x, ir.Block) and isinstance(x.scope, ir.Scope):
+            scope = copy.copy(x.scope)
+            scope.localvars = copy.copy(x.scope.localvars)
+            scope.localvars._con = dict(x.scope.localvars._con)
+            scope.redefined = copy.copy(x.scope.redefined)
+            scope.var_redefinitions = copy.deepcopy(x.scope.var_redefinitions)
+            memo = {id(x.scope): scope}
+            memo[id(memo)] = [x.scope]  # (deepcopy's keep-alive list)
+        return copy.deepcopy(x, memo)
+
+
+def _cheap_scope_copies_when_inlining() -> None:
+    try:
+        from numba.core import inline_closurecall, ir
+    except ImportError:  # numba's internals moved: compile the slow way
+        return
+    expected = ("localvars", "redefined", "var_redefinitions")
+    probe = ir.Scope(None, ir.Loc("", 0))
+    if (
+        getattr(inline_closurecall, "copy", None) is copy
+        and all(hasattr(probe, a) for a in expected)
+        and hasattr(probe.localvars, "_con")
+    ):
+        inline_closurecall.copy = _InlineCopy()
+
+
+_cheap_scope_copies_when_inlining()
 
 
 @contextlib.contextmanager
