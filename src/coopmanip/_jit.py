@@ -134,7 +134,7 @@ def _cheap_scope_copies_when_inlining() -> None:
         and all(hasattr(probe, a) for a in expected)
         and hasattr(probe.localvars, "_con")
     ):
-        inline_closurecall.copy = _InlineCopy()
+        setattr(inline_closurecall, "copy", _InlineCopy())  # noqa: B010 - a module attribute
 
 
 _cheap_scope_copies_when_inlining()
