@@ -174,6 +174,33 @@ def test_5_interrupt_lost_in_a_finalizer_is_delivered_again(capsys):
     assert "Traceback" not in capsys.readouterr().err
 
 
+def test_5_a_cleanup_cut_short_by_the_interrupt_fails_quietly_when_collected(monkeypatch):
+    """An interrupt that lands inside a cleanup (llvmlite closing a handle while numba
+    compiles) leaves an object whose ``__del__`` fails later: after a signal that error
+    is not reported; before any signal it goes to the previous hook as before."""
+    seen: list[type] = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(type(u.exc_value)))
+
+    class HalfClosed:
+        def __del__(self) -> None:
+            del self.handle  # gone already: the interrupted close removed it
+
+    def collect() -> list[type]:
+        seen.clear()
+        obj = HalfClosed()
+        del obj
+        return list(seen)
+
+    with signals.interrupts_from_signals():
+        assert collect() == [AttributeError]  # no signal yet: reported
+        with pytest.raises(signals.Terminated):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(2000):
+                time.sleep(0.001)
+        assert collect() == []  # after the signal: the cut-short cleanup is not a fault
+    assert collect() == [AttributeError]  # handlers removed: the previous hook again
+
+
 # -- 3: divergence --------------------------------------------------------------------------
 
 

@@ -94,7 +94,10 @@ def _redeliver(signum: int) -> None:
 def _unraisable(hook):
     """A ``sys.unraisablehook`` that delivers an interrupt lost in a finalizer or a C
     callback again (at the next point the main thread can raise it), and passes anything
-    else to ``hook``."""
+    else to ``hook``, except, once a signal has arrived, an error of a ``__del__``: an
+    interrupt that cut a cleanup in half (e.g. llvmlite closing a handle while numba
+    compiles) leaves an object whose finalizer then fails when it is collected, which is
+    not a fault of the run."""
 
     def handle(unraisable) -> None:
         global _redelivered
@@ -104,6 +107,8 @@ def _unraisable(hook):
                 _redelivered += 1
                 # from another thread, a moment later: raised here, it would be lost again
                 threading.Thread(target=_redeliver, args=(_last,), daemon=True).start()
+            return
+        if _last is not None and getattr(unraisable.object, "__name__", None) == "__del__":
             return
         hook(unraisable)
 
