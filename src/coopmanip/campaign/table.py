@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -93,16 +93,23 @@ def rows_to_table(rows: list[dict[str, Any]]):
     return pa.table({n: _array(n, [r.get(n) for r in rows]) for n in names})
 
 
-def _write_atomic(table, path: Path) -> None:
-    import pyarrow.parquet as pq
-
+def _replace_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` a file beside ``path``, then rename it over ``path``: readers see
+    the old file or the new one, never part of one (``sweep_temporaries`` removes what a
+    killed writer left)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        pq.write_table(table, tmp)
+        write(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _write_atomic(table, path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    _replace_atomically(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def _read_rows(path: Path) -> list[dict[str, Any]]:
@@ -118,13 +125,8 @@ def _plain(v: Any) -> Any:
 
 
 def _write_fragment(row: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(row, default=_plain), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    text = json.dumps(row, default=_plain)
+    _replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def _read_fragment(path: Path) -> list[dict[str, Any]]:
