@@ -48,9 +48,9 @@ run: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy & types=$$!; \
-	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True)" & \
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True, strict=True)" & \
 	entries=$$!; \
-	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up()"; warm=$$?; \
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(helper=False, strict=True)"; warm=$$?; \
 	wait $$entries && wait $$types && test $$warm -eq 0
 	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
 

@@ -528,7 +528,9 @@ def test_17_fields_without_effect_are_named(capsys):
 
 def test_a_run_stopped_before_its_first_sample_says_so_and_saves_nothing(tmp_path):
     """Interrupted before step 0 was logged: a one-line error with the interrupt's exit
-    status, not a traceback from the metrics, and no half-written run directory."""
+    status, not a traceback from the metrics, and no half-written run directory. (Under
+    the CLI's signal handlers, as a run is: entering them forgets a signal an earlier test
+    of this process recorded, which would set the exit status.)"""
     from coopmanip.errors import EXIT_SIGINT, NoSamplesError
     from coopmanip.runner import finish_run
     from coopmanip.scenario.build import build_spec
@@ -539,7 +541,8 @@ def test_a_run_stopped_before_its_first_sample_says_so_and_saves_nothing(tmp_pat
     arrays = EngineRun(build_spec(s)).arrays()  # nothing advanced: no sample
     out = tmp_path / "run"
     out.mkdir()
-    with pytest.raises(NoSamplesError, match="before its first logged sample") as info:
-        finish_run(s, arrays, False, out)
+    with signals.interrupts_from_signals():
+        with pytest.raises(NoSamplesError, match="before its first logged sample") as info:
+            finish_run(s, arrays, False, out)
     assert info.value.exit_code == EXIT_SIGINT
     assert list(out.iterdir()) == []

@@ -91,14 +91,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from coopmanip.runner import STATUS_DIVERGED, run_scenario
     from coopmanip.scenario.checks import advisories
     from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.warm import compile_helper
 
     out = check_output_dir(args.out, overwrite=args.overwrite)  # before loading anything
     scenario = load_scenario(args.scenario, args.set)
     update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
-        run = run_scenario(
-            scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
-        )
+        with compile_helper():  # a first run on a cold cache compiles on two cores
+            run = run_scenario(
+                scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
+            )
     except KeyboardInterrupt:
         close()
         if (out / "metrics.json").is_file():

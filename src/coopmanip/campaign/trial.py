@@ -218,28 +218,40 @@ def run_trial(task) -> dict[str, Any]:
     }
 
 
-def warm_up(*, entry_points: bool = False) -> None:
+def warm_up(*, entry_points: bool = False, helper: bool = True, strict: bool = False) -> None:
     """Run two tiny simulations (the partial law, and estimation + robust law) so that
     the engine's compiled kernels are loaded in this process (compiled into the numba
-    cache on a cold one); campaign workers call this before their first trial.
+    cache on a cold one, with ``helper`` a second process compiling half of the
+    estimator's kernels meanwhile: ``sim.warm.compile_helper``); campaign workers call
+    this before their first trial.
 
     With ``entry_points``, instead call once every kernel Python enters directly (the
     per-step entry point MuJoCo uses, the networked nodes' kernels, the standalone team
     step and sensors: ``sim.warm``), which the engine's loop does not compile; ``make
-    test`` runs both at once, in two processes, so that the test workers and the
-    ``coopmanip`` processes they start load every kernel from the cache."""
+    test`` runs both at once, in two processes (the first without ``helper``: the second
+    compiles the estimator's kernels in reverse order first), so that the test workers and
+    the ``coopmanip`` processes they start load every kernel from the cache.
+
+    With ``strict``, raise ``RuntimeError`` if ``estimation.robot.step_kernels`` is out of
+    date (a kernel of it was compiled for other argument types)."""
     from coopmanip.scenario.build import build_spec
     from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim import warm
 
     if entry_points:
-        from coopmanip.sim.warm import warm_entry_points
+        warm.warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
+    else:
+        from coopmanip.runner import run_scenario
 
-        warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
-        return
-    from coopmanip.runner import run_scenario
-
-    for over in (["controller.type=partial"], []):
-        run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
+        with warm.compile_helper(helper):
+            for over in (["controller.type=partial"], []):
+                run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
+    stale = warm.stale_estimator_kernels()
+    if strict and stale:
+        raise RuntimeError(
+            "estimation.robot.step_kernels lists other argument types than the estimator "
+            f"step passes; it compiled {', '.join(stale)}"
+        )
 
 
 def _in_worker() -> bool:

@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.robot import layout as L
 
 __all__ = ["avg_start", "avg_step", "avg_value"]
 
 
-@njit
+@njit_inline
 def avg_start(state: np.ndarray, win: int, v0: float, v1: float, v2: float, v3: float):
     """Open window ``win`` with this robot's initial values (up to 4 floats)."""
     state[E.S_AVGWIN] = win
@@ -42,7 +42,7 @@ def avg_start(state: np.ndarray, win: int, v0: float, v1: float, v2: float, v3: 
         state[b + E.E_RHOZ] = 0.0
 
 
-@njit
+@njit_inline
 def avg_value(state: np.ndarray, q: int) -> float:
     """Current estimate of the average of value ``q``."""
     return state[E.S_AVG + q] / state[E.S_AVGZ]

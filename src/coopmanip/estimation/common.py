@@ -74,7 +74,9 @@ def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
     ring buffer) sets ``E_W = v~_i - v~_j`` at that stamp, shifts the previous value to
     ``E_WLAST``/``E_TLAST`` and marks ``E_FRESH``. Returns the newest stamp paired.
     """
-    newest = -1
+    # int64 from the start: typed first as the literal -1, the stamp passed on would have
+    # numba compile each kernel it reaches once for that literal and again for int64
+    newest = int(np.int64(-1))
     for sl in range(n_in):
         b = E.S_EDGE + sl * E.EW
         state[b + E.E_FRESH] = 0.0

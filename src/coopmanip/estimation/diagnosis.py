@@ -27,7 +27,7 @@ def flag_failure(state: np.ndarray, bit: int) -> None:
         state[E.S_DIAGT] = bit
 
 
-@njit
+@njit_inline
 def record_info(state: np.ndarray, step: int, signal: float, needed: float) -> None:
     """Record how much signal step ``step`` (1..4) saw and how much it needed."""
     state[E.S_INFO + 2 * (step - 1)] = signal

@@ -33,6 +33,8 @@ estimated); ``S_PHASE`` is the paper's step index (0..3, 4 = done).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from coopmanip._jit import njit_inline, njit_inline_in_loop
@@ -56,11 +58,11 @@ from coopmanip.estimation.inertia import (
 )
 from coopmanip.estimation.mass import hold_rotation, mass_sample, probe4_step
 from coopmanip.estimation.schedule import PHASE_OF_STAGE, stage_of, stage_phase, stage_start
-from coopmanip.estimation.stages import enter_stage
+from coopmanip.estimation.stages import enter_stage, entry_kernels
 from coopmanip.model.geometry import rotated
 from coopmanip.robot import layout as L
 
-__all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state"]
+__all__ = ["estimator_step", "stage_of", "PHASE_OF_STAGE", "init_state", "step_kernels"]
 
 
 def init_state(state: np.ndarray) -> None:
@@ -357,14 +359,15 @@ def estimator_step(
         step1_excitation(t, cfg, state, wrench)
     elif stage == E.STAGE_CENTROID:
         centroid_step(cfg, state, inbox, n_in, k)
+    # (the counts as int64, not literals: numba compiles a kernel once per literal value)
     elif stage == E.STAGE_S_AVG:
-        avg_step(cfg, state, inbox, n_in, 3)
+        avg_step(cfg, state, inbox, n_in, np.int64(3))
     elif stage == E.STAGE_J_AVG:
-        avg_step(cfg, state, inbox, n_in, 4)
+        avg_step(cfg, state, inbox, n_in, np.int64(4))
     elif stage == E.STAGE_M_AVG:
-        avg_step(cfg, state, inbox, n_in, 4)
+        avg_step(cfg, state, inbox, n_in, np.int64(4))
     elif stage == E.STAGE_ZC_AVG:
-        avg_step(cfg, state, inbox, n_in, 2)
+        avg_step(cfg, state, inbox, n_in, np.int64(2))
     elif stage == E.STAGE_J_FIT:
         _j_fit_work(t, cfg, state, stamp, ts, in_stage, c, s, wrench)
     elif stage == E.STAGE_ZC_FIT:
@@ -373,3 +376,36 @@ def estimator_step(
         _m_fit_work(t, k, cfg, state, inbox, n_in, stamp, c, s, wrench)
     _publish(state, stage, c, s)
     _write_message(cfg, state, n_in, k, stage, msg)
+
+
+def step_kernels() -> list[tuple[Any, tuple]]:
+    """The kernels :func:`estimator_step` calls as kernels of their own (not inlined),
+    each with the argument types it passes them (a robot's records ``cfg``, ``state``,
+    ``wrench``: 1-d C arrays of float64; its inbox: 2-d), in the order numba's type
+    inference of the step reaches them, the stage entries right after ``enter_stage``
+    (which calls them). ``sim.warm`` compiles them in two processes at once on a cold
+    cache; ``make test`` checks the list (``sim.warm.stale_estimator_kernels``)."""
+    from numba import typeof
+
+    f8, i8, v, m = typeof(0.0), typeof(0), typeof(np.zeros(1)), typeof(np.zeros((1, 1)))
+    return [
+        (stage_of, (f8, v)),
+        (step1_update, (v, v, i8, f8, f8)),
+        (attitude_sample, (v, v, i8, i8, f8, f8)),
+        (enter_stage, (i8, f8, v, v, m, i8)),
+        *entry_kernels(),
+        (stage_start, (i8, v)),
+        (probe_step, (v, v, m, i8, f8)),
+        (step1_excitation, (f8, v, v, v)),
+        (centroid_step, (v, v, m, i8, i8)),
+        (avg_step, (v, v, m, i8, i8)),
+        (spin_torque, (v, f8, f8, f8, v, f8)),
+        (spin_excitation, (v, v, f8, f8, f8, f8, f8, v, f8)),
+        (ls3_add, (v, i8, f8, f8, f8)),
+        (common_force, (v, f8, f8, f8, v, f8)),
+        (step3_pair, (v, v, i8, f8)),
+        (hold_rotation, (v, v, f8, f8, f8, f8, f8, v)),
+        (probe4_step, (v, v, m, i8, f8, i8)),
+        (mass_sample, (v, i8, f8)),
+        (stage_phase, (i8,)),
+    ]

@@ -8,9 +8,11 @@ clears the sums the new stage fills. One helper per stage, named after it
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from coopmanip._jit import njit, njit_inline
+from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_start, avg_value
 from coopmanip.estimation.com import ls3_solve
@@ -20,10 +22,10 @@ from coopmanip.estimation.inertia import fuse_inertia, reg5_solve, walk_variance
 from coopmanip.estimation.mass import reg_mass_slope, reg_mass_speed
 from coopmanip.robot import layout as L
 
-__all__ = ["enter_stage"]
+__all__ = ["enter_stage", "entry_kernels"]
 
 
-@njit_inline
+@njit
 def _enter_centroid(t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in: int) -> None:
     """Step 2.1 starts: check Step 1's fit, agree the edges, start the centroid rounds."""
     all_fit = n_in > 0
@@ -41,7 +43,7 @@ def _enter_centroid(t: float, cfg: np.ndarray, state: np.ndarray, inbox, n_in: i
     state[E.S_CX_K0] = np.round(t / cfg[L.C_DT])  # first round of the iteration
 
 
-@njit_inline
+@njit
 def _enter_s_avg(state: np.ndarray) -> None:
     """Step 2.1's consensus: average ``x_i`` and ``|x_i|^2``.
 
@@ -52,7 +54,7 @@ def _enter_s_avg(state: np.ndarray) -> None:
     avg_start(state, 1, x, y, x * x + y * y, 0.0)
 
 
-@njit_inline
+@njit
 def _enter_j_fit(cfg: np.ndarray, state: np.ndarray) -> None:
     """Step 2.3 starts: ``z_i^B`` and ``S`` from the consensus, the force gain of Steps
     3-4, the regression sums cleared."""
@@ -84,7 +86,7 @@ def _enter_j_fit(cfg: np.ndarray, state: np.ndarray) -> None:
         state[E.S_REG5 + q] = 0.0
 
 
-@njit_inline
+@njit
 def _enter_j_avg(cfg: np.ndarray, state: np.ndarray) -> None:
     """Step 2.3's consensus: solve the two local fits of ``1/J``, check the attitude swing
     the torque explains, open the information-weighted average."""
@@ -119,7 +121,7 @@ def _enter_j_avg(cfg: np.ndarray, state: np.ndarray) -> None:
     avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
 
 
-@njit_inline
+@njit
 def _enter_zc_fit(cfg: np.ndarray, state: np.ndarray) -> None:
     """Step 3 starts: the team's ``J``, the observer's sums cleared."""
     state[L.S_J_HAT] = fuse_inertia(cfg, state)
@@ -133,7 +135,7 @@ def _enter_zc_fit(cfg: np.ndarray, state: np.ndarray) -> None:
     state[E.S_WOBS] = np.nan
 
 
-@njit_inline
+@njit
 def _enter_m_fit(state: np.ndarray) -> None:
     """Step 4 starts: the team's ``z_C^B``, the mass regression's sums cleared."""
     state[E.S_ZCB] = avg_value(state, 0)
@@ -146,7 +148,7 @@ def _enter_m_fit(state: np.ndarray) -> None:
     state[E.S_PHI + 2] = 0.0
 
 
-@njit_inline
+@njit
 def _enter_m_avg(state: np.ndarray) -> None:
     """Step 4's consensus: the team-mean regression averages the sums of the contact
     velocities (the impulse sums are the same on every robot: same samples, same
@@ -155,7 +157,7 @@ def _enter_m_avg(state: np.ndarray) -> None:
     avg_start(state, 4, state[r + 3], state[r + 4], state[r + 7], state[r + 8])
 
 
-@njit_inline
+@njit
 def _enter_track(cfg: np.ndarray, state: np.ndarray) -> None:
     """Estimation ends: ``m`` from the averaged sums; the estimates are published
     (``S_EST_OK``) unless a step failed, in which case they are voided."""
@@ -200,3 +202,21 @@ def enter_stage(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox,
         _enter_m_avg(state)
     elif stage == E.STAGE_TRACK:
         _enter_track(cfg, state)
+
+
+def entry_kernels() -> list[tuple[Any, tuple]]:
+    """The stage entries :func:`enter_stage` calls, each with the argument types it passes
+    (records: 1-d C arrays of float64; the inbox: 2-d), for ``sim.warm``."""
+    from numba import typeof
+
+    f8, i8, v, m = typeof(0.0), typeof(0), typeof(np.zeros(1)), typeof(np.zeros((1, 1)))
+    return [
+        (_enter_centroid, (f8, v, v, m, i8)),
+        (_enter_s_avg, (v,)),
+        (_enter_j_fit, (v, v)),
+        (_enter_j_avg, (v, v)),
+        (_enter_zc_fit, (v, v)),
+        (_enter_m_fit, (v,)),
+        (_enter_m_avg, (v,)),
+        (_enter_track, (v, v)),
+    ]

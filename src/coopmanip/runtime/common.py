@@ -53,9 +53,10 @@ def log_index(spec: SimSpec) -> np.ndarray:
     return np.array(idx, dtype=np.int64)
 
 
-def warm_kernels(spec: SimSpec) -> None:
+def warm_kernels(spec: SimSpec, *, robot: bool = True) -> None:
     """Call once, on scratch copies, every compiled kernel a node calls from Python (so
-    they are loaded from the on-disk cache, or compiled, before the first tick)."""
+    they are loaded from the on-disk cache, or compiled, before the first tick); the
+    robot's step (estimator and controller) only with ``robot``."""
     from coopmanip.model.load import load_step
     from coopmanip.robot import layout as L
     from coopmanip.robot.step import robot_step
@@ -73,6 +74,8 @@ def warm_kernels(spec: SimSpec) -> None:
     )  # fmt: skip
     task = np.zeros(L.NTASK)
     eval_reference(run.ref_terms, run.ref_tt, run.ref_tx, float(s.t0), task)
+    if not robot:
+        return
     robot_step(
         float(s.t0), task, run.cfg[0].copy(), run.state[0].copy(), run.meas[0].copy(),
         run.inbox[0].copy(), int(run.n_in[0]), np.zeros(3), np.zeros(int(s.msg_width)),

@@ -48,6 +48,7 @@ __all__ = [
     "simulate",
     "run_in_chunks",
     "Progress",
+    "loop_is_cached",
 ]
 
 
@@ -131,6 +132,18 @@ def _control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
     sense_step(k, clock, q, sensors, team, ref, noise)
     _team_round(k, clock, team, net, ref, lossu)
     log_step(k, clock, q, team, ref, logs)
+
+
+def loop_is_cached() -> bool:
+    """Whether the numba cache holds compiled code of the engine's loop (for this
+    package's sources); True under ``NUMBA_DISABLE_JIT=1``."""
+    cache = getattr(_run_steps, "_cache", None)
+    if cache is None:
+        return True
+    try:
+        return bool(cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba's internals moved: assume a cold cache
+        return False
 
 
 @njit

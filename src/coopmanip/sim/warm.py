@@ -7,11 +7,25 @@ per-step entry point other physics backends use (``EngineRun.control``), the net
 nodes' kernels, MuJoCo's wrench reduction, and the standalone team step, sensors and
 delivery that tools and tests call. :func:`warm_entry_points` calls each once on a
 scratch run, so that later processes load them from the on-disk cache.
+
+Most of a cold compilation of the loop, and of the entry points, is the estimator step's
+ordinary calls (the stage entries, Step 1's fit, the probes, the samples: about 30 s of
+CPU of 50-60 s), which numba compiles as kernels of their own while it types the step,
+one after the other. :func:`estimator_kernels` lists them with the argument types the
+step passes, in the order numba reaches them; a second process that compiles them in
+the opposite order (:func:`compile_estimator_kernels`) meets the first in the middle,
+since each looks in the on-disk cache before it compiles a kernel. :func:`compile_helper`
+starts such a process while the loop compiles on a cold cache.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import subprocess
+import sys
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +35,68 @@ from coopmanip.sim.engine import EngineRun
 from coopmanip.sim.sensors import sense
 from coopmanip.sim.spec import SimSpec
 
-__all__ = ["warm_entry_points"]
+__all__ = [
+    "compile_estimator_kernels",
+    "compile_helper",
+    "estimator_kernels",
+    "stale_estimator_kernels",
+    "warm_entry_points",
+]
+
+
+def estimator_kernels() -> list[tuple[Any, tuple]]:
+    """The kernels the estimator's step calls as kernels of their own, each with the
+    argument types it passes them (``estimation.robot.step_kernels``)."""
+    from coopmanip.estimation.robot import step_kernels
+
+    return step_kernels()
+
+
+def compile_estimator_kernels(*, reverse: bool = False) -> None:
+    """Compile (or load from the cache) every kernel of :func:`estimator_kernels`, last
+    first with ``reverse``. Does nothing under ``NUMBA_DISABLE_JIT=1``."""
+    kernels = estimator_kernels()
+    for kernel, sig in reversed(kernels) if reverse else kernels:
+        if hasattr(kernel, "compile"):
+            kernel.compile(sig)
+
+
+def stale_estimator_kernels() -> list[str]:
+    """The kernels of :func:`estimator_kernels` this process compiled (or loaded) for
+    argument types other than the listed ones: after a cold compilation of the step,
+    the list is out of date if this is not empty (the helper then compiles code no one
+    uses). Empty where the step was loaded whole from the cache."""
+    out = []
+    for kernel, sig in estimator_kernels():
+        other = set(getattr(kernel, "overloads", {})) - {tuple(sig)}
+        out += [f"{kernel.__name__}{tuple(map(str, o))}" for o in other]
+    return out
+
+
+@contextlib.contextmanager
+def compile_helper(enabled: bool = True) -> Iterator[None]:
+    """Around a first call of the engine's loop: on a cold cache, a second process
+    compiles :func:`estimator_kernels` in reverse order meanwhile (see the module
+    docstring), and is stopped when the block ends (whatever it compiled by then is in
+    the cache). Nothing happens on a warm cache, or when not ``enabled``."""
+    from coopmanip.sim.engine import loop_is_cached
+
+    helper = None
+    if enabled and not loop_is_cached():
+        code = "from coopmanip.sim.warm import compile_estimator_kernels as c; c(reverse=True)"
+        with contextlib.suppress(OSError):
+            helper = subprocess.Popen(
+                [sys.executable, "-c", code],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+    try:
+        yield
+    finally:
+        if helper is not None:
+            helper.terminate()
+            helper.wait()
 
 
 def warm_entry_points(spec: SimSpec) -> None:
@@ -30,13 +105,17 @@ def warm_entry_points(spec: SimSpec) -> None:
     from coopmanip.runtime.common import warm_kernels
 
     run = EngineRun(spec)
+    # first what needs no estimator, then its kernels in reverse order: beside the loop's
+    # compilation in another process (make test), the two compile each of them once
+    warm_kernels(spec, robot=False)
+    sense(run.q, run.contacts_body, run.meas, True, float(spec.sigma), np.zeros((spec.n, 2)), False)
+    u = np.ones(len(run.indices))
+    deliver(1, run.hist, int(spec.latency), run.indptr, run.indices, run.inbox, 0.0, u)
+    compile_estimator_kernels(reverse=True)
     run.control(0, run.q.copy())
     warm_kernels(spec)
     state, wrench, out = run.state.copy(), np.zeros_like(run.wrench), np.zeros_like(run.scratch)
     team_step(float(spec.t0), run.task, run.cfg, state, run.meas, run.inbox, run.n_in, wrench, out)
-    sense(run.q, run.contacts_body, run.meas, True, float(spec.sigma), np.zeros((spec.n, 2)), False)
-    u = np.ones(len(run.indices))
-    deliver(1, run.hist, int(spec.latency), run.indptr, run.indices, run.inbox, 0.0, u)
     if importlib.util.find_spec("mujoco") is not None:
         from coopmanip.sim.mujoco_backend import MujocoOptions, MujocoRun
 
