@@ -407,3 +407,26 @@ def test_random_connected_graph_invariants(data: tuple[int, list[tuple[int, int]
 def test_random_connected_invariants(n: int, p: float, seed: int) -> None:
     g = CommGraph.random_connected(n, p, seed=seed)
     check_all(g)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    n=st.integers(min_value=1, max_value=30),
+    edges=st.lists(st.tuples(st.integers(0, 29), st.integers(0, 29)), max_size=40),
+)
+def test_components_equal_networkx_for_any_edge_set(n: int, edges: list) -> None:
+    edges = [(a % n, b % n) for a, b in edges if a % n != b % n]
+    ref = nx.Graph()
+    ref.add_nodes_from(range(n))
+    ref.add_edges_from(edges)
+    expected = sorted(sorted(c) for c in nx.connected_components(ref))
+    assert [c.tolist() for c in connected_components(n, edges)] == expected
+
+
+def test_components_of_a_long_line_in_reverse_and_two_halves() -> None:
+    n = 5000
+    line = [(i + 1, i) for i in reversed(range(n - 1))]
+    assert [c.size for c in connected_components(n, line)] == [n]
+    cut = [e for e in line if e != (n // 2, n // 2 - 1)]
+    comps = connected_components(n, cut)
+    assert [c.tolist() for c in comps] == [list(range(n // 2)), list(range(n // 2, n))]

@@ -118,6 +118,26 @@ def adjacency(n: int, edges: IntArray) -> sp.csr_array:
     return a + a.T
 
 
+def _component_roots(n: int, e: IntArray) -> IntArray:
+    """Each node's smallest connected node, by hooking and pointer jumping over the edge
+    array (numpy, no scipy import: a graph is checked at every scenario's build): every
+    round hooks each root to the smallest root across its edges, then points every node
+    at its root; a few rounds for any graph, each O(n + edges)."""
+    parent = np.arange(n, dtype=np.int64)
+    u, v = e[:, 0], e[:, 1]
+    while True:
+        pu, pv = parent[u], parent[v]
+        if np.array_equal(pu, pv):
+            return parent
+        # roots only (every node points at a root here), always to a smaller one: no cycle
+        np.minimum.at(parent, np.maximum(pu, pv), np.minimum(pu, pv))
+        while True:
+            up = parent[parent]
+            if np.array_equal(up, parent):
+                break
+            parent = up
+
+
 def connected_components(n: int, edges: Any) -> list[IntArray]:
     """Connected components of the graph ``(n, edges)``.
 
@@ -136,9 +156,7 @@ def connected_components(n: int, edges: Any) -> list[IntArray]:
     """
     n = check_int(n, "n", 1)
     e = as_edge_array(n, edges)
-    import scipy.sparse.csgraph as csgraph
-
-    _, labels = csgraph.connected_components(adjacency(n, e), directed=False)
+    labels = _component_roots(n, e)
     order = np.argsort(labels, kind="stable")
     splits = np.nonzero(np.diff(labels[order]))[0] + 1
     comps = [np.ascontiguousarray(c, dtype=np.int64) for c in np.split(order, splits)]
