@@ -339,6 +339,28 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
                 os.kill(w, signal.SIGKILL)
 
 
+def test_5_an_interrupt_while_the_plot_pool_starts_stops_its_workers(
+    est_run, tmp_path, monkeypatch
+):
+    """SIGTERM (here: its KeyboardInterrupt) between the fork of the figure workers and
+    the start of the pool's manager thread: the interrupt propagates (not a RuntimeError
+    from joining the thread that never started, which the CLI reports as a bug), and no
+    worker is left running."""
+    import multiprocessing as mp
+    from concurrent.futures import process
+
+    from coopmanip.viz.figures import plot_run
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(process._ExecutorManagerThread, "start", interrupted)
+    before = set(mp.active_children())
+    with pytest.raises(KeyboardInterrupt):
+        plot_run(est_run, tmp_path / "fig", jobs=2)
+    assert [p for p in mp.active_children() if p not in before and p.is_alive()] == []
+
+
 # -- 6-8: crashes that are now one-line errors ----------------------------------------------
 
 

@@ -108,7 +108,12 @@ def plot_run(
         for proc in procs:
             with contextlib.suppress(Exception):
                 proc.kill()
-        pool.shutdown(wait=True, cancel_futures=True)
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+        except RuntimeError:  # interrupted after the workers forked, before the pool's
+            for proc in procs:  # manager thread started: shutdown cannot join it
+                with contextlib.suppress(Exception):
+                    proc.join(5.0)
         # a killed worker cannot remove the temporary file of the figure it was saving
         for proc in procs:
             for tmp in out.glob(f".*.{proc.pid}.tmp"):
