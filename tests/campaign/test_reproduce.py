@@ -43,6 +43,8 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
         assert (out / fig).stat().st_size > 10_000
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and len(summary["claims"]) == len(claims)
+    figs = {f.name: f.stat().st_mtime_ns for f in out.glob("fig*_n*.*")}
+    assert len(figs) == 6 and json.loads((out / "figures.json").read_text())["files"]
     stamps = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in out.glob("*/trial-*")}
     assert len(stamps) == 8
     table = pd.read_parquet(out / "results.parquet")
@@ -66,6 +68,8 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     )
     after = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps}
     assert {d for d in stamps if after[d] != stamps[d]} == {t0, t1}
+    # the paper's figures show the first trials, which did not change: not drawn again
+    assert {f: (out / f).stat().st_mtime_ns for f in figs} == figs
     rerun = pd.read_parquet(out / "results.parquet")
     assert len(rerun) == 8 and rerun["trial_id"].is_unique
     assert set(rerun["trial_id"]) == set(table["trial_id"])
@@ -95,3 +99,49 @@ def test_robots_learn_the_load_rather_than_read_it():
         assert m["convergence_time"] < 3.0, (name, m["convergence_time"])
         assert m["ss_max_error"] < 0.1 and m["ss_rms_error"] < 0.03, (name, m)
     assert cfgs["preset"] == cfgs["heavier"]
+
+
+def test_report_figures_are_drawn_again_only_when_what_they_show_changed(tmp_path, monkeypatch):
+    import coopmanip.provenance as provenance
+    import coopmanip.reproduce as rep
+    import coopmanip.viz.plots as plots
+
+    drawn: list[str] = []
+
+    def plot(name_arg):
+        def draw(*args):
+            stem = args[name_arg]
+            drawn.append(stem.name)
+            for ext in ("png", "pdf"):
+                stem.with_suffix(f".{ext}").write_bytes(b"figure")
+
+        return draw
+
+    monkeypatch.setattr(plots, "plot_whole_run", plot(1))
+    monkeypatch.setattr(plots, "plot_paper_figure", plot(1))
+    monkeypatch.setattr(rep, "load_run", lambda d: d)
+    first = {}
+    for case in ("n10-sinusoid", "n10-constant", "n4-sinusoid", "n4-constant"):
+        (tmp_path / case / "trial-0").mkdir(parents=True)
+        (tmp_path / case / "trial-0" / "trajectory.npz").write_bytes(b"run")
+        first[case] = {"trial_id": f"id-{case}", "run_dir": f"{case}/trial-0"}
+
+    def report() -> list[str]:
+        drawn.clear()
+        rep._figures(tmp_path, first)
+        return sorted(drawn)
+
+    everything = ["fig3_n10", "fig4_n10", "fig5_n4"]
+    assert report() == everything
+    assert report() == []  # the same trials, sources and files: nothing drawn
+    traj = tmp_path / "n4-constant" / "trial-0" / "trajectory.npz"
+    traj.write_bytes(b"run again")  # a first trial re-run
+    assert report() == everything
+    (tmp_path / "fig4_n10.pdf").unlink()
+    assert report() == everything
+    monkeypatch.setattr(provenance, "source_hash", lambda: "other sources")
+    assert report() == everything
+    assert report() == []
+    del first["n4-constant"]  # a case without its first trial: no Fig. 5
+    assert report() == ["fig3_n10", "fig4_n10"]
+    assert not (tmp_path / "figures.json").with_name(".figures.json.tmp").exists()
