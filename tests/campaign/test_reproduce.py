@@ -103,8 +103,9 @@ def test_robots_learn_the_load_rather_than_read_it():
 
 def test_report_figures_are_drawn_again_only_when_what_they_show_changed(tmp_path, monkeypatch):
     import coopmanip.provenance as provenance
-    import coopmanip.reproduce as rep
+    import coopmanip.results as results
     import coopmanip.viz.plots as plots
+    from coopmanip.viz.paper_figures import draw_paper_figures
 
     drawn: list[str] = []
 
@@ -119,7 +120,7 @@ def test_report_figures_are_drawn_again_only_when_what_they_show_changed(tmp_pat
 
     monkeypatch.setattr(plots, "plot_whole_run", plot(1))
     monkeypatch.setattr(plots, "plot_paper_figure", plot(1))
-    monkeypatch.setattr(rep, "load_run", lambda d: d)
+    monkeypatch.setattr(results, "load_run", lambda d: d)
     first = {}
     for case in ("n10-sinusoid", "n10-constant", "n4-sinusoid", "n4-constant"):
         (tmp_path / case / "trial-0").mkdir(parents=True)
@@ -128,7 +129,7 @@ def test_report_figures_are_drawn_again_only_when_what_they_show_changed(tmp_pat
 
     def report() -> list[str]:
         drawn.clear()
-        rep._figures(tmp_path, first)
+        draw_paper_figures(tmp_path, first)
         return sorted(drawn)
 
     everything = ["fig3_n10", "fig4_n10", "fig5_n4"]
