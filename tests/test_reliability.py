@@ -174,6 +174,41 @@ def test_5_interrupt_lost_in_a_finalizer_is_delivered_again(capsys):
     assert "Traceback" not in capsys.readouterr().err
 
 
+def test_5_an_interrupt_while_the_hook_starts_its_redelivery_is_delivered_later(monkeypatch):
+    """The hook that re-delivers a lost interrupt starts a thread; a signal landing while
+    the main thread waits for that thread to start (as the re-delivery itself did on a
+    loaded machine) is raised inside the hook: it must not escape it (printed as an
+    ignored traceback), and the re-delivery must still come, after the hook returned."""
+    real_start = threading.Thread.start
+    in_hook = [False]
+    sent: list[tuple[int, bool]] = []
+
+    def start_then_interrupted(self):
+        real_start(self)
+        raise signals.Terminated(signal.SIGTERM)  # what the handler raises here
+
+    def kill(pid, signum):
+        sent.append((signum, in_hook[0]))
+
+    class Lost:
+        exc_value = signals.Terminated(signal.SIGTERM)
+        object = None
+
+    monkeypatch.setattr(os, "kill", kill)
+    with signals.interrupts_from_signals():
+        hook = sys.unraisablehook
+        signals._last = signal.SIGTERM  # a signal arrived and was lost
+        monkeypatch.setattr(threading.Thread, "start", start_then_interrupted)
+        in_hook[0] = True
+        hook(Lost())  # does not raise
+        in_hook[0] = False
+        monkeypatch.setattr(threading.Thread, "start", real_start)
+        end = time.monotonic() + 5
+        while not sent and time.monotonic() < end:
+            time.sleep(0.005)
+    assert sent == [(signal.SIGTERM, False)]
+
+
 def test_5_a_cleanup_cut_short_by_the_interrupt_fails_quietly_when_collected(monkeypatch):
     """An interrupt that lands inside a cleanup (llvmlite closing a handle while numba
     compiles) leaves an object whose ``__del__`` fails later: after a signal that error

@@ -82,10 +82,13 @@ def last_signal_name() -> str | None:
 _active = threading.Event()
 
 
-def _redeliver(signum: int) -> None:
+def _redeliver(signum: int, hook_left: threading.Event) -> None:
     import os
     import time
 
+    # after the hook has returned (an interrupt raised inside it would be lost again), and a
+    # moment later, so that the main thread is back in the code it interrupts
+    hook_left.wait(1.0)
     time.sleep(0.01)
     if _active.is_set():
         os.kill(os.getpid(), signum)
@@ -106,7 +109,13 @@ def _unraisable(hook):
             if _redelivered < _REDELIVER_MAX:
                 _redelivered += 1
                 # from another thread, a moment later: raised here, it would be lost again
-                threading.Thread(target=_redeliver, args=(_last,), daemon=True).start()
+                left = threading.Event()
+                try:
+                    threading.Thread(target=_redeliver, args=(_last, left), daemon=True).start()
+                except KeyboardInterrupt:
+                    pass  # another interrupt while the thread started: the thread delivers
+                finally:
+                    left.set()
             return
         if _last is not None and getattr(unraisable.object, "__name__", None) == "__del__":
             return
