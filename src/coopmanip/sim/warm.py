@@ -10,12 +10,12 @@ scratch run, so that later processes load them from the on-disk cache.
 
 A large part of a cold compilation of the loop, and of the entry points, is the
 estimator step's ordinary calls (the stage entries, Step 1's fit, the probes, the
-samples: about 20 s of CPU, measured), which numba compiles as kernels of their own while
-it types the step, one after the other. :func:`estimator_kernels` lists them with the argument types the
-step passes, in the order numba reaches them; a second process that compiles them in
-the opposite order (:func:`compile_estimator_kernels`) meets the first in the middle,
-since each looks in the on-disk cache before it compiles a kernel. :func:`compile_helper`
-starts such a process while the loop compiles on a cold cache.
+samples: about 20 s of CPU, measured), which numba compiles as kernels of their own
+while it types the step, one after the other. :func:`estimator_kernels` lists them with
+the argument types the step passes, in the order numba reaches them; a second process
+that compiles them in the opposite order (:func:`compile_estimator_kernels`) meets the
+first in the middle, since each looks in the on-disk cache before it compiles a kernel.
+:func:`compile_helper` starts such a process while the loop compiles on a cold cache.
 """
 
 from __future__ import annotations
