@@ -23,6 +23,7 @@ from typing import Any
 import numba
 
 __all__ = [
+    "is_cached",
     "njit",
     "njit_inline",
     "njit_inline_in_loop",
@@ -85,6 +86,20 @@ njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 #: partial-law robot step: 72 -> 36 ns per robot-step for ``robot_step`` inlined into
 #: the team loop. Called from Python, such a kernel is an ordinary compiled function.
 njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+
+
+def is_cached(kernel: Any) -> bool:
+    """Whether the numba cache holds compiled code of ``kernel`` (a dispatcher of this
+    module's decorators) for this package's sources; True under ``NUMBA_DISABLE_JIT=1``
+    (nothing to compile)."""
+    cache = getattr(kernel, "_cache", None)
+    if cache is None:
+        return True
+    try:
+        return bool(cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba's internals moved: assume a cold cache
+        return False
+
 
 #: > 0 while the engine's compiled loop is being called (and so compiled, on its first call)
 _IN_LOOP = [0]

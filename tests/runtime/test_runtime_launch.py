@@ -165,3 +165,44 @@ def test_launch_refuses_a_non_empty_run_directory_before_starting_anything(tmp_p
     assert main(["launch", "paper-n4", "--out", str(out), "-q"]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+
+
+@pytest.mark.parametrize("cold", [True, False])
+def test_on_a_cold_cache_the_launcher_compiles_once_before_starting_any_node(
+    tmp_path, monkeypatch, cold
+):
+    """Every node would otherwise compile the same kernels at once (measured: a cold
+    `launch paper-n4` took 104 s of wall and 185 s of CPU on 2 cores)."""
+    import io
+    import subprocess
+
+    import coopmanip._jit as jit
+    import coopmanip.runtime.common as common
+
+    events: list[str] = []
+    monkeypatch.setattr(jit, "is_cached", lambda kernel: not cold)
+    monkeypatch.setattr(common, "warm_kernels", lambda spec: events.append(f"warm n={spec.n}"))
+
+    class Started(Exception):
+        pass
+
+    class Helper:
+        def terminate(self):
+            events.append("helper stopped")
+
+        def wait(self):
+            pass
+
+    def popen(args, **kw):
+        if "compile_estimator_kernels" in args[-1]:
+            events.append("helper")
+            return Helper()
+        events.append("process")
+        raise Started
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    err = io.StringIO()
+    with pytest.raises(Started):
+        launch("paper-n4", ['controller.type="partial"'], str(tmp_path / "run"), n=4, err=err)
+    assert events == (["helper", "warm n=4", "helper stopped", "process"] if cold else ["process"])
+    assert ("compiling the kernels once" in err.getvalue()) == cold

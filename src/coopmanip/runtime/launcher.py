@@ -147,6 +147,23 @@ def _pump(
             sys.stdout.flush()
 
 
+def _compile_once(spec, quiet: bool, err: IO[str]) -> None:
+    """On a cold numba cache, compile the nodes' kernels here, once (beside a helper
+    process for the estimator's: ``sim.warm.compile_helper``), so that the world and the
+    ``n`` robots load them instead of each compiling the same code at once."""
+    from coopmanip._jit import is_cached
+    from coopmanip.robot.step import robot_step
+    from coopmanip.runtime.common import warm_kernels
+    from coopmanip.sim.warm import compile_helper
+
+    if is_cached(robot_step):
+        return
+    if not quiet:
+        print("launch: compiling the kernels once (a cold numba cache)", file=err, flush=True)
+    with compile_helper(cold=True):
+        warm_kernels(spec)
+
+
 def launch(
     scenario: str,
     overrides: Sequence[str],
@@ -180,7 +197,9 @@ def launch(
     from coopmanip.scenario.build import build_spec
     from coopmanip.scenario.loader import load_scenario
 
-    g = build_spec(load_scenario(scenario, list(overrides))).graph
+    spec = build_spec(load_scenario(scenario, list(overrides)))
+    g = spec.graph
+    _compile_once(spec, quiet, err)
     robot_eps = _free_endpoints(n, {port})
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
     for item in overrides:

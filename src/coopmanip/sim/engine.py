@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coopmanip._jit import FixedTypesCall, compiling_the_loop, njit, njit_inline
+from coopmanip._jit import FixedTypesCall, compiling_the_loop, is_cached, njit, njit_inline
 from coopmanip.model.load import NQ, load_step
 from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
@@ -137,13 +137,7 @@ def _control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
 def loop_is_cached() -> bool:
     """Whether the numba cache holds compiled code of the engine's loop (for this
     package's sources); True under ``NUMBA_DISABLE_JIT=1``."""
-    cache = getattr(_run_steps, "_cache", None)
-    if cache is None:
-        return True
-    try:
-        return bool(cache._cache_file._load_index())
-    except Exception:  # noqa: BLE001 - numba's internals moved: assume a cold cache
-        return False
+    return is_cached(_run_steps)
 
 
 @njit

@@ -74,15 +74,16 @@ def stale_estimator_kernels() -> list[str]:
 
 
 @contextlib.contextmanager
-def compile_helper(enabled: bool = True) -> Iterator[None]:
+def compile_helper(enabled: bool = True, *, cold: bool | None = None) -> Iterator[None]:
     """Around a first call of the engine's loop: on a cold cache, a second process
     compiles :func:`estimator_kernels` in reverse order meanwhile (see the module
     docstring), and is stopped when the block ends (whatever it compiled by then is in
-    the cache). Nothing happens on a warm cache, or when not ``enabled``."""
+    the cache). Nothing happens on a warm cache, or when not ``enabled``. ``cold``: whether
+    the block compiles (default: whether the loop's code is missing from the cache)."""
     from coopmanip.sim.engine import loop_is_cached
 
     helper = None
-    if enabled and not loop_is_cached():
+    if enabled and (not loop_is_cached() if cold is None else cold):
         code = "from coopmanip.sim.warm import compile_estimator_kernels as c; c(reverse=True)"
         with contextlib.suppress(OSError):
             helper = subprocess.Popen(
