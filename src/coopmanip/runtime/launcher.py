@@ -147,21 +147,25 @@ def _pump(
             sys.stdout.flush()
 
 
-def _compile_once(spec, quiet: bool, err: IO[str]) -> None:
-    """On a cold numba cache, compile the nodes' kernels here, once (beside a helper
-    process for the estimator's: ``sim.warm.compile_helper``), so that the world and the
-    ``n`` robots load them instead of each compiling the same code at once."""
+def _load_and_compile(scenario: str, overrides: Sequence[str], quiet: bool, err: IO[str]):
+    """The scenario's :class:`~coopmanip.sim.spec.SimSpec`. On a cold numba cache, first
+    compile the nodes' kernels here, once (beside a helper process for the estimator's:
+    ``sim.warm.compile_helper``), so that the world and the ``n`` robots load them
+    instead of each compiling the same code at once."""
     from coopmanip._jit import is_cached
     from coopmanip.robot.step import robot_step
     from coopmanip.runtime.common import warm_kernels
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
     from coopmanip.sim.warm import compile_helper
 
-    if is_cached(robot_step):
-        return
-    if not quiet:
-        print("launch: compiling the kernels once (a cold numba cache)", file=err, flush=True)
-    with compile_helper(cold=True):
-        warm_kernels(spec)
+    spec = build_spec(load_scenario(scenario, list(overrides)))
+    if not is_cached(robot_step):
+        if not quiet:
+            print("launch: compiling the kernels once (a cold numba cache)", file=err, flush=True)
+        with compile_helper(cold=True):
+            warm_kernels(spec)
+    return spec
 
 
 def launch(
@@ -194,12 +198,7 @@ def launch(
     session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    from coopmanip.scenario.build import build_spec
-    from coopmanip.scenario.loader import load_scenario
-
-    spec = build_spec(load_scenario(scenario, list(overrides)))
-    g = spec.graph
-    _compile_once(spec, quiet, err)
+    g = _load_and_compile(scenario, overrides, quiet, err).graph
     robot_eps = _free_endpoints(n, {port})
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
     for item in overrides:
