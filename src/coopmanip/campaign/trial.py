@@ -246,8 +246,8 @@ def warm_up(*, entry_points: bool = False, helper: bool = True, strict: bool = F
         with warm.compile_helper(helper):
             for over in (["controller.type=partial"], []):
                 run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
-    stale = warm.stale_estimator_kernels()
-    if strict and stale:
+    stale = warm.stale_estimator_kernels() if strict else []
+    if stale:
         raise RuntimeError(
             "estimation.robot.step_kernels lists other argument types than the estimator "
             f"step passes; it compiled {', '.join(stale)}"
