@@ -13,7 +13,9 @@ from coopmanip.sim import warm
 
 
 def test_every_listed_estimator_kernel_takes_as_many_arguments_as_listed():
-    kernels = warm.estimator_kernels()
+    from coopmanip.estimation.robot import step_kernels
+
+    kernels = step_kernels()
     assert len({k for k, _ in kernels}) == len(kernels)  # each once
     for kernel, sig in kernels:
         params = inspect.signature(getattr(kernel, "py_func", kernel)).parameters
@@ -26,7 +28,7 @@ def test_the_estimator_step_calls_every_listed_kernel():
     import coopmanip.estimation.stages as stages
 
     called = robot.__dict__ | stages.__dict__
-    for kernel, _ in warm.estimator_kernels():
+    for kernel, _ in robot.step_kernels():
         name = kernel.__name__
         assert called.get(name) is kernel, name
         users = [m for m in (robot, stages) if f"{name}(" in inspect.getsource(m)]
@@ -40,10 +42,12 @@ def test_a_kernel_compiled_for_other_types_than_listed_is_reported(monkeypatch):
         def __init__(self, keys):
             self.overloads = dict.fromkeys(keys)
 
+    import coopmanip.estimation.robot as robot
+
     listed = ("f8", "i8")
     monkeypatch.setattr(
-        warm,
-        "estimator_kernels",
+        robot,
+        "step_kernels",
         lambda: [(Kernel([listed]), listed), (Kernel([]), listed), (Kernel([("f8",)]), listed)],
     )
     assert warm.stale_estimator_kernels() == ["probe('f8',)"]

@@ -393,7 +393,7 @@ def step_kernels() -> list[tuple[Any, tuple]]:
         (step1_update, (v, v, i8, f8, f8)),
         (attitude_sample, (v, v, i8, i8, f8, f8)),
         (enter_stage, (i8, f8, v, v, m, i8)),
-        *entry_kernels(),
+        *entry_kernels(f8, i8, v, m),
         (stage_start, (i8, v)),
         (probe_step, (v, v, m, i8, f8)),
         (step1_excitation, (f8, v, v, v)),

@@ -204,12 +204,10 @@ def enter_stage(stage: int, t: float, cfg: np.ndarray, state: np.ndarray, inbox,
         _enter_track(cfg, state)
 
 
-def entry_kernels() -> list[tuple[Any, tuple]]:
-    """The stage entries :func:`enter_stage` calls, each with the argument types it passes
-    (records: 1-d C arrays of float64; the inbox: 2-d), for ``sim.warm``."""
-    from numba import typeof
-
-    f8, i8, v, m = typeof(0.0), typeof(0), typeof(np.zeros(1)), typeof(np.zeros((1, 1)))
+def entry_kernels(f8: Any, i8: Any, v: Any, m: Any) -> list[tuple[Any, tuple]]:
+    """The stage entries :func:`enter_stage` calls, each with the argument types it passes,
+    given the numba types of a float, an int, a record and an inbox (see
+    ``estimation.robot.step_kernels``, which lists them for ``sim.warm``)."""
     return [
         (_enter_centroid, (f8, v, v, m, i8)),
         (_enter_s_avg, (v,)),

@@ -11,11 +11,12 @@ scratch run, so that later processes load them from the on-disk cache.
 A large part of a cold compilation of the loop, and of the entry points, is the
 estimator step's ordinary calls (the stage entries, Step 1's fit, the probes, the
 samples: about 20 s of CPU, measured), which numba compiles as kernels of their own
-while it types the step, one after the other. :func:`estimator_kernels` lists them with
-the argument types the step passes, in the order numba reaches them; a second process
-that compiles them in the opposite order (:func:`compile_estimator_kernels`) meets the
-first in the middle, since each looks in the on-disk cache before it compiles a kernel.
-:func:`compile_helper` starts such a process while the loop compiles on a cold cache.
+while it types the step, one after the other. ``estimation.robot.step_kernels`` lists
+them with the argument types the step passes, in the order numba reaches them; a second
+process that compiles them in the opposite order (:func:`compile_estimator_kernels`)
+meets the first in the middle, since each looks in the on-disk cache before it compiles
+a kernel. :func:`compile_helper` starts such a process while the loop compiles on a cold
+cache.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import importlib.util
 import subprocess
 import sys
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 
@@ -38,36 +38,32 @@ from coopmanip.sim.spec import SimSpec
 __all__ = [
     "compile_estimator_kernels",
     "compile_helper",
-    "estimator_kernels",
     "stale_estimator_kernels",
     "warm_entry_points",
 ]
 
 
-def estimator_kernels() -> list[tuple[Any, tuple]]:
-    """The kernels the estimator's step calls as kernels of their own, each with the
-    argument types it passes them (``estimation.robot.step_kernels``)."""
+def compile_estimator_kernels(*, reverse: bool = False) -> None:
+    """Compile (or load from the cache) every kernel of
+    ``estimation.robot.step_kernels``, last first with ``reverse``. Does nothing under
+    ``NUMBA_DISABLE_JIT=1``."""
     from coopmanip.estimation.robot import step_kernels
 
-    return step_kernels()
-
-
-def compile_estimator_kernels(*, reverse: bool = False) -> None:
-    """Compile (or load from the cache) every kernel of :func:`estimator_kernels`, last
-    first with ``reverse``. Does nothing under ``NUMBA_DISABLE_JIT=1``."""
-    kernels = estimator_kernels()
+    kernels = step_kernels()
     for kernel, sig in reversed(kernels) if reverse else kernels:
         if hasattr(kernel, "compile"):
             kernel.compile(sig)
 
 
 def stale_estimator_kernels() -> list[str]:
-    """The kernels of :func:`estimator_kernels` this process compiled (or loaded) for
-    argument types other than the listed ones: after a cold compilation of the step,
+    """The kernels of ``estimation.robot.step_kernels`` this process compiled (or loaded)
+    for argument types other than the listed ones: after a cold compilation of the step,
     the list is out of date if this is not empty (the helper then compiles code no one
     uses). Empty where the step was loaded whole from the cache."""
+    from coopmanip.estimation.robot import step_kernels
+
     out = []
-    for kernel, sig in estimator_kernels():
+    for kernel, sig in step_kernels():
         other = set(getattr(kernel, "overloads", {})) - {tuple(sig)}
         out += [f"{kernel.__name__}{tuple(map(str, o))}" for o in other]
     return out
@@ -76,7 +72,7 @@ def stale_estimator_kernels() -> list[str]:
 @contextlib.contextmanager
 def compile_helper(enabled: bool = True, *, cold: bool | None = None) -> Iterator[None]:
     """Around a first call of the engine's loop: on a cold cache, a second process
-    compiles :func:`estimator_kernels` in reverse order meanwhile (see the module
+    compiles the estimator's kernels in reverse order meanwhile (see the module
     docstring), and is stopped when the block ends (whatever it compiled by then is in
     the cache). Nothing happens on a warm cache, or when not ``enabled``. ``cold``: whether
     the block compiles (default: whether the loop's code is missing from the cache)."""
