@@ -167,21 +167,27 @@ def test_launch_refuses_a_non_empty_run_directory_before_starting_anything(tmp_p
     assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
 
 
+@pytest.mark.parametrize("fork", [True, False])
 @pytest.mark.parametrize("cold", [True, False])
 def test_on_a_cold_cache_the_launcher_compiles_once_before_starting_any_node(
-    tmp_path, monkeypatch, cold
+    tmp_path, monkeypatch, cold, fork
 ):
     """Every node would otherwise compile the same kernels at once (measured: a cold
-    `launch paper-n4` took 104 s of wall and 185 s of CPU on 2 cores)."""
+    `launch paper-n4` took 104 s of wall and 185 s of CPU on 2 cores). Nodes forked from
+    the launcher get its loaded kernels, so it loads them also on a warm cache; executed
+    nodes load their own."""
     import io
     import subprocess
+    import sys
 
     import coopmanip._jit as jit
     import coopmanip.runtime.common as common
+    import coopmanip.runtime.spawn as spawn
 
     events: list[str] = []
     monkeypatch.setattr(jit, "is_cached", lambda kernel: not cold)
     monkeypatch.setattr(common, "warm_kernels", lambda spec: events.append(f"warm n={spec.n}"))
+    monkeypatch.setattr(spawn, "preload", lambda spec: events.append(f"preload n={spec.n}"))
 
     class Started(Exception):
         pass
@@ -197,12 +203,20 @@ def test_on_a_cold_cache_the_launcher_compiles_once_before_starting_any_node(
         if "compile_estimator_kernels" in args[-1]:
             events.append("helper")
             return Helper()
+        assert args[:4] == [sys.executable, "-m", "coopmanip.cli", "world"]
+        events.append("process")
+        raise Started
+
+    def os_fork():
         events.append("process")
         raise Started
 
     monkeypatch.setattr(subprocess, "Popen", popen)
+    monkeypatch.setattr(os, "fork", os_fork)
     err = io.StringIO()
     with pytest.raises(Started):
-        launch("paper-n4", ['controller.type="partial"'], str(tmp_path / "run"), n=4, err=err)
-    assert events == (["helper", "warm n=4", "helper stopped", "process"] if cold else ["process"])
+        launch("paper-n4", ['controller.type="partial"'], str(tmp_path / "run"), n=4, err=err,
+               fork=fork)  # fmt: skip
+    load = ["preload n=4"] if fork else (["warm n=4"] if cold else [])
+    assert events == (["helper", *load, "helper stopped"] if cold else load) + ["process"]
     assert ("compiling the kernels once" in err.getvalue()) == cold

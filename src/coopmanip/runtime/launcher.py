@@ -5,7 +5,9 @@ and ``coopmanip robot --id i --connect tcp/127.0.0.1:PORT --listen tcp/127.0.0.1
 --neighbour j=tcp/127.0.0.1:PORT_j ...`` for every robot (messages go straight between
 neighbours; each process in its own process group, each dying with the launcher through
 ``PR_SET_PDEATHSIG`` on Linux), shows the world's progress, and returns the world's exit
-status. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
+status. On Linux the nodes are forked from the launcher once it has loaded their code and
+kernels (``runtime.spawn``); each is still a process of its own with its own Zenoh
+session. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
 process it started is stopped before it returns.
 """
 
@@ -24,6 +26,8 @@ from dataclasses import dataclass, field
 from typing import IO
 
 from coopmanip.errors import EXIT_ROBOT_FAULT
+from coopmanip.runtime import spawn
+from coopmanip.runtime.spawn import Node
 
 __all__ = ["Launch", "free_port", "launch"]
 
@@ -48,22 +52,13 @@ def _free_endpoints(n: int, taken: set[int]) -> list[str]:
     return eps
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Ask Linux to SIGKILL this process when its parent dies (no-op elsewhere)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
-    os.setpgid(0, 0)
-
-
 @dataclass
 class Launch:
-    """Processes of one launch: ``world`` and ``robots`` (``subprocess.Popen``)."""
+    """Processes of one launch: ``world`` and ``robots`` (``subprocess.Popen``, or
+    :class:`~coopmanip.runtime.spawn.Forked` with the same interface)."""
 
-    world: subprocess.Popen | None = None
-    robots: list[subprocess.Popen] = field(default_factory=list)
+    world: Node | None = None
+    robots: list[Node] = field(default_factory=list)
 
     def pids(self) -> list[int]:
         """Process ids of every child started so far."""
@@ -87,10 +82,6 @@ class Launch:
                 p.wait()
 
 
-def _child_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "coopmanip.cli", *args]
-
-
 def _world_cmd(
     common: list[str],
     ep: str,
@@ -104,12 +95,12 @@ def _world_cmd(
     overwrite: bool,
     formats: Sequence[str],
 ) -> list[str]:
-    """The world process's command line (listening on ``ep``)."""
-    world_cmd = _child_cmd(
+    """The world process's arguments to ``coopmanip`` (listening on ``ep``)."""
+    world_cmd = [
         "world", *common, "--listen", ep, "--out", str(out), "--rate", str(rate),
         "--timeout", str(timeout), "--connect-timeout", str(connect_timeout),
         "--child",
-    )  # fmt: skip
+    ]  # fmt: skip
     if quiet:
         world_cmd.append("--quiet")
     if not plots:
@@ -122,13 +113,13 @@ def _world_cmd(
 
 
 def _robot_cmd(common: list[str], i: int, ep: str, robot_eps: list[str], g) -> list[str]:
-    """Robot ``i``'s command line: the world at ``ep``, its own endpoint and its
-    neighbours' on the communication graph ``g``."""
-    return _child_cmd(
+    """Robot ``i``'s arguments to ``coopmanip``: the world at ``ep``, its own endpoint and
+    its neighbours' on the communication graph ``g``."""
+    return [
         "robot", *common, "--id", str(i), "--connect", ep, "--child", "--listen",
         robot_eps[i],
         *(f"--neighbour={j}={robot_eps[j]}" for j in g.indices[g.indptr[i] : g.indptr[i + 1]]),
-    )  # fmt: skip
+    ]  # fmt: skip
 
 
 def _pump(
@@ -147,11 +138,14 @@ def _pump(
             sys.stdout.flush()
 
 
-def _load_and_compile(scenario: str, overrides: Sequence[str], quiet: bool, err: IO[str]):
+def _load_and_compile(
+    scenario: str, overrides: Sequence[str], quiet: bool, err: IO[str], fork: bool
+):
     """The scenario's :class:`~coopmanip.sim.spec.SimSpec`. On a cold numba cache, first
     compile the nodes' kernels here, once (beside a helper process for the estimator's:
     ``sim.warm.compile_helper``), so that the world and the ``n`` robots load them
-    instead of each compiling the same code at once."""
+    instead of each compiling the same code at once. With ``fork`` (the nodes are forked
+    from this process) also load the nodes' code and kernels here on a warm cache."""
     from coopmanip._jit import is_cached
     from coopmanip.robot.step import robot_step
     from coopmanip.runtime.common import warm_kernels
@@ -160,11 +154,12 @@ def _load_and_compile(scenario: str, overrides: Sequence[str], quiet: bool, err:
     from coopmanip.sim.warm import compile_helper
 
     spec = build_spec(load_scenario(scenario, list(overrides)))
-    if not is_cached(robot_step):
-        if not quiet:
-            print("launch: compiling the kernels once (a cold numba cache)", file=err, flush=True)
-        with compile_helper(cold=True):
-            warm_kernels(spec)
+    cold = not is_cached(robot_step)
+    if cold and not quiet:
+        print("launch: compiling the kernels once (a cold numba cache)", file=err, flush=True)
+    if cold or fork:
+        with compile_helper(cold, cold=True):
+            (spawn.preload if fork else warm_kernels)(spec)
     return spec
 
 
@@ -185,6 +180,7 @@ def launch(
     progress: Callable[[int, int], None] | None = None,
     on_start: Callable[[Launch], None] | None = None,
     err: IO[str] | None = None,
+    fork: bool = spawn.CAN_FORK,
 ) -> int:
     """Run ``scenario`` (file or preset, with ``--set`` overrides) as a world and ``n``
     robot processes on loopback; write the run directory ``out``; return the exit status
@@ -192,13 +188,15 @@ def launch(
 
     ``overwrite`` and ``formats`` are the world's ``--overwrite`` and ``--format``.
     ``on_start(launch)`` is called once every process is started (tests use it to find
-    the pids). Every child is stopped before this returns.
+    the pids). ``fork``: fork the nodes from this process (the default on Linux) instead
+    of executing each afresh (``runtime.spawn``). Every child is stopped before this
+    returns.
     """
     err = err or sys.stderr
     session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    g = _load_and_compile(scenario, overrides, quiet, err).graph
+    g = _load_and_compile(scenario, overrides, quiet, err, fork).graph
     robot_eps = _free_endpoints(n, {port})
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
     for item in overrides:
@@ -218,23 +216,15 @@ def launch(
     if in_main:
         signal.signal(signal.SIGTERM, on_term)
     try:
-        procs.world = subprocess.Popen(
-            world_cmd, stdout=subprocess.PIPE, text=True, bufsize=1,
-            preexec_fn=_die_with_parent,
-        )  # fmt: skip
-
+        procs.world = spawn.start_node(world_cmd, stdout=True, fork=fork)
+        for i in range(n):
+            argv = _robot_cmd(common, i, ep, robot_eps, g)
+            procs.robots.append(spawn.start_node(argv, stdout=False, fork=fork))
+        # (after the forks: a forked node gets no copy of a thread)
         reader = threading.Thread(
             target=_pump, args=(procs.world.stdout, started, progress), daemon=True
         )
         reader.start()
-        for i in range(n):
-            procs.robots.append(
-                subprocess.Popen(
-                    _robot_cmd(common, i, ep, robot_eps, g),
-                    stdout=subprocess.DEVNULL,
-                    preexec_fn=_die_with_parent,
-                )  # fmt: skip
-            )
         if on_start is not None:
             on_start(procs)
         return _supervise(procs, started, timeout, err, reader)
