@@ -287,7 +287,8 @@ class EngineRun:
 
     def _block_steps(self) -> int:
         """Steps per block: at most ``BLOCK_STEPS``, and about 2^19 draws per block."""
-        return int(np.clip((1 << 19) // max(2 * self.spec.n, 1), 8, self.BLOCK_STEPS))
+        # (ints, not np.clip: that costs 50 us a call, twice per block)
+        return min(max((1 << 19) // max(2 * self.spec.n, 1), 8), self.BLOCK_STEPS)
 
     def _next_block(self) -> None:
         n = self.spec.n
@@ -340,7 +341,11 @@ class EngineRun:
 
     def arrays(self) -> RunArrays:
         """The trajectory so far in the results schema (``coopmanip.results``); its
-        ``divergence`` says where the run stopped if its state went non-finite."""
+        ``divergence`` says where the run stopped if its state went non-finite.
+
+        The logged arrays are views of the run's log buffers, not copies (their rows are
+        final once logged: later steps write only later rows); the copies were 4 % of a
+        paper-n4 trial (cProfile: 13 of 313 ms)."""
         K = int(self.log_pos[0])
         s = self.spec
         q = self.log_q[:K]
@@ -356,17 +361,17 @@ class EngineRun:
         out = RunArrays()
         out.divergence = self.divergence
         out |= {
-            "t": self.log_t[:K].copy(),
-            "p_C": q[:, 0:2].copy(),
-            "theta": q[:, 2].copy(),
-            "v_C": q[:, 3:5].copy(),
-            "omega": q[:, 5].copy(),
+            "t": self.log_t[:K],
+            "p_C": q[:, 0:2],
+            "theta": q[:, 2],
+            "v_C": q[:, 3:5],
+            "omega": q[:, 5],
             "contacts": contacts,
-            "forces": self.log_wrench[:K, :, 0:2].copy(),
-            "torques": self.log_wrench[:K, :, 2].copy(),
-            "v_C_ref": self.log_task[:K, 0:2].copy(),
-            "omega_ref": self.log_task[:K, 2].copy(),
-            "v_meas": self.log_vmeas[:K].copy(),
+            "forces": self.log_wrench[:K, :, 0:2],
+            "torques": self.log_wrench[:K, :, 2],
+            "v_C_ref": self.log_task[:K, 0:2],
+            "omega_ref": self.log_task[:K, 2],
+            "v_meas": self.log_vmeas[:K],
             "mass": np.float64(s.load.mass),
             "inertia": np.float64(s.load.inertia),
             "outline_body": np.asarray(s.load.outline_body, dtype=np.float64),
@@ -378,7 +383,7 @@ class EngineRun:
         }
         for name, sl in self.field_slices.items():
             a = self.log_state[:K, :, sl]
-            out[name] = a[:, :, 0].copy() if a.shape[2] == 1 else a.copy()
+            out[name] = a[:, :, 0] if a.shape[2] == 1 else a
         if "phase" in out:
             out["phase"] = out["phase"].astype(np.int64)
         if "est_diag" in out:
