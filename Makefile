@@ -38,24 +38,21 @@ venv: $(VENV)/.installed
 run: $(VENV)/.installed
 	$(VENV)/bin/coopmanip reproduce --out $(OUT)
 
-# the kernels are compiled into the numba cache first, in two processes (the engine's loop
-# in one, the kernels Python enters directly in the other), before the test workers start,
-# so the workers (and the coopmanip processes tests start) load the kernels instead of
-# each compiling them. The type check runs beside the tests, at a lower priority (they
-# leave a core idle part of the time, the compilation does not); its report is printed
-# after theirs. Workers take one test at a time, in the order tests/conftest.py sets (long
-# tests first), so none of them ends the run alone; tests of one xdist_group (sharing an
-# expensive run) go to the same worker; the ten longest are listed at the end.
+# the type check runs beside the compilation of the kernels into the numba cache (the
+# engine's loop in one process, the kernels Python enters directly in another), before
+# the test workers start, so the workers (and the coopmanip processes tests start)
+# load the kernels instead of each compiling them. Workers take one test at a time, in
+# the order tests/conftest.py sets (long tests first), so none of them ends the run
+# alone; tests of one xdist_group (sharing an expensive run) go to the same worker; the ten
+# longest are listed at the end.
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/mypy & types=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True, strict=True)" & \
 	entries=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(helper=False, strict=True)"; warm=$$?; \
-	wait $$entries && test $$warm -eq 0
-	types=$$(mktemp); nice -n 10 $(VENV)/bin/mypy >$$types 2>&1 & mypy=$$!; \
-	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10; tests=$$?; \
-	wait $$mypy; typed=$$?; cat $$types; rm -f $$types; \
-	test $$tests -eq 0 && test $$typed -eq 0
+	wait $$entries && wait $$types && test $$warm -eq 0
+	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
 
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/run_all.py
