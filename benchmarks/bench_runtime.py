@@ -8,7 +8,10 @@
   median and p99 over 5000 round trips;
 - the transport's floor: the same processes and packets as a lock-step paper-n10 tick
   (world router, 10 peer robots on a line graph linked to their neighbours), doing nothing
-  but the Zenoh traffic of each tick: ticks/s and CPU per tick of all processes.
+  but the Zenoh traffic of each tick: ticks/s and CPU per tick of all processes;
+- start-up: a launch of 11 ticks with the nodes forked from the launcher (the default on
+  Linux) and executed afresh, wall and CPU of all processes (this process has the kernels
+  loaded already, as a ``coopmanip launch`` process has after its first 1-2 s).
 
 Run: ``.venv/bin/python benchmarks/bench_runtime.py [--quick]`` (quick: 10 s of real time,
 shorter lock-step runs).
@@ -28,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from _util import save  # noqa: I001
-from coopmanip.runtime import wire
+from coopmanip.runtime import spawn, wire
 from coopmanip.runtime.common import warm_kernels
 from coopmanip.runtime.launcher import free_port, launch
 from coopmanip.runtime.transport import Transport
@@ -187,7 +190,9 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
+def run_launch(
+    preset: str, over: list[str], mode: str = "lockstep", fork: bool = spawn.CAN_FORK
+) -> dict:
     """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
     included) and ``launch_wall_s``."""
     with tempfile.TemporaryDirectory() as d:
@@ -195,7 +200,7 @@ def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
         t0 = time.perf_counter()
         code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over).team.n,
                       mode=mode, rate=100.0, quiet=True, plots=False,
-                      connect_timeout=300.0)  # fmt: skip
+                      connect_timeout=300.0, fork=fork)  # fmt: skip
         wall = time.perf_counter() - t0
         if code != 0:
             raise RuntimeError(f"launch {preset} exited with {code}")
@@ -203,6 +208,24 @@ def run_launch(preset: str, over: list[str], mode: str = "lockstep") -> dict:
     rt["launch_wall_s"] = wall
     rt["cpu_s"] = _children_cpu() - cpu0
     return rt
+
+
+def startup(preset: str, over: list[str], repeat: int = 3) -> dict:
+    """Wall and CPU seconds of a launch of 11 ticks with the nodes forked from the launcher
+    and executed afresh (``runtime.spawn``), alternated, medians of ``repeat``; the
+    launcher's own CPU (loading the kernels it hands to forked nodes) is included."""
+    rows: dict[str, list[tuple[float, float]]] = {"fork": [], "exec": []}
+    for _ in range(repeat):
+        for name in ("fork", "exec") if spawn.CAN_FORK else ("exec",):
+            cpu0 = _children_cpu() + time.process_time()
+            rt = run_launch(preset, [*over, "duration=0.1"], fork=name == "fork")
+            cpu = _children_cpu() + time.process_time() - cpu0
+            rows[name].append((rt["launch_wall_s"], cpu))
+    return {
+        f"{name}_{what}": float(np.median([r[i] for r in v]))
+        for name, v in rows.items() if v
+        for i, what in enumerate(("wall_s", "cpu_s"))
+    }  # fmt: skip
 
 
 def cpu_per_tick(preset: str, over: list[str], dur: float) -> dict:
@@ -230,6 +253,8 @@ def main(quick: bool = False) -> dict:
     out["floor_n10"] = floor(10, 1000 if quick else 2000)
     dur = 3.0 if quick else 10.0
     out["load_avg_1min_start"] = os.getloadavg()[0]
+    for preset in ("paper-n4", "paper-n10"):
+        out[f"startup_{preset}"] = startup(preset, est, 2 if quick else 3)
     for preset in ("paper-n4", "paper-n10"):
         out[f"lockstep_{preset}"] = cpu_per_tick(preset, est, dur)
     rt_dur = 10.0 if quick else 60.0
@@ -277,6 +302,14 @@ def report(out: dict) -> str:
             f"{r['cpu_ms_per_tick']:.2f} ms / {r['bound_ticks_per_second_2_cores']:.0f} "
             "ticks/s | |"
         )
+    for preset in ("paper-n4", "paper-n10"):
+        su = out[f"startup_{preset}"]
+        if "fork_wall_s" in su:
+            lines.append(
+                f"| launch {preset}, 11 ticks: wall / CPU, nodes forked vs executed | "
+                f"{su['fork_wall_s']:.2f} / {su['fork_cpu_s']:.2f} s vs {su['exec_wall_s']:.2f}"
+                f" / {su['exec_cpu_s']:.2f} s | |"
+            )
     rt = out["realtime_paper-n10"]
     miss = " (MISS)" if rt["missed_fraction"] >= 1e-3 else ""
     lines.append(
