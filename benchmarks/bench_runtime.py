@@ -191,7 +191,7 @@ def _children_cpu() -> float:
 
 
 def run_launch(
-    preset: str, over: list[str], mode: str = "lockstep", fork: bool = spawn.CAN_FORK
+    preset: str, over: list[str], mode: str = "lockstep", fork: bool | None = None
 ) -> dict:
     """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
     included) and ``launch_wall_s``."""
@@ -249,12 +249,14 @@ def main(quick: bool = False) -> dict:
     est = ["dt=0.01", "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5",
            "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
     warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
-    out: dict = {"latency": latency(2000 if quick else 5000)}
-    out["floor_n10"] = floor(10, 1000 if quick else 2000)
-    dur = 3.0 if quick else 10.0
-    out["load_avg_1min_start"] = os.getloadavg()[0]
+    out: dict = {"load_avg_1min_start": os.getloadavg()[0]}
+    # first: nodes are forked only from a process that has not opened a Zenoh session
+    # (runtime.spawn.fork_is_safe), and latency() and floor() open sessions here
     for preset in ("paper-n4", "paper-n10"):
         out[f"startup_{preset}"] = startup(preset, est, 2 if quick else 3)
+    out["latency"] = latency(2000 if quick else 5000)
+    out["floor_n10"] = floor(10, 1000 if quick else 2000)
+    dur = 3.0 if quick else 10.0
     for preset in ("paper-n4", "paper-n10"):
         out[f"lockstep_{preset}"] = cpu_per_tick(preset, est, dur)
     rt_dur = 10.0 if quick else 60.0

@@ -220,3 +220,31 @@ def test_on_a_cold_cache_the_launcher_compiles_once_before_starting_any_node(
     load = ["preload n=4"] if fork else (["warm n=4"] if cold else [])
     assert events == (["helper", *load, "helper stopped"] if cold else load) + ["process"]
     assert ("compiling the kernels once" in err.getvalue()) == cold
+
+
+def test_nodes_are_forked_only_from_a_process_without_a_zenoh_session(monkeypatch):
+    """A forked node's session waits forever for the parent's Zenoh runtime threads, which
+    a fork does not copy (measured: such a launch hung), so after a session the nodes are
+    executed afresh. A fresh process: this one may have opened sessions in other tests."""
+    import subprocess
+    import sys
+
+    import coopmanip.runtime.spawn as spawn
+    import coopmanip.runtime.transport as transport
+
+    code = (
+        "from coopmanip.runtime import spawn; import zenoh\n"
+        "print(spawn.fork_is_safe())\n"
+        "c = zenoh.Config(); c.insert_json5('scouting/multicast/enabled', 'false')\n"
+        "c.insert_json5('listen/endpoints', '[\"tcp/127.0.0.1:0\"]')\n"
+        "zenoh.open(c).close(); print(spawn.fork_is_safe())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert out.stdout.split() == ["True", "False"], out.stderr
+    # a session opened through the runtime's own transport is recorded
+    monkeypatch.setattr(spawn, "_thread_names", lambda: ["python"])
+    monkeypatch.setattr(transport, "SESSION_OPENED", False)
+    assert spawn.fork_is_safe() == spawn.CAN_FORK
+    monkeypatch.setattr(transport, "SESSION_OPENED", True)
+    assert not spawn.fork_is_safe()

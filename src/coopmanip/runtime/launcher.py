@@ -6,8 +6,8 @@ and ``coopmanip robot --id i --connect tcp/127.0.0.1:PORT --listen tcp/127.0.0.1
 neighbours; each process in its own process group, each dying with the launcher through
 ``PR_SET_PDEATHSIG`` on Linux), shows the world's progress, and returns the world's exit
 status. On Linux the nodes are forked from the launcher once it has loaded their code and
-kernels (``runtime.spawn``); each is still a process of its own with its own Zenoh
-session. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
+kernels, unless the launcher's process has opened a Zenoh session (``runtime.spawn``);
+each is still a process of its own with its own Zenoh session. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
 process it started is stopped before it returns.
 """
 
@@ -180,7 +180,7 @@ def launch(
     progress: Callable[[int, int], None] | None = None,
     on_start: Callable[[Launch], None] | None = None,
     err: IO[str] | None = None,
-    fork: bool = spawn.CAN_FORK,
+    fork: bool | None = None,
 ) -> int:
     """Run ``scenario`` (file or preset, with ``--set`` overrides) as a world and ``n``
     robot processes on loopback; write the run directory ``out``; return the exit status
@@ -188,10 +188,12 @@ def launch(
 
     ``overwrite`` and ``formats`` are the world's ``--overwrite`` and ``--format``.
     ``on_start(launch)`` is called once every process is started (tests use it to find
-    the pids). ``fork``: fork the nodes from this process (the default on Linux) instead
-    of executing each afresh (``runtime.spawn``). Every child is stopped before this
-    returns.
+    the pids). ``fork``: fork the nodes from this process instead of executing each
+    afresh (``runtime.spawn``); by default, where that is safe
+    (:func:`~coopmanip.runtime.spawn.fork_is_safe`: Linux, and no Zenoh session opened in
+    this process). Every child is stopped before this returns.
     """
+    fork = spawn.fork_is_safe() if fork is None else fork
     err = err or sys.stderr
     session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
     port = free_port()

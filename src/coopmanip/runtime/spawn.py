@@ -1,7 +1,8 @@
 """How ``coopmanip launch`` starts a node: one OS process per node, forked or executed.
 
 On Linux the launcher imports the node code and loads its compiled kernels once, then
-forks each node from itself (``os.fork``), which calls the same entry point as
+(unless it has opened a Zenoh session itself: :func:`fork_is_safe`) forks each node from
+itself (``os.fork``), which calls the same entry point as
 ``coopmanip world ...`` / ``coopmanip robot ...`` with the same arguments. A forked node
 starts in milliseconds instead of importing numba, the package and Zenoh and loading the
 kernels again (about 1.5 s of CPU per node on a 2-core machine). Nothing of the launcher's
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,10 +27,43 @@ import time
 from collections.abc import Sequence
 from typing import IO
 
-__all__ = ["CAN_FORK", "Forked", "Node", "die_with_parent", "preload", "start_node"]
+__all__ = [
+    "CAN_FORK", "Forked", "Node", "die_with_parent", "fork_is_safe", "preload", "start_node",
+]  # fmt: skip
 
-#: whether nodes are forked from the launcher (Linux), else executed afresh
+#: whether this platform can fork nodes from the launcher (Linux); elsewhere they are
+#: executed afresh
 CAN_FORK = sys.platform.startswith("linux") and hasattr(os, "fork")
+
+#: the names of the Zenoh runtime's threads (``app-0``, ``net-0``, ``acc-0``, ...)
+_ZENOH_THREAD = re.compile(r"(app|acc|tx|rx|net)-\d+")
+
+
+def _thread_names() -> list[str]:
+    """The names of this process's threads (Linux ``/proc``; empty where unreadable)."""
+    names = []
+    try:
+        for task in os.listdir("/proc/self/task"):
+            with open(f"/proc/self/task/{task}/comm") as f:
+                names.append(f.read().strip())
+    except OSError:
+        pass
+    return names
+
+
+def fork_is_safe() -> bool:
+    """Whether nodes can be forked from this process: on Linux, and only as long as it has
+    not opened a Zenoh session. A session's runtime lives in threads of its own, which a
+    fork does not copy, and a forked node's session then waits for them forever
+    (measured: a launch after a session was opened and closed hung until killed). A
+    session opened through :class:`~coopmanip.runtime.transport.Transport` is recorded;
+    one opened through ``zenoh`` directly is recognised by its runtime's thread names."""
+    if not CAN_FORK:
+        return False
+    transport = sys.modules.get("coopmanip.runtime.transport")
+    if transport is not None and getattr(transport, "SESSION_OPENED", False):
+        return False
+    return not any(_ZENOH_THREAD.fullmatch(name) for name in _thread_names())
 
 
 def die_with_parent() -> None:  # pragma: no cover - runs in the child

@@ -93,6 +93,11 @@ def check_endpoint(ep: str, option: str) -> str:
     return ep
 
 
+#: whether this process has opened a Zenoh session: its runtime's threads exist from then
+#: on, and a process forked from this one cannot open a session (``runtime.spawn``)
+SESSION_OPENED = False
+
+
 class Transport:
     """One Zenoh session of a node and the FIFO channels of its subscriptions.
 
@@ -113,8 +118,11 @@ class Transport:
         connect: Sequence[str] = (),
         connect_timeout: float = 60.0,
     ) -> None:
+        global SESSION_OPENED
         os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         import zenoh
+
+        SESSION_OPENED = True  # (runtime.spawn: no node is forked from this process now)
 
         self.zenoh = zenoh
         conf = zenoh.Config()
