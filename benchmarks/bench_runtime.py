@@ -250,12 +250,12 @@ def main(quick: bool = False) -> dict:
            "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
     warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
     out: dict = {"load_avg_1min_start": os.getloadavg()[0]}
-    # first: nodes are forked only from a process that has not opened a Zenoh session
-    # (runtime.spawn.fork_is_safe), and latency() and floor() open sessions here
+    # the launches first: their nodes are forked only from a process that has not opened
+    # a Zenoh session (runtime.spawn.fork_is_safe), and latency() and floor() open
+    # sessions here; executed nodes' start-up CPU (seconds, varying) would also swamp
+    # cpu_per_tick's difference of two launches
     for preset in ("paper-n4", "paper-n10"):
         out[f"startup_{preset}"] = startup(preset, est, 2 if quick else 3)
-    out["latency"] = latency(2000 if quick else 5000)
-    out["floor_n10"] = floor(10, 1000 if quick else 2000)
     dur = 3.0 if quick else 10.0
     for preset in ("paper-n4", "paper-n10"):
         out[f"lockstep_{preset}"] = cpu_per_tick(preset, est, dur)
@@ -273,6 +273,8 @@ def main(quick: bool = False) -> dict:
         "response_ms_p99_max": float(max(resp)),
         "late_total": int(sum(r["late"] for r in rt["robots"])),
     }
+    out["latency"] = latency(2000 if quick else 5000)
+    out["floor_n10"] = floor(10, 1000 if quick else 2000)
     out["load_avg_1min_end"] = os.getloadavg()[0]
     save("runtime_quick" if quick else "runtime", out)
     return out
