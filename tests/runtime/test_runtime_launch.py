@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("zenoh")
-pytestmark = pytest.mark.slow(40)  # each test starts 5 processes (about 10-50 s)
+pytestmark = pytest.mark.slow(40)  # each test starts 5 processes (about 3-6 s, forked)
 
 from builders import preset_spec, simulate_preset  # noqa: E402
 from coopmanip.results import load_run  # noqa: E402
