@@ -7,8 +7,9 @@ neighbours; each process in its own process group, each dying with the launcher 
 ``PR_SET_PDEATHSIG`` on Linux), shows the world's progress, and returns the world's exit
 status. On Linux the nodes are forked from the launcher once it has loaded their code and
 kernels, unless the launcher's process has opened a Zenoh session (``runtime.spawn``);
-each is still a process of its own with its own Zenoh session. Whatever happens - a run that ends, a robot that dies, Ctrl-C, SIGTERM - every
-process it started is stopped before it returns.
+each is still a process of its own with its own Zenoh session. Whatever happens - a run
+that ends, a robot that dies, Ctrl-C, SIGTERM - every process it started is stopped before
+it returns.
 """
 
 from __future__ import annotations
