@@ -405,17 +405,23 @@ def build_report(out: Path, *, elapsed: float = 0.0) -> list[Claim]:
 
     draw_paper_figures(out, first)
     data.claims = _claims(data.per_case)
-    _add_bounds(data.claims, trial_scenario("paper-n10", 0, data.quick))
+    _add_bounds(data.claims, trial_scenario("paper-n10", 0, data.quick), out / BOUNDS_FILE)
     _write_report(data)
     return data.claims
 
 
-def _add_bounds(claims: list[Claim], scenario: Scenario) -> None:
+#: the report's Cramér–Rao bounds, kept with what they were computed from
+BOUNDS_FILE = "bounds.json"
+
+
+def _add_bounds(claims: list[Claim], scenario: Scenario, kept: Path) -> None:
     """Put the Cramér–Rao bound (``coopmanip bound``, n = 10) beside each estimate claim;
-    a quoted error below what any estimator can typically reach is marked unattainable."""
+    a quoted error below what any estimator can typically reach is marked unattainable.
+    The bounds are kept in ``kept`` (read again while the scenario and sources are the
+    same)."""
     from coopmanip.estimation.bound import attainable, claim_bounds
 
-    bounds = claim_bounds(scenario)
+    bounds = claim_bounds(scenario, kept=kept)
     quoted = {"mass estimate": ("m", PAPER_M_ERR), "moment of inertia estimate": ("J", PAPER_J_ERR)}
     for c in claims:
         key = quoted.get(c.text, ("z_C", None) if c.text.startswith("CoM estimate") else None)

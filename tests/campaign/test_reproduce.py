@@ -44,7 +44,8 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["seeds"] == 2 and len(summary["claims"]) == len(claims)
     figs = {f.name: f.stat().st_mtime_ns for f in out.glob("fig*_n*.*")}
-    assert len(figs) == 6 and json.loads((out / "figures.json").read_text())["files"]
+    figs["bounds.json"] = (out / "bounds.json").stat().st_mtime_ns  # kept like the figures
+    assert len(figs) == 7 and json.loads((out / "figures.json").read_text())["files"]
     stamps = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in out.glob("*/trial-*")}
     assert len(stamps) == 8
     table = pd.read_parquet(out / "results.parquet")
@@ -68,7 +69,8 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     )
     after = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps}
     assert {d for d in stamps if after[d] != stamps[d]} == {t0, t1}
-    # the paper's figures show the first trials, which did not change: not drawn again
+    # the paper's figures show the first trials, which did not change: not drawn again;
+    # the bounds are of the same scenario: read, not integrated again
     assert {f: (out / f).stat().st_mtime_ns for f in figs} == figs
     rerun = pd.read_parquet(out / "results.parquet")
     assert len(rerun) == 8 and rerun["trial_id"].is_unique

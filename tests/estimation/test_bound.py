@@ -112,3 +112,35 @@ def test_bound_grows_as_sigma_and_geometry_knowledge_helps():
     z = fisher_information(M_TRUE, J_TRUE, V0, W0, R_TRUE, 0 * f, 0 * tau, DT, SIGMA)
     bz = bounds_from_fisher(z, M_TRUE, J_TRUE, R_TRUE, EDGES)
     assert bz["m"]["abs"] == np.inf and bz["J"]["abs"] == np.inf
+
+
+def test_claim_bounds_are_kept_while_the_scenario_and_the_sources_are_the_same(
+    tmp_path, monkeypatch
+):
+    import coopmanip.estimation.bound as bound
+    import coopmanip.provenance as provenance
+    from coopmanip.scenario.loader import load_scenario
+
+    calls = []
+
+    def integrate(scenario):
+        calls.append(scenario.seed)
+        return {"m": {"window": np.float64(0.5), "note": "b"}, "z_C": {"window": np.ones(2)}}
+
+    monkeypatch.setattr(bound, "_claim_bounds", integrate)
+    kept = tmp_path / "bounds.json"
+    sc = load_scenario("paper-n4", [])
+    first = bound.claim_bounds(sc, kept=kept)
+    assert first == bound.claim_bounds(sc, kept=kept) == {
+        "m": {"window": 0.5, "note": "b"}, "z_C": {"window": [1.0, 1.0]}
+    } and calls == [sc.seed]  # fmt: skip
+    assert bound.claim_bounds(load_scenario("paper-n4", ["seed=8"]), kept=kept) == first
+    assert calls == [sc.seed, 8]  # another scenario: integrated again
+    kept.write_text("{ not json")
+    bound.claim_bounds(sc, kept=kept)
+    monkeypatch.setattr(provenance, "source_hash", lambda: "other sources")
+    bound.claim_bounds(sc, kept=kept)
+    assert calls == [sc.seed, 8, sc.seed, sc.seed]  # a corrupt file, other sources
+    bound.claim_bounds(sc)
+    assert len(calls) == 5  # nothing kept: integrated
+    assert not [p for p in tmp_path.iterdir() if p.name != "bounds.json"]  # no temporaries
