@@ -110,16 +110,17 @@ def test_killing_a_robot_ends_the_run_naming_it_and_keeps_the_partial_run(tmp_pa
 
 
 def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
+    """10 s at 100 Hz: paced by the wall clock, so long in wall time but light on CPU."""
     over = ['controller.type="partial"', 'controller.twist_source="sensors"', "dt=0.01",
-            "duration=3", "network.latency=1"]  # fmt: skip
+            "duration=10", "network.latency=1"]  # fmt: skip
     code = _launch(over, tmp_path / "run", mode="realtime", rate=100.0)
     assert code == 0
     rt = load_run(tmp_path / "run").metrics["runtime"]
     assert rt["mode"] == "realtime" and rt["rate_hz"] == 100.0
-    assert rt["ticks"] == 301
-    assert 2.95 < rt["wall_seconds"] < 4.5  # paced by the wall clock (300 periods of 10 ms)
+    assert rt["ticks"] == 1001
+    assert 9.95 < rt["wall_seconds"] < 13.0  # paced by the wall clock (1000 periods of 10 ms)
     for r in rt["robots"]:
-        assert r["on_time"] + r["missed"] == 301  # every tick accounted for
+        assert r["on_time"] + r["missed"] == 1001  # every tick accounted for
         assert r["msg_age_rounds_median"] >= 1  # latency 1 round at least
         assert r["response_ms_median"] is not None
     assert rt["missed_total"] == sum(r["missed"] for r in rt["robots"])
