@@ -401,11 +401,14 @@ def build_report(out: Path, *, elapsed: float = 0.0) -> list[Claim]:
         for r in rs[:1]
         if r["seed_index"] == 0 and r.get("run_dir")
     }
+    from coopmanip.estimation.claims import bounds_beside
     from coopmanip.viz.paper_figures import draw_paper_figures
 
-    draw_paper_figures(out, first)
+    bound_scenario = trial_scenario("paper-n10", 0, data.quick)
+    with bounds_beside(bound_scenario, out / BOUNDS_FILE):
+        draw_paper_figures(out, first)
     data.claims = _claims(data.per_case)
-    _add_bounds(data.claims, trial_scenario("paper-n10", 0, data.quick), out / BOUNDS_FILE)
+    _add_bounds(data.claims, bound_scenario, out / BOUNDS_FILE)
     _write_report(data)
     return data.claims
 
@@ -419,7 +422,8 @@ def _add_bounds(claims: list[Claim], scenario: Scenario, kept: Path) -> None:
     a quoted error below what any estimator can typically reach is marked unattainable.
     The bounds are kept in ``kept`` (read again while the scenario and sources are the
     same)."""
-    from coopmanip.estimation.bound import attainable, claim_bounds
+    from coopmanip.estimation.bound import attainable
+    from coopmanip.estimation.claims import claim_bounds
 
     bounds = claim_bounds(scenario, kept=kept)
     quoted = {"mass estimate": ("m", PAPER_M_ERR), "moment of inertia estimate": ("J", PAPER_J_ERR)}

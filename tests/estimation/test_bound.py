@@ -117,7 +117,7 @@ def test_bound_grows_as_sigma_and_geometry_knowledge_helps():
 def test_claim_bounds_are_kept_while_the_scenario_and_the_sources_are_the_same(
     tmp_path, monkeypatch
 ):
-    import coopmanip.estimation.bound as bound
+    import coopmanip.estimation.claims as bound
     import coopmanip.provenance as provenance
     from coopmanip.scenario.loader import load_scenario
 
@@ -144,3 +144,30 @@ def test_claim_bounds_are_kept_while_the_scenario_and_the_sources_are_the_same(
     bound.claim_bounds(sc)
     assert len(calls) == 5  # nothing kept: integrated
     assert not [p for p in tmp_path.iterdir() if p.name != "bounds.json"]  # no temporaries
+
+
+def test_bounds_beside_computes_them_in_another_process_and_stops_it_on_an_interrupt(
+    tmp_path, monkeypatch
+):
+    import multiprocessing
+
+    import pytest
+
+    import coopmanip.estimation.claims as claims
+    from coopmanip.reproduce import trial_scenario
+
+    sc = trial_scenario("paper-n4", 0, True)  # a short schedule: under a second of bounds
+
+    def not_here(scenario):
+        raise AssertionError("computed in this process")
+
+    monkeypatch.setattr(claims, "_claim_bounds", not_here)  # (a spawned child has its own)
+    kept = tmp_path / "bounds.json"
+    with claims.bounds_beside(sc, kept):
+        pass  # (the report draws its figures here)
+    assert claims.claim_bounds(sc, kept=kept)["m"]["schedule"] > 0  # read, not computed
+    assert not multiprocessing.active_children()
+    kept.unlink()
+    with pytest.raises(KeyboardInterrupt), claims.bounds_beside(sc, kept):
+        raise KeyboardInterrupt
+    assert not multiprocessing.active_children()  # stopped and reaped

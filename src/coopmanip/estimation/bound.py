@@ -31,10 +31,7 @@ Windows are those of the estimator (``estimation/schedule.py``): Step 1's fit wi
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -48,7 +45,6 @@ __all__ = [
     "attainable",
     "bound_for_scenario",
     "bounds_from_fisher",
-    "claim_bounds",
     "fisher_information",
     "windows_of",
 ]
@@ -397,60 +393,6 @@ def bound_for_scenario(scenario: Scenario) -> dict[str, Any]:
 
 #: median of |X| for X ~ N(0, 1): the typical error of an efficient unbiased estimator
 MEDIAN_ABS_NORMAL = 0.6745
-
-
-def claim_bounds(scenario: Scenario, kept: Path | None = None) -> dict[str, dict[str, Any]]:
-    """Bounds to put beside accuracy claims about m, J and z_C (absolute, SI units).
-
-    ``{"m": {"window": .., "schedule": .., "note": ..}, "J": .., "z_C": {"window": [x, y],
-    "schedule": [x, y], "note": ..}}``: the bound of the estimator's own window (Step 4,
-    Step 2.3, Step 3) and of the whole schedule. :func:`attainable` tells whether a
-    quoted error can be reached at all.
-
-    With ``kept`` (a JSON file), the bounds are written there with the scenario's hash and
-    the package's source hash, and read from it instead of integrated again (a few s)
-    while both are the same.
-    """
-    if kept is None:
-        return _claim_bounds(scenario)
-    from coopmanip.provenance import source_hash
-    from coopmanip.scenario.loader import scenario_hash
-
-    key = {"scenario_hash": scenario_hash(scenario, scenario.seed), "source_hash": source_hash()}
-    try:
-        saved = json.loads(kept.read_text(encoding="utf-8"))
-        if saved["key"] == key:
-            return saved["bounds"]
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    out = _claim_bounds(scenario)
-    text = json.dumps(
-        {"key": key, "bounds": out}, indent=2, default=lambda a: np.asarray(a).tolist()
-    )
-    tmp = kept.with_name(f".{kept.name}.{os.getpid()}.tmp")
-    tmp.write_text(text + "\n", encoding="utf-8")
-    os.replace(tmp, kept)
-    return json.loads(text)["bounds"]  # the same values as a later read gives
-
-
-def _claim_bounds(scenario: Scenario) -> dict[str, dict[str, Any]]:
-    b = bound_for_scenario(scenario)["windows"]
-    out: dict[str, dict[str, Any]] = {}
-    for q, w, unit in (("m", "step4_m", "kg"), ("J", "step2_J", "kg m^2")):
-        win, sch = b[w][q]["abs"], b["schedule"][q]["abs"]
-        out[q] = {
-            "window": win,
-            "schedule": sch,
-            "note": f"Cramér–Rao bound {win:.3g} {unit} (its window), {sch:.3g} {unit} "
-            "(whole schedule)",
-        }
-    win, sch = b["step3_zC"]["z_C"]["abs"], b["schedule"]["z_C"]["abs"]
-    out["z_C"] = {
-        "window": win,
-        "schedule": sch,
-        "note": f"Cramér–Rao bound ({win[0]:.2g}, {win[1]:.2g}) m (Step 3 window)",
-    }
-    return out
 
 
 def attainable(quoted: float, schedule_bound: float) -> bool:
