@@ -27,8 +27,8 @@ def claim_bounds(scenario: Scenario, kept: Path | None = None) -> dict[str, dict
 
     ``{"m": {"window": .., "schedule": .., "note": ..}, "J": .., "z_C": {"window": [x, y],
     "schedule": [x, y], "note": ..}}``: the bound of the estimator's own window (Step 4,
-    Step 2.3, Step 3) and of the whole schedule. :func:`attainable` tells whether a
-    quoted error can be reached at all.
+    Step 2.3, Step 3) and of the whole schedule. :func:`coopmanip.estimation.bound.attainable`
+    tells whether a quoted error can be reached at all.
 
     With ``kept`` (a JSON file), the bounds are written there with the scenario's hash and
     the package's source hash, and read from it instead of integrated again (a few s)
