@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from typing import Any
 
 __all__ = [
+    "die_with_parent",
     "Terminated",
     "deferred",
     "interrupts_from_signals",
@@ -193,3 +194,21 @@ def interrupts_from_signals() -> Iterator[None]:
         for sig, fn in old.items():
             signal.signal(sig, fn)
         _pending = False
+
+
+def die_with_parent(parent: int) -> bool:
+    """In a child process of ``parent``: have the kernel SIGKILL it when its parent dies
+    (Linux ``PR_SET_PDEATHSIG``), and leave at once if the parent died before that was
+    armed. Returns whether it is armed (False where the platform has no such signal)."""
+    import os
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError, TypeError):
+        armed = False
+    if os.getppid() != parent:
+        os._exit(1)
+    return armed

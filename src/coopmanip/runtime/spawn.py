@@ -17,6 +17,7 @@ Either way the node is in its own process group and, on Linux, dies with the lau
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
@@ -27,8 +28,10 @@ import time
 from collections.abc import Sequence
 from typing import IO
 
+from coopmanip.signals import die_with_parent
+
 __all__ = [
-    "CAN_FORK", "Forked", "Node", "die_with_parent", "fork_is_safe", "preload", "start_node",
+    "CAN_FORK", "Forked", "Node", "fork_is_safe", "preload", "start_node",
 ]  # fmt: skip
 
 #: whether this platform can fork nodes from the launcher (Linux); elsewhere they are
@@ -66,14 +69,11 @@ def fork_is_safe() -> bool:
     return not any(_ZENOH_THREAD.fullmatch(name) for name in _thread_names())
 
 
-def die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """Ask Linux to SIGKILL this process when its parent dies (no-op elsewhere), and put
-    it in a process group of its own."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+def _own_group_dying_with(parent: int) -> None:  # pragma: no cover - runs in the child
+    """A node's first step: a process group of its own, and SIGKILL when the launcher
+    ``parent`` dies (``signals.die_with_parent``; imported with this module, since an
+    import between fork and exec could wait on a lock another thread held)."""
+    die_with_parent(parent)
     os.setpgid(0, 0)
 
 
@@ -146,26 +146,27 @@ def start_node(argv: Sequence[str], *, stdout: bool, fork: bool = CAN_FORK) -> N
         return subprocess.Popen(
             [sys.executable, "-m", "coopmanip.cli", *argv],
             stdout=subprocess.PIPE if stdout else subprocess.DEVNULL,
-            text=True, bufsize=1, preexec_fn=die_with_parent,
+            text=True, bufsize=1, preexec_fn=functools.partial(_own_group_dying_with, os.getpid()),
         )  # fmt: skip
     r, w = os.pipe() if stdout else (-1, -1)
     for s in (sys.stdout, sys.stderr):  # nothing buffered here is written twice
         s.flush()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child (coverage does not follow a fork)
-        _node_main(list(argv), r, w)
+        _node_main(list(argv), r, w, parent)
     if stdout:
         os.close(w)
     return Forked(pid, os.fdopen(r, "r", buffering=1) if stdout else None)
 
 
-def _node_main(argv: list[str], r: int, w: int) -> None:  # pragma: no cover - the child
+def _node_main(argv: list[str], r: int, w: int, parent: int) -> None:  # pragma: no cover
     """The forked child: the signal handling of a fresh process, standard output to the
     pipe (``w``) or to ``/dev/null``, then ``coopmanip.cli.main(argv)``; it leaves with
     ``os._exit``, running none of the launcher's exit handlers."""
     code = 70
     try:
-        die_with_parent()
+        _own_group_dying_with(parent)
         for sig in (signal.SIGTERM, signal.SIGHUP):
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -134,19 +134,11 @@ def _die_with_parent(parent: int) -> None:
     import threading
     import time
 
+    from coopmanip.signals import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    armed = False
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        armed = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):
-        armed = False
-    if os.getppid() != parent:  # the parent died before the death signal was armed
-        os._exit(1)
-    if not armed:
+    if not die_with_parent(parent):
 
         def watch() -> None:
             while os.getppid() == parent:
