@@ -115,3 +115,22 @@ def test_sensor_noise_statistics_and_period():
     a2, _ = simulate_preset("paper-n4", [*over, "sensors.period_steps=10"])
     vm = a2["v_meas"][:, 0, 0]
     assert np.all(vm[1:10] == vm[0]) and vm[10] != vm[0]
+
+
+def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
+    """The figures' import waits for the loop's first chunk (else it competes for the GIL
+    with the loading of the compiled loop), and then runs beside the loop."""
+    import threading
+
+    from coopmanip import runner
+    from coopmanip.viz import figures
+
+    imported = threading.Event()
+    monkeypatch.setattr(figures, "preload", imported.set)
+    told: list[tuple[int, int]] = []
+    thread, go, progress = runner._preload_beside(lambda d, n: told.append((d, n)))
+    assert not imported.wait(0.3) and not go.is_set()
+    progress(2000, 200001)  # the first chunk is done
+    assert imported.wait(5.0) and told == [(2000, 200001)]
+    thread.join(5.0)
+    assert not thread.is_alive()

@@ -359,10 +359,10 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-m", "coopmanip.cli", "plot", str(est_run), "--out", str(tmp_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env={**os.environ, "COOPMANIP_PLOT_JOBS": "2"}, start_new_session=True,
+        env={**os.environ, "COOPMANIP_PLOT_JOBS": "3"}, start_new_session=True,
     )  # fmt: skip
     workers: list[int] = []
-    try:
+    try:  # 3 jobs: this process and 2 forked workers
         assert _wait_for(lambda: len(_children(p.pid)) >= 2, 60), "no plot workers started"
         workers = _children(p.pid)
         p.kill()  # SIGKILL: no handler runs in the parent
@@ -374,26 +374,47 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
                 os.kill(w, signal.SIGKILL)
 
 
-def test_5_an_interrupt_while_the_plot_pool_starts_stops_its_workers(
+def test_5_an_interrupt_while_this_process_draws_stops_the_figure_workers(
     est_run, tmp_path, monkeypatch
 ):
-    """SIGTERM (here: its KeyboardInterrupt) between the fork of the figure workers and
-    the start of the pool's manager thread: the interrupt propagates (not a RuntimeError
-    from joining the thread that never started, which the CLI reports as a bug), and no
-    worker is left running."""
+    """SIGTERM (here: its KeyboardInterrupt) while this process draws its share of the
+    figures and the forked workers draw theirs: the interrupt propagates, no worker is left
+    running and no temporary figure file is left behind."""
     import multiprocessing as mp
-    from concurrent.futures import process
 
-    from coopmanip.viz.figures import plot_run
+    from coopmanip.viz import figures
 
-    def interrupted(self):
-        raise KeyboardInterrupt
+    me = os.getpid()
+    draw = figures._render
 
-    monkeypatch.setattr(process._ExecutorManagerThread, "start", interrupted)
+    def interrupted(jobs):
+        if os.getpid() == me:
+            time.sleep(0.5)  # the workers are drawing by now
+            raise KeyboardInterrupt
+        return draw(jobs)
+
+    monkeypatch.setattr(figures, "_render", interrupted)
     before = set(mp.active_children())
     with pytest.raises(KeyboardInterrupt):
-        plot_run(est_run, tmp_path / "fig", jobs=2)
+        figures.plot_run(est_run, tmp_path / "fig", jobs=3)
     assert [p for p in mp.active_children() if p not in before and p.is_alive()] == []
+    assert list((tmp_path / "fig").glob(".*.tmp")) == []
+
+
+def test_5_a_failing_figure_worker_is_reported_with_its_error(est_run, tmp_path, monkeypatch):
+    from coopmanip.viz import figures
+
+    me = os.getpid()
+    draw = figures._render
+
+    def broken(jobs):
+        if os.getpid() != me:
+            raise ValueError("no room on the canvas")
+        return draw(jobs)
+
+    monkeypatch.setattr(figures, "_render", broken)
+    with pytest.raises(RuntimeError, match="ValueError: no room on the canvas"):
+        figures.plot_run(est_run, tmp_path / "fig", jobs=2)
 
 
 # -- 6-8: crashes that are now one-line errors ----------------------------------------------

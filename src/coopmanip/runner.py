@@ -77,6 +77,32 @@ def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     return simulate(spec, progress=progress)
 
 
+def _preload_beside(progress: Callable[[int, int], None] | None) -> tuple[Any, Any, Any]:
+    """A started thread that imports matplotlib (:func:`coopmanip.viz.figures.preload`)
+    once the compiled loop runs, the event that lets it start, and the progress callback
+    that sets the event (the loop's first chunk is done; set it when the run ends too).
+    Started at once, the import competed for the GIL with the loading of the compiled
+    loop and delayed the run by about as long as the import took."""
+    import threading
+
+    from coopmanip.viz.figures import preload as _preload
+
+    go = threading.Event()
+
+    def work() -> None:
+        go.wait()
+        _preload()
+
+    def told(done: int, total: int) -> None:
+        go.set()
+        if progress is not None:
+            progress(done, total)
+
+    thread = threading.Thread(target=work, daemon=True)
+    thread.start()
+    return thread, go, told
+
+
 def _interrupt_reason(t_end: float) -> str:
     from coopmanip import signals
 
@@ -119,17 +145,16 @@ def run_scenario(
     size = preflight(scenario)
     preload = None
     if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
-        import threading
-
-        from coopmanip.viz.figures import preload as _preload
-
-        preload = threading.Thread(target=_preload, daemon=True)
-        preload.start()
+        preload, loop_runs, progress = _preload_beside(progress)
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )
     with stage as tmp:
-        arrays, completed = _simulate(scenario, progress)
+        try:
+            arrays, completed = _simulate(scenario, progress)
+        finally:
+            if preload is not None:
+                loop_runs.set()
         divergence = getattr(arrays, "divergence", None)
         if int(len(arrays.get("t", ()))) == 0:
             if divergence is None:  # interrupted before the first sample: nothing to save
@@ -207,13 +232,25 @@ def finish_run(
     run.metrics = metrics
     if out_dir is not None:
         out = Path(out_dir)
-        save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
-        run.directory = out.absolute()
-        if plots and run.K > 1:
-            from coopmanip.viz.figures import plot_run
+        figures = None
+        if plots and run.K > 1:  # the first-look figures (the rest: plot DIR), drawn by
+            from coopmanip.viz.figures import start_plot_run  # a worker while this saves
 
-            plot_run(run, out, quick=True)  # the first-look figures; the rest: plot DIR
+            figures = start_plot_run(run, out, quick=True, busy=_SAVE_S)
+        try:
+            save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
+        except BaseException:
+            if figures is not None:
+                figures.cancel()
+            raise
+        run.directory = out.absolute()
+        if figures is not None:
+            figures.finish()
     return run
+
+
+#: about the time save_run takes for a paper-n10 run, s (for the split of the figures)
+_SAVE_S = 0.3
 
 
 def _no_samples(divergence: Any) -> None:

@@ -1,5 +1,6 @@
-"""Every figure of a run at once (:func:`plot_run`), drawn by forked worker processes when
-there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and ``coopmanip plot``.
+"""Every figure of a run at once (:func:`plot_run`), drawn by this process and forked worker
+processes when there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and
+``coopmanip plot``.
 """
 
 from __future__ import annotations
@@ -8,13 +9,14 @@ import contextlib
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from coopmanip.results import RunResult
 from coopmanip.viz.plots import plot_estimates, plot_g_hat, plot_twist, plot_whole_run
 from coopmanip.viz.style import as_run, figure_stem
 from coopmanip.viz.topview import plot_topview
 
-__all__ = ["FIRST_LOOK", "plot_run", "preload"]
+__all__ = ["FIRST_LOOK", "PendingFigures", "plot_run", "preload", "start_plot_run"]
 
 
 #: the figures ``coopmanip run`` draws (PNG only): the ones people look at first
@@ -70,9 +72,26 @@ def plot_run(
     figures of :data:`FIRST_LOOK`, as PNG; ``coopmanip plot DIR`` draws the rest.
 
     With ``jobs > 1`` (default: 2 where ``fork`` is available and there are 2+ CPUs;
-    ``COOPMANIP_PLOT_JOBS=1`` turns it off) the figures are drawn by forked worker
-    processes, since matplotlib is single-threaded and the figures are independent.
+    ``COOPMANIP_PLOT_JOBS=1`` turns it off) ``jobs - 1`` forked worker processes draw
+    some of the figures while this process draws the others (matplotlib is
+    single-threaded and the figures are independent); see :func:`start_plot_run`.
     """
+    return start_plot_run(run, out_dir, jobs=jobs, quick=quick).finish()
+
+
+def start_plot_run(
+    run: RunResult | str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    jobs: int | None = None,
+    quick: bool = False,
+    busy: float = 0.0,
+) -> PendingFigures:
+    """Start :func:`plot_run`: fork the worker processes, which start drawing at once, and
+    return a :class:`PendingFigures` whose ``finish()`` draws this process's share and
+    waits for the workers. Between the two calls this process is free for other work of
+    about ``busy`` seconds (``coopmanip run`` saves the run meanwhile), which the split
+    of the figures allows for."""
     run = as_run(run)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -81,48 +100,102 @@ def plot_run(
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
     import multiprocessing as mp
 
-    if jobs < 2 or len(work) < 3 or "fork" not in mp.get_all_start_methods():
-        return _render(work)
+    if jobs < 2 or len(work) < 2 or "fork" not in mp.get_all_start_methods():
+        return PendingFigures(out, work, work, [])
     preload()  # import matplotlib once, before forking: the workers inherit it
+    parts = _split(work, jobs, busy)
+    ctx = mp.get_context("fork")
+    workers: list[tuple[Any, Any]] = []
+    try:
+        for part in parts[1:]:
+            if not part:
+                continue
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_worker, args=(part, send, os.getpid()), daemon=True)
+            proc.start()
+            send.close()  # (the worker's end: EOF here if it dies without a word)
+            workers.append((proc, recv))
+    except BaseException:
+        _stop(workers, out)
+        raise
+    return PendingFigures(out, work, parts[0], workers)
 
-    from concurrent.futures import ProcessPoolExecutor
 
-    # longest-first assignment by measured relative cost, so the workers finish together
-    cost = {"twist": 3.0, "estimates": 2.5, "g_hat": 2.2, "whole_run": 1.0, "topview": 0.5}
+#: relative drawing time of each figure (measured), for splitting them between processes
+FIGURE_COST = {"twist": 3.0, "estimates": 2.5, "g_hat": 2.2, "whole_run": 1.0, "topview": 0.5}
+#: seconds of drawing one unit of :data:`FIGURE_COST` stands for (paper-n10, this machine)
+COST_UNIT_S = 0.42
+
+
+def _split(work: list, jobs: int, busy: float) -> list[list]:
+    """Longest first to the least loaded of ``jobs`` parts (part 0: this process, already
+    busy for ``busy`` seconds), so that the processes finish together."""
     parts: list[list] = [[] for _ in range(jobs)]
-    load = [0.0] * jobs
-    for job in sorted(work, key=lambda j: -cost.get(Path(j[1][1]).name, 1.0)):
+    load = [busy / COST_UNIT_S] + [0.0] * (jobs - 1)
+    for job in sorted(work, key=lambda j: -FIGURE_COST.get(Path(j[1][1]).name, 1.0)):
         w = load.index(min(load))
         parts[w].append(job)
-        load[w] += cost.get(Path(job[1][1]).name, 1.0)
-    pool = ProcessPoolExecutor(
-        max_workers=jobs,
-        mp_context=mp.get_context("fork"),
-        initializer=_die_with_parent,
-        initargs=(os.getpid(),),
-    )
-    try:
-        results = list(pool.map(_render, parts))
-    except BaseException:  # interrupted or failed: stop the workers now, not after them
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        for proc in procs:
-            with contextlib.suppress(Exception):
-                proc.kill()
+        load[w] += FIGURE_COST.get(Path(job[1][1]).name, 1.0)
+    return parts
+
+
+class PendingFigures:
+    """Figures being drawn by forked workers (:func:`start_plot_run`)."""
+
+    def __init__(self, out: Path, work: list, own: list, workers: list[tuple[Any, Any]]):
+        self.out, self.work, self.own, self.workers = out, work, own, workers
+
+    def finish(self) -> list[Path]:
+        """Draw this process's share, wait for the workers; return every written path (in
+        the order of :func:`plot_run`). A worker that failed raises ``RuntimeError`` with
+        its error; an interrupt or error here stops the workers and re-raises."""
         try:
-            pool.shutdown(wait=True, cancel_futures=True)
-        except RuntimeError:  # interrupted after the workers forked, before the pool's
-            for proc in procs:  # manager thread started: shutdown cannot join it
-                with contextlib.suppress(Exception):
-                    proc.join(5.0)
+            paths = _render(self.own)
+            for proc, recv in self.workers:
+                try:
+                    ok, msg = recv.recv()
+                except EOFError:
+                    proc.join()
+                    ok, msg = False, f"the figure worker died (exit code {proc.exitcode})"
+                proc.join()
+                if not ok:
+                    raise RuntimeError(f"drawing the figures failed: {msg}")
+                paths += [Path(p) for p in msg]
+        except BaseException:
+            self.cancel()
+            raise
+        self.workers = []
+        order = {str(p): i for i, p in enumerate(_expected_paths(self.work))}
+        return sorted(paths, key=lambda p: order.get(str(p), len(order)))
+
+    def cancel(self) -> None:
+        """Stop the workers now and remove the temporary file of any figure they were
+        saving."""
+        _stop(self.workers, self.out)
+        self.workers = []
+
+
+def _worker(part: list, send: Any, parent: int) -> None:
+    """A figure worker: draw ``part``, then send ``(True, written paths)`` or ``(False,
+    the error's text)``."""
+    _die_with_parent(parent)
+    try:
+        send.send((True, [str(p) for p in _render(part)]))
+    except Exception as exc:  # noqa: BLE001 - the parent reports it
+        send.send((False, f"{type(exc).__name__}: {exc}"))
+
+
+def _stop(workers: list[tuple[Any, Any]], out: Path) -> None:
+    for proc, _recv in workers:
+        with contextlib.suppress(Exception):
+            proc.kill()
+    for proc, _recv in workers:
+        with contextlib.suppress(Exception):
+            proc.join(5.0)
         # a killed worker cannot remove the temporary file of the figure it was saving
-        for proc in procs:
-            for tmp in out.glob(f".*.{proc.pid}.tmp"):
-                with contextlib.suppress(OSError):
-                    tmp.unlink()
-        raise
-    pool.shutdown(wait=True)
-    order = {str(p): i for i, p in enumerate(_expected_paths(work))}
-    return sorted((p for r in results for p in r), key=lambda p: order.get(str(p), 0))
+        for tmp in out.glob(f".*.{proc.pid}.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
 
 def _die_with_parent(parent: int) -> None:
