@@ -1,6 +1,7 @@
 """Run every benchmark and print their tables (``make bench``; ``--quick`` for a short pass).
 
-Sections: core engine (``bench_core``), decentralized estimator (``bench_estimation``),
+Sections: core engine (``bench_core``), the cost of each estimation stage
+(``bench_stages``), decentralized estimator (``bench_estimation``),
 figures and animation (``bench_viz``), campaigns (``bench_campaign``: sweep throughput,
 local and Dask overhead) and MuJoCo backend (``bench_mujoco``, skipped with a note when
 ``mujoco`` is not importable). Results are also written as JSON under
@@ -22,6 +23,7 @@ import bench_bound  # noqa: E402
 import bench_campaign  # noqa: E402
 import bench_core  # noqa: E402
 import bench_estimation  # noqa: E402
+import bench_stages  # noqa: E402
 import bench_viz  # noqa: E402
 from _util import machine  # noqa: E402
 
@@ -46,6 +48,7 @@ def main() -> None:
         flush=True,
     )
     _section("core", bench_core, quick)
+    _section("stages (where the full pipeline's time goes)", bench_stages, quick)
     _section("estimation", bench_estimation, quick)
     _section("viz", bench_viz, quick)
     _section("campaign", bench_campaign, quick)
