@@ -134,3 +134,21 @@ def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
     assert imported.wait(5.0) and told == [(2000, 200001)]
     thread.join(5.0)
     assert not thread.is_alive()
+
+
+def test_the_command_freezes_the_collector_only_as_a_program_of_its_own(monkeypatch, capsys):
+    """``coopmanip`` (the console script) skips the shutdown's collection over the objects
+    numba and matplotlib leave; ``main`` itself (called by tests and scripts) does not."""
+    import gc
+    from importlib.metadata import entry_points
+
+    from coopmanip import cli
+
+    frozen: list[bool] = []
+    monkeypatch.setattr(gc, "freeze", lambda: frozen.append(True))
+    assert cli.main(["presets"]) == 0 and frozen == []
+    assert cli.console(["presets"]) == 0 and frozen == [True]
+    assert cli.console(["show", "no-such-preset"]) == 2 and frozen == [True, True]
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "coopmanip"]
+    assert script.value == "coopmanip.cli:console"
+    capsys.readouterr()

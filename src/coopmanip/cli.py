@@ -437,5 +437,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return errors.EXIT_BUG
 
 
+def console(argv: Sequence[str] | None = None) -> int:
+    """The ``coopmanip`` command as a program of its own (the console script, ``python -m
+    coopmanip.cli``): :func:`main`, then the garbage collector's objects frozen.
+
+    Python's shutdown ends with a garbage collection over every object still alive, and
+    numba's compiler and matplotlib leave a great many: measured on ``run paper-n10``, the
+    process took 0.5-0.8 s to exit after ``main`` returned, 0.15 s with the objects frozen
+    (``gc.freeze``: the collector skips them; the process frees them as it ends). Callers
+    that go on after :func:`main` (tests, scripts) call it directly instead."""
+    status = main(argv)
+    import gc
+
+    gc.freeze()
+    return status
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console())
