@@ -13,6 +13,10 @@ hands the first quarter of the tests out round robin, so the long ones are sprea
 the workers from the start instead of one of them ending the run alone. ``seconds`` is a
 rough wall time on 2 busy cores, used only for this order.
 
+Each test process freezes the garbage collector's objects when the session ends, as the
+``coopmanip`` program does (``cli.console``): the interpreter's final collection over
+what numba and matplotlib leave costs about half a second per process otherwise.
+
 Hypothesis runs without its per-example deadline: a deadline is a timing assertion, and
 on a shared machine the first example of a property also pays for a kernel's compilation.
 """
@@ -42,3 +46,9 @@ def _compiled_kernels() -> None:
     from coopmanip.campaign.trial import warm_up
 
     warm_up()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    import gc
+
+    gc.freeze()
