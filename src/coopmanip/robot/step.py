@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit_inline
+from coopmanip._jit import njit_inline, njit_inline_in_loop
 from coopmanip.control.partial import partial_force, tracking_input
 from coopmanip.control.robust import robust_input, saturate_force
 from coopmanip.estimation.robot import estimator_step
@@ -146,7 +146,7 @@ def _controller_input(task: np.ndarray, cfg: np.ndarray, state: np.ndarray) -> N
         )  # fmt: skip
 
 
-@njit_inline
+@njit_inline_in_loop
 def robot_step(
     t: float,
     task: np.ndarray,
