@@ -359,10 +359,10 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
     p = subprocess.Popen(
         [sys.executable, "-m", "coopmanip.cli", "plot", str(est_run), "--out", str(tmp_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env={**os.environ, "COOPMANIP_PLOT_JOBS": "3"}, start_new_session=True,
+        env={**os.environ, "COOPMANIP_PLOT_JOBS": "2"}, start_new_session=True,
     )  # fmt: skip
     workers: list[int] = []
-    try:  # 3 jobs: this process and 2 forked workers
+    try:
         assert _wait_for(lambda: len(_children(p.pid)) >= 2, 60), "no plot workers started"
         workers = _children(p.pid)
         p.kill()  # SIGKILL: no handler runs in the parent
@@ -374,11 +374,9 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
                 os.kill(w, signal.SIGKILL)
 
 
-def test_5_an_interrupt_while_this_process_draws_stops_the_figure_workers(
-    est_run, tmp_path, monkeypatch
-):
-    """SIGTERM (here: its KeyboardInterrupt) while this process draws its share of the
-    figures and the forked workers draw theirs: the interrupt propagates, no worker is left
+def test_5_an_interrupt_while_the_figure_workers_draw_stops_them(est_run, tmp_path, monkeypatch):
+    """SIGTERM (here: its KeyboardInterrupt, from an alarm) while the forked workers draw
+    and this process waits for them: the interrupt propagates at once, no worker is left
     running and no temporary figure file is left behind."""
     import multiprocessing as mp
 
@@ -387,16 +385,26 @@ def test_5_an_interrupt_while_this_process_draws_stops_the_figure_workers(
     me = os.getpid()
     draw = figures._render
 
-    def interrupted(jobs):
-        if os.getpid() == me:
-            time.sleep(0.5)  # the workers are drawing by now
-            raise KeyboardInterrupt
-        return draw(jobs)
+    def slow(jobs, **kw):
+        if os.getpid() != me:
+            time.sleep(60.0)  # a worker still drawing when the interrupt comes
+        return draw(jobs, **kw)
 
-    monkeypatch.setattr(figures, "_render", interrupted)
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures, "_render", slow)
     before = set(mp.active_children())
-    with pytest.raises(KeyboardInterrupt):
-        figures.plot_run(est_run, tmp_path / "fig", jobs=3)
+    old = signal.signal(signal.SIGALRM, interrupt)
+    t0 = time.monotonic()
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 1.0)
+        with pytest.raises(KeyboardInterrupt):
+            figures.plot_run(est_run, tmp_path / "fig", jobs=2)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
+    assert time.monotonic() - t0 < 20.0
     assert [p for p in mp.active_children() if p not in before and p.is_alive()] == []
     assert list((tmp_path / "fig").glob(".*.tmp")) == []
 
@@ -407,10 +415,10 @@ def test_5_a_failing_figure_worker_is_reported_with_its_error(est_run, tmp_path,
     me = os.getpid()
     draw = figures._render
 
-    def broken(jobs):
+    def broken(jobs, **kw):
         if os.getpid() != me:
             raise ValueError("no room on the canvas")
-        return draw(jobs)
+        return draw(jobs, **kw)
 
     monkeypatch.setattr(figures, "_render", broken)
     with pytest.raises(RuntimeError, match="ValueError: no room on the canvas"):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,7 +83,14 @@ def _preload_beside(progress: Callable[[int, int], None] | None) -> tuple[Any, A
     once the compiled loop runs, the event that lets it start, and the progress callback
     that sets the event (the loop's first chunk is done; set it when the run ends too).
     Started at once, the import competed for the GIL with the loading of the compiled
-    loop and delayed the run by about as long as the import took."""
+    loop and delayed the run by about as long as the import took.
+
+    While it imports, the thread switch interval is 0.5 ms instead of 5 ms: the loop
+    returns to Python between chunks and blocks of random draws, and each return waits
+    for the GIL until the importing thread hands it over. Measured: a two-phase paper-n10
+    run beside a busy Python thread took 2.2 s with the default interval and 1.5 s with
+    0.5 ms, as beside a busy process (0.75 s alone; the two CPUs of this machine slow each
+    other down)."""
     import threading
 
     from coopmanip.viz.figures import preload as _preload
@@ -91,7 +99,12 @@ def _preload_beside(progress: Callable[[int, int], None] | None) -> tuple[Any, A
 
     def work() -> None:
         go.wait()
-        _preload()
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(interval, 0.0005))
+        try:
+            _preload()
+        finally:
+            sys.setswitchinterval(interval)
 
     def told(done: int, total: int) -> None:
         go.set()
@@ -234,9 +247,9 @@ def finish_run(
         out = Path(out_dir)
         figures = None
         if plots and run.K > 1:  # the first-look figures (the rest: plot DIR), drawn by
-            from coopmanip.viz.figures import start_plot_run  # a worker while this saves
+            from coopmanip.viz.figures import start_plot_run  # workers while this saves
 
-            figures = start_plot_run(run, out, quick=True, busy=_SAVE_S)
+            figures = start_plot_run(run, out, quick=True)
         try:
             save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
         except BaseException:
@@ -247,10 +260,6 @@ def finish_run(
         if figures is not None:
             figures.finish()
     return run
-
-
-#: about the time save_run takes for a paper-n10 run, s (for the split of the figures)
-_SAVE_S = 0.3
 
 
 def _no_samples(divergence: Any) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -183,3 +184,26 @@ def test_import_does_not_load_pyplot():
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_an_interrupt_while_drawing_in_this_process_comes_after_the_figure(tmp_path, monkeypatch):
+    """With one job the figures are drawn in this process; a Ctrl-C that arrives while one
+    is drawn (inside matplotlib, where it could surface as one of its errors) is raised as
+    KeyboardInterrupt once that figure is saved, and no later figure is drawn."""
+    import signal
+
+    run = make_run(estimates=True)
+    jobs = figures._figure_jobs(run, tmp_path, quick=True)
+    first, second = Path(jobs[0][1][1]).name, Path(jobs[1][1][1]).name
+    draw = jobs[0][0]
+
+    def interrupted(*args):
+        signal.raise_signal(signal.SIGINT)
+        return draw(*args)
+
+    monkeypatch.setitem(figures.__dict__, draw.__name__, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        figures.plot_run(run, tmp_path, jobs=1, quick=True)
+    assert (tmp_path / f"{first}.png").is_file()
+    assert not (tmp_path / f"{second}.png").exists()
+    assert list(tmp_path.glob(".*.tmp")) == []

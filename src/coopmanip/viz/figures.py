@@ -1,6 +1,5 @@
-"""Every figure of a run at once (:func:`plot_run`), drawn by this process and forked worker
-processes when there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and
-``coopmanip plot``.
+"""Every figure of a run at once (:func:`plot_run`), drawn by forked worker processes when
+there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and ``coopmanip plot``.
 """
 
 from __future__ import annotations
@@ -42,10 +41,19 @@ def _figure_jobs(
     return jobs
 
 
-def _render(jobs: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:
+def _render(
+    jobs: list[tuple[Callable[..., list[Path]], tuple]], hold_interrupts: bool = False
+) -> list[Path]:
+    """Draw ``jobs``; with ``hold_interrupts`` (drawing in the main process), a Ctrl-C or
+    SIGTERM is delivered after the figure being drawn: raised inside matplotlib's drawing,
+    it can surface as one of matplotlib's errors (``ValueError: Invalid bounding box``)
+    instead of an interrupt."""
+    from coopmanip import signals
+
     paths: list[Path] = []
     for fn, args in jobs:
-        paths += fn(*args)
+        with signals.deferred() if hold_interrupts else contextlib.nullcontext():
+            paths += fn(*args)
     return paths
 
 
@@ -72,9 +80,9 @@ def plot_run(
     figures of :data:`FIRST_LOOK`, as PNG; ``coopmanip plot DIR`` draws the rest.
 
     With ``jobs > 1`` (default: 2 where ``fork`` is available and there are 2+ CPUs;
-    ``COOPMANIP_PLOT_JOBS=1`` turns it off) ``jobs - 1`` forked worker processes draw
-    some of the figures while this process draws the others (matplotlib is
-    single-threaded and the figures are independent); see :func:`start_plot_run`.
+    ``COOPMANIP_PLOT_JOBS=1`` turns it off) the figures are drawn by ``jobs`` forked
+    worker processes (matplotlib is single-threaded and the figures are independent);
+    see :func:`start_plot_run`.
     """
     return start_plot_run(run, out_dir, jobs=jobs, quick=quick).finish()
 
@@ -85,13 +93,16 @@ def start_plot_run(
     *,
     jobs: int | None = None,
     quick: bool = False,
-    busy: float = 0.0,
 ) -> PendingFigures:
     """Start :func:`plot_run`: fork the worker processes, which start drawing at once, and
-    return a :class:`PendingFigures` whose ``finish()`` draws this process's share and
-    waits for the workers. Between the two calls this process is free for other work of
-    about ``busy`` seconds (``coopmanip run`` saves the run meanwhile), which the split
-    of the figures allows for."""
+    return a :class:`PendingFigures` whose ``finish()`` waits for them. Between the two
+    calls this process is free for other work (``coopmanip run`` saves the run
+    meanwhile). With one job, ``finish()`` draws every figure in this process.
+
+    This process draws nothing while workers draw: it waits, so that an interrupt
+    (Ctrl-C, SIGTERM) stops it at once and it stops the workers. Drawing here (one job),
+    it holds an interrupt back until the figure being drawn is saved (see
+    :func:`_render`)."""
     run = as_run(run)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -100,14 +111,14 @@ def start_plot_run(
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
     import multiprocessing as mp
 
-    if jobs < 2 or len(work) < 2 or "fork" not in mp.get_all_start_methods():
+    if jobs < 2 or not work or "fork" not in mp.get_all_start_methods():
         return PendingFigures(out, work, work, [])
     preload()  # import matplotlib once, before forking: the workers inherit it
-    parts = _split(work, jobs, busy)
+    parts = _split(work, jobs)
     ctx = mp.get_context("fork")
     workers: list[tuple[Any, Any]] = []
     try:
-        for part in parts[1:]:
+        for part in parts:
             if not part:
                 continue
             recv, send = ctx.Pipe(duplex=False)
@@ -118,20 +129,18 @@ def start_plot_run(
     except BaseException:
         _stop(workers, out)
         raise
-    return PendingFigures(out, work, parts[0], workers)
+    return PendingFigures(out, work, [], workers)
 
 
 #: relative drawing time of each figure (measured), for splitting them between processes
 FIGURE_COST = {"twist": 3.0, "estimates": 2.5, "g_hat": 2.2, "whole_run": 1.0, "topview": 0.5}
-#: seconds of drawing one unit of :data:`FIGURE_COST` stands for (paper-n10, this machine)
-COST_UNIT_S = 0.42
 
 
-def _split(work: list, jobs: int, busy: float) -> list[list]:
-    """Longest first to the least loaded of ``jobs`` parts (part 0: this process, already
-    busy for ``busy`` seconds), so that the processes finish together."""
+def _split(work: list, jobs: int) -> list[list]:
+    """Longest first to the least loaded of ``jobs`` parts, so that the workers finish
+    together."""
     parts: list[list] = [[] for _ in range(jobs)]
-    load = [busy / COST_UNIT_S] + [0.0] * (jobs - 1)
+    load = [0.0] * jobs
     for job in sorted(work, key=lambda j: -FIGURE_COST.get(Path(j[1][1]).name, 1.0)):
         w = load.index(min(load))
         parts[w].append(job)
@@ -146,11 +155,12 @@ class PendingFigures:
         self.out, self.work, self.own, self.workers = out, work, own, workers
 
     def finish(self) -> list[Path]:
-        """Draw this process's share, wait for the workers; return every written path (in
-        the order of :func:`plot_run`). A worker that failed raises ``RuntimeError`` with
-        its error; an interrupt or error here stops the workers and re-raises."""
+        """Wait for the workers (with one job: draw every figure here); return every
+        written path (in the order of :func:`plot_run`). A worker that failed raises
+        ``RuntimeError`` with its error; an interrupt or error here stops the workers and
+        re-raises."""
         try:
-            paths = _render(self.own)
+            paths = _render(self.own, hold_interrupts=True)
             for proc, recv in self.workers:
                 try:
                     ok, msg = recv.recv()
