@@ -106,7 +106,8 @@ def main(quick: bool = False) -> dict:
     out: dict = {"quick": quick, "targets": TARGETS, "cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        out["figures"] = figures(tmp, repeat)
+        # the pairs of cold runs vary by 10-20 % on this machine: more of them than of the rest
+        out["figures"] = figures(tmp, 3 if quick else 6)
         out["animation"] = animation(tmp / "np0", tmp, repeat, quick)
     out["video_length_s"] = video_length()
     save("viz_quick" if quick else "viz", out)
