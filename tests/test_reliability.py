@@ -385,10 +385,10 @@ def test_5_an_interrupt_while_the_figure_workers_draw_stops_them(est_run, tmp_pa
     me = os.getpid()
     draw = figures._render
 
-    def slow(jobs, **kw):
+    def slow(jobs):
         if os.getpid() != me:
             time.sleep(60.0)  # a worker still drawing when the interrupt comes
-        return draw(jobs, **kw)
+        return draw(jobs)
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt
@@ -415,10 +415,10 @@ def test_5_a_failing_figure_worker_is_reported_with_its_error(est_run, tmp_path,
     me = os.getpid()
     draw = figures._render
 
-    def broken(jobs, **kw):
+    def broken(jobs):
         if os.getpid() != me:
             raise ValueError("no room on the canvas")
-        return draw(jobs, **kw)
+        return draw(jobs)
 
     monkeypatch.setattr(figures, "_render", broken)
     with pytest.raises(RuntimeError, match="ValueError: no room on the canvas"):

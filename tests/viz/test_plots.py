@@ -186,22 +186,24 @@ def test_import_does_not_load_pyplot():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
-def test_an_interrupt_while_drawing_in_this_process_comes_after_the_figure(tmp_path, monkeypatch):
-    """With one job the figures are drawn in this process; a Ctrl-C that arrives while one
-    is drawn (inside matplotlib, where it could surface as one of its errors) is raised as
-    KeyboardInterrupt once that figure is saved, and no later figure is drawn."""
+def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path, monkeypatch):
+    """With one job the figures are drawn in this process; a Ctrl-C that arrives while
+    matplotlib draws one (where it could surface as one of matplotlib's errors) is raised
+    as KeyboardInterrupt once that figure is written, and no later figure is drawn."""
     import signal
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     run = make_run(estimates=True)
     jobs = figures._figure_jobs(run, tmp_path, quick=True)
     first, second = Path(jobs[0][1][1]).name, Path(jobs[1][1][1]).name
-    draw = jobs[0][0]
+    draw = FigureCanvasAgg.draw
 
-    def interrupted(*args):
+    def interrupted(self, *args, **kw):
         signal.raise_signal(signal.SIGINT)
-        return draw(*args)
+        return draw(self, *args, **kw)
 
-    monkeypatch.setitem(figures.__dict__, draw.__name__, interrupted)
+    monkeypatch.setattr(FigureCanvasAgg, "draw", interrupted)
     with pytest.raises(KeyboardInterrupt):
         figures.plot_run(run, tmp_path, jobs=1, quick=True)
     assert (tmp_path / f"{first}.png").is_file()

@@ -41,19 +41,10 @@ def _figure_jobs(
     return jobs
 
 
-def _render(
-    jobs: list[tuple[Callable[..., list[Path]], tuple]], hold_interrupts: bool = False
-) -> list[Path]:
-    """Draw ``jobs``; with ``hold_interrupts`` (drawing in the main process), a Ctrl-C or
-    SIGTERM is delivered after the figure being drawn: raised inside matplotlib's drawing,
-    it can surface as one of matplotlib's errors (``ValueError: Invalid bounding box``)
-    instead of an interrupt."""
-    from coopmanip import signals
-
+def _render(jobs: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:
     paths: list[Path] = []
     for fn, args in jobs:
-        with signals.deferred() if hold_interrupts else contextlib.nullcontext():
-            paths += fn(*args)
+        paths += fn(*args)
     return paths
 
 
@@ -101,8 +92,8 @@ def start_plot_run(
 
     This process draws nothing while workers draw: it waits, so that an interrupt
     (Ctrl-C, SIGTERM) stops it at once and it stops the workers. Drawing here (one job),
-    it holds an interrupt back until the figure being drawn is saved (see
-    :func:`_render`)."""
+    an interrupt waits until the figure being saved is written
+    (:func:`coopmanip.viz.style.save_figure`)."""
     run = as_run(run)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -160,7 +151,7 @@ class PendingFigures:
         ``RuntimeError`` with its error; an interrupt or error here stops the workers and
         re-raises."""
         try:
-            paths = _render(self.own, hold_interrupts=True)
+            paths = _render(self.own)
             for proc, recv in self.workers:
                 try:
                     ok, msg = recv.recv()

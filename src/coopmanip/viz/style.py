@@ -138,7 +138,13 @@ def save_figure(
     fig: Figure, path_stem: str | os.PathLike, formats: tuple[str, ...] = ("png", "pdf")
 ) -> list[Path]:
     """Write ``fig`` as ``<stem>.<fmt>`` for each format (PNG at :data:`DPI`) through a
-    temporary sibling file; return the written paths."""
+    temporary sibling file; return the written paths.
+
+    A Ctrl-C or SIGTERM that arrives while a file is drawn and written is delivered once it
+    is written (in the main thread): raised inside matplotlib's drawing, the interrupt can
+    surface as one of matplotlib's errors (``ValueError: Invalid bounding box``) instead."""
+    from coopmanip import signals
+
     stem = figure_stem(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [Path(f"{stem}.{fmt}") for fmt in formats]
@@ -146,11 +152,12 @@ def save_figure(
         # through a temporary sibling: an interrupted save never leaves a partial figure
         tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
         try:
-            if p.suffix == ".png":  # zlib level 3: a quarter of the default's time, ~10 % larger
-                fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
-            else:
-                fig.savefig(tmp, format=p.suffix[1:])
-            os.replace(tmp, p)
+            with signals.deferred():
+                if p.suffix == ".png":  # zlib level 3: a quarter of the default's time
+                    fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
+                else:
+                    fig.savefig(tmp, format=p.suffix[1:])
+                os.replace(tmp, p)
         finally:
             if tmp.exists():
                 tmp.unlink()
