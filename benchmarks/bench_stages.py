@@ -15,12 +15,10 @@ Run: ``.venv/bin/python benchmarks/bench_stages.py [--quick]`` (also part of ``m
 
 from __future__ import annotations
 
-import statistics
 import sys
-import time
 
 from _util import save  # noqa: I001
-from bench_core import floor_run, full_spec, paper_spec
+from bench_core import floor_run, full_spec, interleaved, paper_spec
 from coopmanip.estimation import layout as E
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
@@ -53,15 +51,7 @@ def main(quick: bool = False) -> dict:
     fns["partial"] = lambda: simulate(partial)
     fns["partial, no noise"] = lambda: simulate(quiet)
     fns["floor"] = lambda: floor_run(partial)
-    for f in fns.values():  # compile / load
-        f()
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeat):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            f()
-            times[k].append(time.perf_counter() - t0)
-    med = {k: statistics.median(v) for k, v in times.items()}
+    med = {k: v["median_s"] for k, v in interleaved(fns, repeat).items()}
     steps = partial.n_steps * n
     out: dict = {"medians_s": med, "repeat": repeat, "n": n, "dt": dt, "stages": []}
     prev_t, prev_s = 0.0, 0.0
