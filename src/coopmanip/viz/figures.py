@@ -103,7 +103,7 @@ def start_plot_run(
     import multiprocessing as mp
 
     if jobs < 2 or not work or "fork" not in mp.get_all_start_methods():
-        return PendingFigures(out, work, work, [])
+        return PendingFigures(out, work, [])
     preload()  # import matplotlib once, before forking: the workers inherit it
     parts = _split(work, jobs)
     ctx = mp.get_context("fork")
@@ -120,7 +120,7 @@ def start_plot_run(
     except BaseException:
         _stop(workers, out)
         raise
-    return PendingFigures(out, work, [], workers)
+    return PendingFigures(out, work, workers)
 
 
 #: relative drawing time of each figure (measured), for splitting them between processes
@@ -140,10 +140,11 @@ def _split(work: list, jobs: int) -> list[list]:
 
 
 class PendingFigures:
-    """Figures being drawn by forked workers (:func:`start_plot_run`)."""
+    """Figures being drawn by forked workers, or to be drawn here when there are none
+    (:func:`start_plot_run`)."""
 
-    def __init__(self, out: Path, work: list, own: list, workers: list[tuple[Any, Any]]):
-        self.out, self.work, self.own, self.workers = out, work, own, workers
+    def __init__(self, out: Path, work: list, workers: list[tuple[Any, Any]]):
+        self.out, self.work, self.workers = out, work, workers
 
     def finish(self) -> list[Path]:
         """Wait for the workers (with one job: draw every figure here); return every
@@ -151,7 +152,7 @@ class PendingFigures:
         ``RuntimeError`` with its error; an interrupt or error here stops the workers and
         re-raises."""
         try:
-            paths = _render(self.own)
+            paths = [] if self.workers else _render(self.work)
             for proc, recv in self.workers:
                 try:
                     ok, msg = recv.recv()
