@@ -428,6 +428,30 @@ def test_5_a_failing_figure_worker_is_reported_with_its_error(est_run, tmp_path,
 # -- 6-8: crashes that are now one-line errors ----------------------------------------------
 
 
+def test_5_a_save_that_fails_while_the_figures_are_drawn_stops_their_workers(
+    tmp_path, monkeypatch, capsys
+):
+    """The first-look figures are drawn by workers forked before the run is saved: a save
+    that fails (here: a full disk after the pre-flight check) stops them, names the OS
+    error, and leaves neither a worker nor a staged directory behind."""
+    import errno
+    import multiprocessing as mp
+
+    from coopmanip import runner
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(runner, "save_run", full_disk)
+    before = set(mp.active_children())
+    out = tmp_path / "full"
+    assert main(["run", "paper-n4", "--out", str(out), *SHORT]) != 0
+    assert [p for p in mp.active_children() if p not in before and p.is_alive()] == []
+    assert "No space left on device" in capsys.readouterr().err
+    assert not out.exists()
+    no_debris(tmp_path)
+
+
 def test_6_runs_too_big_for_memory_refused_with_what_fits(tmp_path, capsys):
     out = str(tmp_path / "m")
     assert main(["run", "paper-n4", "--out", out, *SHORT, "--set", "team.n=100000",
