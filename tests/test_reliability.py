@@ -432,8 +432,9 @@ def test_5_a_save_that_fails_while_the_figures_are_drawn_stops_their_workers(
     tmp_path, monkeypatch, capsys
 ):
     """The first-look figures are drawn by workers forked before the run is saved: a save
-    that fails (here: a full disk after the pre-flight check) stops them, names the OS
-    error, and leaves neither a worker nor a staged directory behind."""
+    that fails (here: a full disk after the pre-flight check) stops them, is a one-line
+    error naming the directory and the OS error (exit 2, not a traceback), and leaves
+    neither a worker nor a staged directory behind."""
     import errno
     import multiprocessing as mp
 
@@ -445,9 +446,10 @@ def test_5_a_save_that_fails_while_the_figures_are_drawn_stops_their_workers(
     monkeypatch.setattr(runner, "save_run", full_disk)
     before = set(mp.active_children())
     out = tmp_path / "full"
-    assert main(["run", "paper-n4", "--out", str(out), *SHORT]) != 0
+    assert main(["run", "paper-n4", "--out", str(out), *SHORT]) == 2
     assert [p for p in mp.active_children() if p not in before and p.is_alive()] == []
-    assert "No space left on device" in capsys.readouterr().err
+    msg = one_line_error(capsys.readouterr().err)
+    assert str(out) in msg and "No space left on device" in msg and "not saved" in msg
     assert not out.exists()
     no_debris(tmp_path)
 

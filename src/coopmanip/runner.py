@@ -29,7 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from coopmanip.errors import DivergedError
+from coopmanip.errors import DivergedError, OutputError
 from coopmanip.metrics import compute_metrics
 from coopmanip.provenance import provenance
 from coopmanip.results import RunResult, save_run
@@ -178,10 +178,15 @@ def run_scenario(
             )
         if preload is not None:
             preload.join()
-        run = finish_run(
-            scenario, arrays, completed, tmp, plots=plots, start=start,
-            wall_time=time.perf_counter() - t_start,
-        )  # fmt: skip
+        try:
+            run = finish_run(
+                scenario, arrays, completed, tmp, plots=plots, start=start,
+                wall_time=time.perf_counter() - t_start,
+            )  # fmt: skip
+        except OSError as exc:  # e.g. the disk filled up after the pre-flight check
+            raise OutputError(
+                f"{out_dir}: cannot write the run ({exc.strerror or exc}); the run was not saved"
+            ) from None
         if tmp is not None and out_dir is not None:
             run.directory = Path(out_dir).absolute()
         if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
