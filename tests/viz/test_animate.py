@@ -402,3 +402,34 @@ def test_cli_missing_and_corrupt_dir_subprocess(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("coopmanip: error: ")
         assert needle in lines[0] and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("fmt", ["gif", "mp4"])
+def test_an_interrupt_while_a_frame_is_drawn_comes_after_it(tmp_path, fmt):
+    """A Ctrl-C that arrives while a frame is drawn (inside matplotlib it could surface as
+    one of matplotlib's errors) is raised as KeyboardInterrupt once that frame is done;
+    no later frame is drawn and no file or temporary file is left."""
+    import signal
+
+    drawn: list[int] = []
+
+    class Interrupted:
+        fps, size, n_frames = 10.0, (32, 24), 8
+
+        def prepare(self) -> None:
+            pass
+
+        def render(self, k: int) -> np.ndarray:
+            if k == 3:
+                signal.raise_signal(signal.SIGINT)
+            drawn.append(k)
+            return np.full((24, 32, 3), 20 * k, dtype=np.uint8)
+
+    out = tmp_path / f"x.{fmt}"
+    with pytest.raises(KeyboardInterrupt):
+        if fmt == "gif":
+            video.write_gif(Interrupted(), out)
+        else:
+            video.write_mp4(Interrupted(), out, video.find_ffmpeg()[0])
+    assert drawn[-1] == 3  # the frame the interrupt came in was finished, and no later one
+    assert list(tmp_path.iterdir()) == []

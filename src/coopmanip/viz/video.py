@@ -27,6 +27,7 @@ from typing import IO, Any, Protocol
 
 import numpy as np
 
+from coopmanip import signals
 from coopmanip.errors import AnimationError
 
 __all__ = ["GifStream", "Renderer", "find_ffmpeg", "gif_delays", "write_gif", "write_mp4"]
@@ -231,18 +232,26 @@ def _temp_sibling(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
 
 
+def _frame(render: Callable[[int], np.ndarray], k: int) -> np.ndarray:
+    """Frame ``k`` of ``render``, a Ctrl-C or SIGTERM that arrives meanwhile held until it
+    is drawn (in the main thread): raised inside matplotlib's drawing, the interrupt can
+    surface as one of matplotlib's errors instead (see ``viz.style.save_figure``)."""
+    with signals.deferred():
+        return render(k)
+
+
 def write_gif(renderer: Renderer, path: Path, progress: Progress = None) -> None:
     """Write ``renderer``'s frames to the GIF ``path`` (through a temporary sibling)."""
     N = renderer.n_frames
     picks = sorted({0, N // 2, N - 1})
-    quantize = _Quantizer([renderer.render(k) for k in picks])
+    quantize = _Quantizer([_frame(renderer.render, k) for k in picks])
     delays = gif_delays(N, renderer.fps)
     tmp = _temp_sibling(path)
     try:
         with open(tmp, "wb") as fh:
             gif = GifStream(fh, renderer.size, quantize.palette_bytes)
             for k in range(N):
-                gif.add(quantize(renderer.render(k)), delays[k])
+                gif.add(quantize(_frame(renderer.render, k)), delays[k])
                 if progress is not None:
                     progress(k + 1, N)
             gif.close()
@@ -300,7 +309,7 @@ def write_mp4(renderer: Renderer, path: Path, ffmpeg: str, progress: Progress = 
         try:
             try:
                 for k in range(N):
-                    frame = renderer.render(k) if rgba is None else rgba(k)
+                    frame = _frame(renderer.render if rgba is None else rgba, k)
                     proc.stdin.write(np.ascontiguousarray(frame).data)
                     if progress is not None:
                         progress(k + 1, N)
