@@ -152,6 +152,8 @@ def _figures(folder: Path, ok, cols, params, fail_rates) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from coopmanip.viz.style import save_figure  # atomic, with an interrupt held meanwhile
+
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     rng = np.random.default_rng(0)
@@ -190,9 +192,8 @@ def _figures(folder: Path, ok, cols, params, fail_rates) -> list[Path]:
             ax.set_ylabel(c[len("metric.") :])
             ax.set_title("trials (dots) and median (bar), status ok", fontsize=9)
             f = folder / f"{_slug(c[len('metric.') :])}__vs__{_slug(p[len('param.') :])}.png"
-            fig.savefig(f, dpi=110)
+            written += save_figure(fig, f, ("png",), dpi=110)
             plt.close(fig)
-            written.append(f)
     if fail_rates:
         fig, ax = plt.subplots(figsize=(max(4.0, 0.35 * len(fail_rates) + 2), 3.4),
                                layout="constrained")  # fmt: skip
@@ -206,10 +207,8 @@ def _figures(folder: Path, ok, cols, params, fail_rates) -> list[Path]:
         ax.set_ylim(0, 1)
         ax.set_ylabel("fraction of trials")
         ax.legend(fontsize=8)
-        f = folder / "failure_rate.png"
-        fig.savefig(f, dpi=110)
+        written += save_figure(fig, folder / "failure_rate.png", ("png",), dpi=110)
         plt.close(fig)
-        written.append(f)
     return written
 
 

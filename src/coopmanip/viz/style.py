@@ -135,10 +135,14 @@ def figure_stem(path_stem: str | os.PathLike) -> Path:
 
 
 def save_figure(
-    fig: Figure, path_stem: str | os.PathLike, formats: tuple[str, ...] = ("png", "pdf")
+    fig: Figure,
+    path_stem: str | os.PathLike,
+    formats: tuple[str, ...] = ("png", "pdf"),
+    *,
+    dpi: float = DPI,
 ) -> list[Path]:
-    """Write ``fig`` as ``<stem>.<fmt>`` for each format (PNG at :data:`DPI`) through a
-    temporary sibling file; return the written paths.
+    """Write ``fig`` as ``<stem>.<fmt>`` for each format (PNG at ``dpi``, default
+    :data:`DPI`) through a temporary sibling file; return the written paths.
 
     A Ctrl-C or SIGTERM that arrives while a file is drawn and written is delivered once it
     is written (in the main thread): raised inside matplotlib's drawing, the interrupt can
@@ -154,7 +158,7 @@ def save_figure(
         try:
             with signals.deferred():
                 if p.suffix == ".png":  # zlib level 3: a quarter of the default's time
-                    fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
+                    fig.savefig(tmp, format="png", dpi=dpi, pil_kwargs={"compress_level": 3})
                 else:
                     fig.savefig(tmp, format=p.suffix[1:])
                 os.replace(tmp, p)
