@@ -183,10 +183,9 @@ def run_scenario(
                 scenario, arrays, completed, tmp, plots=plots, start=start,
                 wall_time=time.perf_counter() - t_start,
             )  # fmt: skip
-        except OSError as exc:  # e.g. the disk filled up after the pre-flight check
-            raise OutputError(
-                f"{out_dir}: cannot write the run ({exc.strerror or exc}); the run was not saved"
-            ) from None
+        except OSError as exc:  # e.g. the disk filled up after the pre-flight check; what
+            # stays in place is decided by the staging directory, as for any error
+            raise OutputError(f"{out_dir}: cannot write the run ({exc.strerror or exc})") from None
         if tmp is not None and out_dir is not None:
             run.directory = Path(out_dir).absolute()
         if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
