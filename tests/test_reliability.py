@@ -454,6 +454,33 @@ def test_5_a_save_that_fails_while_the_figures_are_drawn_stops_their_workers(
     no_debris(tmp_path)
 
 
+def test_5_the_networked_world_names_a_failed_write_too(tmp_path, monkeypatch):
+    """The world node writes its run through its own staging block: the same one-line
+    error (a CoopmanipError, exit 2 under the CLI) for a full disk, and nothing staged."""
+    import errno
+
+    from coopmanip import runner
+    from coopmanip.errors import OutputError
+    from coopmanip.runtime import world_node
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.engine import simulate
+
+    scenario = load_scenario("paper-n4", ["duration=0.05", 'controller.type="partial"'])
+    arrays, completed = simulate(build_spec(scenario))
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(runner, "save_run", full_disk)
+    out = tmp_path / "world"
+    with pytest.raises(OutputError, match="No space left on device") as err:
+        world_node._save(scenario, arrays, completed, {}, out, False, False)
+    assert str(out) in str(err.value)
+    assert not out.exists()
+    no_debris(tmp_path)
+
+
 def test_6_runs_too_big_for_memory_refused_with_what_fits(tmp_path, capsys):
     out = str(tmp_path / "m")
     assert main(["run", "paper-n4", "--out", out, *SHORT, "--set", "team.n=100000",

@@ -25,7 +25,7 @@ import contextlib
 import datetime
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -50,6 +50,7 @@ __all__ = [
     "tune_problem",
     "finish_run",
     "run_scenario",
+    "write_errors_named",
     "STATUS_OK",
     "STATUS_INTERRUPTED",
     "STATUS_DIVERGED",
@@ -178,19 +179,28 @@ def run_scenario(
             )
         if preload is not None:
             preload.join()
-        try:
+        with write_errors_named(out_dir):
             run = finish_run(
                 scenario, arrays, completed, tmp, plots=plots, start=start,
                 wall_time=time.perf_counter() - t_start,
             )  # fmt: skip
-        except OSError as exc:  # e.g. the disk filled up after the pre-flight check; what
-            # stays in place is decided by the staging directory, as for any error
-            raise OutputError(f"{out_dir}: cannot write the run ({exc.strerror or exc})") from None
         if tmp is not None and out_dir is not None:
             run.directory = Path(out_dir).absolute()
         if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
             raise KeyboardInterrupt
     return run
+
+
+@contextlib.contextmanager
+def write_errors_named(out_dir: str | Path | None) -> Iterator[None]:
+    """An ``OSError`` while a run directory is written (e.g. the disk filled up after the
+    pre-flight check) as a one-line :class:`~coopmanip.errors.OutputError` naming
+    ``out_dir`` and the OS error. What stays in place is decided by the staging directory
+    (:func:`coopmanip.io.rundir.staged_run_dir`), as for any error."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot write the run ({exc.strerror or exc})") from None
 
 
 def finish_run(

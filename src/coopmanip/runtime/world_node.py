@@ -467,13 +467,13 @@ def _save(
 ) -> Any:
     """The run's results (metrics with the runtime ``stats``); written to ``out_dir``
     through a staging sibling and swapped in whole, as for ``coopmanip run``."""
-    from coopmanip.runner import finish_run
+    from coopmanip.runner import finish_run, write_errors_named
 
     if out_dir is None:
         return finish_run(scenario, arrays, completed, None, extra_metrics={"runtime": stats})
     from coopmanip.io.rundir import staged_run_dir
 
-    with staged_run_dir(out_dir, overwrite) as tmp:
+    with staged_run_dir(out_dir, overwrite) as tmp, write_errors_named(out_dir):
         run = finish_run(
             scenario, arrays, completed, tmp, plots=plots and completed,
             extra_metrics={"runtime": stats},
