@@ -1,5 +1,6 @@
 """Robot and world nodes over real Zenoh sessions on loopback, in one test process
-(threads): structural decentralization, the handshake, and lock-step equivalence."""
+(threads): structural decentralization, the handshake, and lock-step equivalence; the
+world's fault timing against a stand-in link that answers for the robots."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pytest
 pytest.importorskip("zenoh")
 
 from coopmanip.runtime import keys, wire  # noqa: E402
-from coopmanip.runtime.common import identity, warm_kernels  # noqa: E402
+from coopmanip.runtime.common import RobotFault, identity, log_index, warm_kernels  # noqa: E402
 from coopmanip.runtime.launcher import free_port  # noqa: E402
 from coopmanip.runtime.robot_node import Refused, RobotNode  # noqa: E402
 from coopmanip.runtime.transport import Transport  # noqa: E402
@@ -181,3 +182,71 @@ def test_mujoco_world_lockstep_equals_the_in_process_mujoco_run(net, tmp_path):
     got = np.load(tmp_path / "run" / "trajectory.npz")
     for k in ("p_C", "theta", "v_C", "omega", "forces"):
         np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=1e-9, err_msg=k)
+
+
+class _AnsweringWorldLink:
+    """Stands in for the world's Transport: every robot answers each sensor packet at once
+    with a zero wrench, except on the (robot, tick) pairs in ``silent``."""
+
+    def __init__(self, spec, ident, session: str, silent) -> None:
+        self.silent = silent
+        self.width = 4 + len(log_index(spec))
+        self.ident = ident
+        self.session = session
+        self.queue: list[tuple[str, bytes]] = []
+
+    def subscribe(self, key: str) -> None:
+        pass
+
+    def publisher(self, key: str):
+        link = self
+
+        class _Pub:
+            def put(self, data) -> None:
+                link.put(key, data)
+
+        return _Pub()
+
+    def put(self, key: str, data) -> None:
+        kind, robot, _, tick = wire.peek(bytes(data))
+        if kind == wire.K_SENSOR and (robot, tick) not in self.silent:
+            payload = np.zeros(self.width)
+            payload[3] = -1.0  # (no message age)
+            answer = wire.encode(wire.K_WRENCH, self.ident.layout_int, self.ident.scenario_int,
+                                 robot, tick, payload)  # fmt: skip
+            self.queue.append((keys.wrench(self.session, robot), answer))
+
+    def get(self, deadline: float):
+        if self.queue:
+            return self.queue.pop(0)
+        time.sleep(max(0.0, deadline - time.monotonic()))
+        return None
+
+
+def _world_with_answering_robots(silent, timeout: float) -> RemoteTeamRun:
+    sc = load_scenario("paper-n4", [*PARTIAL[:3], "duration=1"])
+    spec = build_spec(sc)
+    warm_kernels(spec)
+    ident = identity(sc, spec)
+    link = _AnsweringWorldLink(spec, ident, "t0", silent)
+    return RemoteTeamRun(spec, link, ident, session="t0", mode="realtime", rate=100.0,
+                         timeout=timeout)  # fmt: skip
+
+
+def test_real_time_counts_a_robots_silence_from_the_first_tick():
+    """A world whose first tick comes later than the fault timeout after the handshake (a
+    slow start on a loaded machine) does not call a robot that misses that tick's
+    deadline dead: it is late. Silent for longer than the timeout from then on, it is."""
+    world = _world_with_answering_robots({(0, 0)}, timeout=0.3)
+    world.last_seen[:] = time.monotonic() - 1.0  # the handshake ended 1 s ago
+    world.control(0, world.q.copy())
+    world.control(1, world.q.copy())
+    assert world.missed.tolist() == [1, 0, 0, 0]
+    assert world.on_time.tolist() == [1, 2, 2, 2]
+
+    world = _world_with_answering_robots({(0, k) for k in range(100)}, timeout=0.3)
+    with pytest.raises(RobotFault, match="robot 0 did not answer step") as info:
+        for k in range(100):
+            world.control(k, world.q.copy())
+    assert 0.3 <= k * 0.01 <= 0.4, k  # about the timeout after the first tick
+    assert info.value.robots == [0]  # the robot at fault, and only it

@@ -55,8 +55,8 @@ class RemoteTeamRun(EngineRun):
     :meth:`control` keeps the engine's contract (sense, communicate, run the robots, log at
     step ``k`` for load state ``q``; return the wrenches), so every physics backend drives
     it unchanged. ``mode``: ``"lockstep"`` or ``"realtime"``; ``rate`` (Hz): real-time
-    tick rate; ``timeout`` (s): a robot silent for that long is a fault; ``budget``:
-    fraction of the real-time period robots have to answer.
+    tick rate; ``timeout`` (s): a robot silent for that long (from the first tick on) is a
+    fault; ``budget``: fraction of the real-time period robots have to answer.
     """
 
     def __init__(
@@ -201,6 +201,9 @@ class RemoteTeamRun(EngineRun):
         if self.t_start is None:
             self.t_start = now
             self.k_first = k
+            # a robot's silence is counted from the first tick, not from the handshake:
+            # the world's own start (draws, callbacks, a loaded machine) is not the robot's
+            self.last_seen[:] = now
         if self.mode == "realtime":
             t_tick = self.t_start + (k - self.k_first) * self.period_s
             if now < t_tick:
