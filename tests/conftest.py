@@ -23,6 +23,8 @@ on a shared machine the first example of a property also pays for a kernel's com
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 from hypothesis import settings
 
@@ -46,6 +48,36 @@ def _compiled_kernels() -> None:
     from coopmanip.campaign.trial import warm_up
 
     warm_up()
+
+
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _ctrl_c_raises():
+    """Ctrl-C raises KeyboardInterrupt in the test process, as in a ``coopmanip`` started
+    from a terminal, even when the suite was started with SIGINT ignored (a background job
+    of a non-interactive shell, ``nohup``): the tests of interrupt handling raise SIGINT
+    in this process and would otherwise see nothing happen."""
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_restored(_ctrl_c_raises):
+    """Every test leaves this process's interrupt handlers as it found them: a test that
+    left SIGINT ignored or held would make a later test of Ctrl-C handling (in the same
+    worker) fail for a reason of its own. Such a test errors here, naming the signal."""
+    before = {sig: signal.getsignal(sig) for sig in _SIGNALS}
+    yield
+    changed = [sig.name for sig in _SIGNALS if signal.getsignal(sig) is not before[sig]]
+    for sig in _SIGNALS:
+        signal.signal(sig, before[sig])
+    if changed:
+        pytest.fail(f"the test left the handler of {', '.join(changed)} changed")
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

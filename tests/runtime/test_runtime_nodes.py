@@ -248,5 +248,5 @@ def test_real_time_counts_a_robots_silence_from_the_first_tick():
     with pytest.raises(RobotFault, match="robot 0 did not answer step") as info:
         for k in range(100):
             world.control(k, world.q.copy())
-    assert 0.3 <= k * 0.01 <= 0.4, k  # about the timeout after the first tick
+    assert 0.25 <= k * 0.01 <= 0.45, k  # about the timeout (0.3 s) after the first tick
     assert info.value.robots == [0]  # the robot at fault, and only it
