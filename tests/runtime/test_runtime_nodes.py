@@ -250,3 +250,38 @@ def test_real_time_counts_a_robots_silence_from_the_first_tick():
             world.control(k, world.q.copy())
     assert 0.25 <= k * 0.01 <= 0.45, k  # about the timeout (0.3 s) after the first tick
     assert info.value.robots == [0]  # the robot at fault, and only it
+
+
+class _StopThenSilence:
+    """Stands in for a robot's Transport after a real-time run's last tick: the world's
+    stop is already queued on the sensor key, and nothing more will come."""
+
+    def __init__(self, stop: bytes) -> None:
+        self.queued = [stop]
+        self.waited = 0.0
+
+    def poll_bytes(self, key: str):
+        return self.queued.pop(0) if self.queued else None
+
+    def recv_bytes(self, key: str, deadline: float):
+        if self.queued:
+            return self.queued.pop(0)
+        self.waited += max(0.0, deadline - time.monotonic())
+        time.sleep(max(0.0, deadline - time.monotonic()))
+        return None
+
+
+def test_real_time_robot_stops_on_a_stop_taken_with_the_newest_records():
+    """In real time a robot drains its sensor key for the newest record; when that drain
+    takes the world's stop (and no record), the robot stops at once instead of waiting
+    for a record that never comes (it waited out its timeout and failed, in about one
+    run of six with four robot threads)."""
+    sc = load_scenario("paper-n4", [*PARTIAL[:3], "duration=0.3"])
+    node = RobotNode(sc, 1, None, session="t0", mode="realtime", timeout=0.5)
+    ident = node.ident
+    stop = wire.encode(wire.K_STOP, ident.layout_int, ident.scenario_int, -1, 31,
+                       np.array([0.0]))  # fmt: skip
+    link = _StopThenSilence(stop)
+    node.t = link
+    assert node._wait_sensor(31) is None
+    assert node.stop_code == 0 and link.waited == 0.0

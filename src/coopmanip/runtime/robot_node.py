@@ -299,6 +299,8 @@ class RobotNode:
                     return k
             else:
                 self._drain_sensor()  # real time: the newest record received
+                if self.stop_code is not None:  # (the drain may have taken the stop)
+                    return None
                 if self.sensors:
                     return max(self.sensors)
             if deadline < 0.0:
