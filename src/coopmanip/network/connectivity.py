@@ -106,8 +106,11 @@ def as_edge_array(n: int, edges: Any) -> IntArray:
         raise GraphError(f"self loops are not allowed, got self loops at nodes {nodes}")
     lo = np.minimum(iarr[:, 0], iarr[:, 1])
     hi = np.maximum(iarr[:, 0], iarr[:, 1])
-    canon = np.unique(np.column_stack([lo, hi]), axis=0)
-    return np.ascontiguousarray(canon, dtype=np.int64)
+    # unique pairs in (lo, hi) order through one integer key per pair (hi < n): numpy's
+    # np.unique(axis=0) compares rows as structured values in Python-level code, where a
+    # SIGTERM arriving meanwhile came out as a TypeError (an internal error, exit 70)
+    key = np.unique(lo * np.int64(n) + hi)
+    return np.ascontiguousarray(np.column_stack([key // n, key % n]), dtype=np.int64)
 
 
 def adjacency(n: int, edges: IntArray) -> sp.csr_array:
