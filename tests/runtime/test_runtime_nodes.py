@@ -274,8 +274,8 @@ class _StopThenSilence:
 def test_real_time_robot_stops_on_a_stop_taken_with_the_newest_records():
     """In real time a robot drains its sensor key for the newest record; when that drain
     takes the world's stop (and no record), the robot stops at once instead of waiting
-    for a record that never comes (it waited out its timeout and failed, in about one
-    run of six with four robot threads)."""
+    for a record that never comes (it waited out its timeout and failed: 5 of 40 short
+    real-time runs of four robot threads on loopback)."""
     sc = load_scenario("paper-n4", [*PARTIAL[:3], "duration=0.3"])
     node = RobotNode(sc, 1, None, session="t0", mode="realtime", timeout=0.5)
     ident = node.ident
