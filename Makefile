@@ -38,21 +38,31 @@ venv: $(VENV)/.installed
 run: $(VENV)/.installed
 	$(VENV)/bin/coopmanip reproduce --out $(OUT)
 
-# the type check runs beside the compilation of the kernels into the numba cache (the
-# engine's loop in one process, the kernels Python enters directly in another), before
-# the test workers start, so the workers (and the coopmanip processes tests start)
-# load the kernels instead of each compiling them. Workers take one test at a time, in
-# the order tests/conftest.py sets (long tests first), so none of them ends the run
-# alone; tests of one xdist_group (sharing an expensive run) go to the same worker; the ten
-# longest are listed at the end.
+# The kernels are compiled into the numba cache first (the engine's loop in one process,
+# the kernels Python enters directly in another), before the test workers start, so the
+# workers (and the coopmanip processes tests start) load the kernels instead of each
+# compiling them. The type check starts at the same time at the lowest CPU priority: it
+# gets the cycles the compilation and the test workers leave idle (the workers wait on
+# real-time runs and child processes), and its report comes after the tests. Workers take
+# one test at a time, in the order tests/conftest.py sets (long tests first), so none of
+# them ends the run alone; tests of one xdist_group (sharing an expensive run) go to the
+# same worker; the ten longest are listed at the end. The recipe fails if the
+# compilation, a test or the type check fails; interrupted, it stops the processes it started.
 test: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check src tests benchmarks
-	$(VENV)/bin/mypy & types=$$!; \
+	@nice -n 19 $(VENV)/bin/mypy > $(VENV)/mypy.log 2>&1 & types=$$!; \
+	trap 'kill $$types $$entries 2>/dev/null; exit 130' INT TERM; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True, strict=True)" & \
 	entries=$$!; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(helper=False, strict=True)"; warm=$$?; \
-	wait $$entries && wait $$types && test $$warm -eq 0
-	$(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10
+	wait $$entries || warm=1; \
+	status=0; \
+	if test $$warm -eq 0; then \
+	  $(PY) -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder --durations=10 || status=$$?; \
+	else echo "make test: compiling the kernels failed (above); no test was run"; status=1; fi; \
+	wait $$types || { status=1; echo "make test: the type check (mypy) failed:"; }; \
+	cat $(VENV)/mypy.log; \
+	exit $$status
 
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/run_all.py

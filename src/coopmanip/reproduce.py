@@ -21,8 +21,8 @@ value and the measured one (median and worst over trials), pass or miss;
 ``fig5_n4.png`` are laid out like the paper's figures (``DIR/figures.json``: which trials
 they show; a re-run draws them again only if one of those changed), and each case's trial 0
 has the first-look figures (:data:`coopmanip.viz.figures.FIRST_LOOK`; ``coopmanip plot``
-draws the others) and an animation. Interrupting (Ctrl-C, SIGTERM) keeps every finished
-trial.
+draws the others) and an animation (none with ``--no-animations``). Interrupting (Ctrl-C,
+SIGTERM) keeps every finished trial.
 """
 
 from __future__ import annotations
@@ -305,6 +305,8 @@ class ReportData:
     failed: list[dict[str, Any]]
     claims: list[Claim] = field(default_factory=list)
     elapsed: float = 0.0
+    #: whether every case's first trial has an animation (``reproduce --no-animations``: no)
+    animated: bool = False
 
 
 def _unflatten(row: dict[str, Any], prefix: str = "metric.sec5.") -> dict[str, Any]:
@@ -404,6 +406,9 @@ def build_report(out: Path, *, elapsed: float = 0.0) -> list[Claim]:
     from coopmanip.estimation.claims import bounds_beside
     from coopmanip.viz.paper_figures import draw_paper_figures
 
+    data.animated = bool(first) and all(
+        any((out / r["run_dir"]).glob("animation.*")) for r in first.values()
+    )
     bound_scenario = trial_scenario("paper-n10", 0, data.quick)
     with bounds_beside(bound_scenario, out / BOUNDS_FILE):
         draw_paper_figures(out, first)
@@ -454,8 +459,10 @@ def _write_report(data: ReportData) -> None:
         "Each run estimates the load (Sec. IV-A), then the robust law of Prop. IV.1 tracks "
         "the reference on the robots' own estimates. Figures: `fig3_n10.png` (Fig. 3), "
         "`fig4_n10.png` (Fig. 4), `fig5_n4.png` (Fig. 5); each case's `trial-0/` has the "
-        "first-look figures (`twist.png`, `whole_run.png`, `topview.png`) and an animation "
-        "(`coopmanip plot DIR` draws the others). Every trial is a row of `results.parquet`.",
+        "first-look figures (`twist.png`, `whole_run.png`, `topview.png`"
+        + (") and an animation" if data.animated else "; no animation: `coopmanip animate DIR`")
+        + " (`coopmanip plot DIR` draws the other figures). Every trial is a row of "
+        "`results.parquet`.",
         "",
         f"| claim | paper | median | worst | unit | verdict | {extra_h}note |",
         f"|---|---|---|---|---|---|{extra_s}---|",

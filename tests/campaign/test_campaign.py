@@ -20,6 +20,7 @@ from coopmanip.campaign.sweep import sweep
 from coopmanip.campaign.table import ResultsTable, read_table
 from coopmanip.cli import main
 from coopmanip.errors import CoopmanipError
+from coopmanip.results import load_run
 from coopmanip.runner import run_scenario
 from coopmanip.scenario.loader import load_scenario, scenario_hash
 
@@ -165,6 +166,45 @@ def test_killed_or_terminated_campaign_resumes_and_equals_an_uninterrupted_run(t
     b = pd.read_parquet(tmp_path / "ref" / "results.parquet")
     assert a["trial_id"].is_unique and len(a) == 8
     pd.testing.assert_frame_equal(_stable(a), _stable(b))
+
+
+RUNS = """
+name = "kept"
+base = "paper-n4"
+set = ["duration=3", "controller.type=partial", "team.n=3"]
+seeds = 3
+[runs]
+keep = "all"
+dir = "{label}/trial-{seed_index}"
+figures = "first"
+animations = "first"
+"""
+
+
+def test_runs_table_keeps_every_run_and_draws_the_first_seeds_figures_and_animation(tmp_path):
+    camp = load_campaign(_write(tmp_path / "kept.toml", RUNS))
+    out = tmp_path / "out"
+    res = sweep(camp, out, executor=SerialExecutor(), quiet=True)
+    assert res.ran == 3
+    table = read_table(out)
+    assert set(table["status"]) == {"ok"} and table["run_dir"].is_unique
+    first = []
+    for row in table.itertuples():
+        d = out / row.run_dir
+        assert d.name == f"trial-{row.seed_index}"
+        assert load_run(d).K > 1  # keep = "all": every trial's run directory
+        pngs, movies = list(d.glob("*.png")), list(d.glob("animation.*"))
+        if row.seed_index == 0:
+            assert pngs and len(movies) == 1 and movies[0].stat().st_size > 1000, d
+            first.append(movies[0])
+        else:
+            assert not pngs and not movies, d
+    assert len(first) == 1
+    # a first trial whose animation is missing is not finished: run again, and only it
+    first[0].unlink()
+    again = sweep(camp, out, executor=SerialExecutor(), quiet=True)
+    assert (again.ran, again.reused) == (1, 2)
+    assert first[0].is_file()
 
 
 def test_a_failing_trial_is_recorded_and_the_rest_complete(tmp_path, capsys):

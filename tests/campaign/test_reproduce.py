@@ -19,8 +19,12 @@ from coopmanip.sim.engine import simulate
 @pytest.mark.slow(200)
 def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     out = tmp_path / "rep"
-    assert main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q"]) == 0
+    # the animations (campaign `[runs] animations = "first"`) are tested on a small campaign
+    # in test_campaign.py; here the flag that turns them off
+    args = ["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q", "--no-animations"]
+    assert main(args) == 0
     report = (out / "REPORT.md").read_text()
+    assert "no animation: `coopmanip animate DIR`" in report and "and an animation" not in report
     rows = [ln for ln in report.splitlines() if ln.startswith("| ") and "---" not in ln]
     claims = rows[1 : rows.index(next(r for r in rows if r.startswith("| case")))]
     assert len(claims) >= 10
@@ -38,7 +42,7 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
             d = out / case / f"trial-{j}"
             with np.load(d / "trajectory.npz") as z:
                 assert np.isfinite(z["t_control"]) and z["t_control"] > 0
-        assert any((out / case / "trial-0").glob("animation.*"))  # one animation per preset
+        assert not any((out / case).glob("trial-*/animation.*"))  # --no-animations
     for fig in ("fig3_n10.png", "fig4_n10.png", "fig5_n4.png"):
         assert (out / fig).stat().st_size > 10_000
     summary = json.loads((out / "summary.json").read_text())
@@ -64,9 +68,7 @@ def test_reproduce_quick_measures_every_claim(tmp_path, capsys):
     (t0 / "scenario.toml").write_text(
         (t0 / "scenario.toml").read_text().replace("seed = ", "seed = 9", 1)
     )  # someone's own run, not this trial
-    assert (
-        main(["reproduce", "--out", str(out), "--seeds", "2", "--quick", "-q", "--jobs", "1"]) == 0
-    )
+    assert main([*args, "--jobs", "1"]) == 0
     after = {d: (d / "trajectory.npz").stat().st_mtime_ns for d in stamps}
     assert {d for d in stamps if after[d] != stamps[d]} == {t0, t1}
     # the paper's figures show the first trials, which did not change: not drawn again;
