@@ -54,7 +54,7 @@ test: $(VENV)/.installed-test
 	trap 'kill $$types $$entries 2>/dev/null; exit 130' INT TERM; \
 	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(entry_points=True, strict=True)" & \
 	entries=$$!; \
-	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(helper=False, strict=True)"; warm=$$?; \
+	$(PY) -c "from coopmanip.campaign.trial import warm_up; warm_up(helper=False, strict=True, share=True)"; warm=$$?; \
 	wait $$entries || warm=1; \
 	status=0; \
 	if test $$warm -eq 0; then \

@@ -218,7 +218,9 @@ def run_trial(task) -> dict[str, Any]:
     }
 
 
-def warm_up(*, entry_points: bool = False, helper: bool = True, strict: bool = False) -> None:
+def warm_up(
+    *, entry_points: bool = False, helper: bool = True, strict: bool = False, share: bool = False
+) -> None:
     """Run two tiny simulations (the partial law, and estimation + robust law) so that
     the engine's compiled kernels are loaded in this process (compiled into the numba
     cache on a cold one, with ``helper`` a second process compiling half of the
@@ -229,8 +231,10 @@ def warm_up(*, entry_points: bool = False, helper: bool = True, strict: bool = F
     per-step entry point MuJoCo uses, the networked nodes' kernels, the standalone team
     step and sensors: ``sim.warm``), which the engine's loop does not compile; ``make
     test`` runs both at once, in two processes (the first without ``helper``: the second
-    compiles the estimator's kernels in reverse order first), so that the test workers and
-    the ``coopmanip`` processes they start load every kernel from the cache.
+    compiles the estimator's kernels in reverse order first, and with ``share``, which
+    makes the first go on with ``sim.warm.independent_entry_points`` last first, the
+    second ends with them), so that the test workers and the ``coopmanip`` processes they
+    start load every kernel from the cache.
 
     With ``strict``, raise ``RuntimeError`` if ``estimation.robot.step_kernels`` is out of
     date (a kernel of it was compiled for other argument types)."""
@@ -238,14 +242,20 @@ def warm_up(*, entry_points: bool = False, helper: bool = True, strict: bool = F
     from coopmanip.scenario.loader import load_scenario
     from coopmanip.sim import warm
 
+    small = ["duration=0.01"]
     if entry_points:
-        warm.warm_entry_points(build_spec(load_scenario("paper-n4", ["duration=0.01"])))
+        warm.warm_entry_points(build_spec(load_scenario("paper-n4", small)))
     else:
         from coopmanip.runner import run_scenario
 
         with warm.compile_helper(helper):
             for over in (["controller.type=partial"], []):
-                run_scenario(load_scenario("paper-n4", [*over, "duration=0.01"]), None, plots=False)
+                run_scenario(load_scenario("paper-n4", [*over, *small]), None, plots=False)
+        if share:
+            for call in reversed(
+                warm.independent_entry_points(build_spec(load_scenario("paper-n4", small)))
+            ):
+                call()
     stale = warm.stale_estimator_kernels() if strict else []
     if stale:
         raise RuntimeError(

@@ -25,7 +25,7 @@ import contextlib
 import importlib.util
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from coopmanip.sim.spec import SimSpec
 __all__ = [
     "compile_estimator_kernels",
     "compile_helper",
+    "independent_entry_points",
     "stale_estimator_kernels",
     "warm_entry_points",
 ]
@@ -98,16 +99,17 @@ def compile_helper(enabled: bool = True, *, cold: bool | None = None) -> Iterato
 
 def warm_entry_points(spec: SimSpec) -> None:
     """Call once, on scratch arrays of a run of ``spec``, every compiled kernel that
-    Python calls directly (see the module docstring); MuJoCo's only if it is installed."""
+    Python calls directly (see the module docstring); MuJoCo's only if it is installed.
+
+    First the estimator's kernels in reverse order, the per-step entry point (which
+    compiles the estimator's and the robot's steps as kernels of their own) and what
+    calls them (the nodes' robot step, the standalone team step, MuJoCo), then
+    :func:`independent_entry_points` in order: beside the loop's compilation in another
+    process that goes through those last first once its loop is compiled (``make
+    test``), the two compile each kernel once."""
     from coopmanip.runtime.common import warm_kernels
 
     run = EngineRun(spec)
-    # first what needs no estimator, then its kernels in reverse order: beside the loop's
-    # compilation in another process (make test), the two compile each of them once
-    warm_kernels(spec, robot=False)
-    sense(run.q, run.contacts_body, run.meas, True, float(spec.sigma), np.zeros((spec.n, 2)), False)
-    u = np.ones(len(run.indices))
-    deliver(1, run.hist, int(spec.latency), run.indptr, run.indices, run.inbox, 0.0, u)
     compile_estimator_kernels(reverse=True)
     run.control(0, run.q.copy())
     warm_kernels(spec)
@@ -122,3 +124,26 @@ def warm_entry_points(spec: SimSpec) -> None:
             MujocoOptions(apply="actuators"),
         ):
             MujocoRun(spec, opt).advance(2)
+    for call in independent_entry_points(spec):
+        call()
+
+
+def independent_entry_points(spec: SimSpec) -> list[Callable[[], None]]:
+    """The entry points of :func:`warm_entry_points` that need neither the robot's nor the
+    estimator's step, each a call on scratch arrays of a run of ``spec``: the world
+    node's kernels (sensing, logging, the load step, the reference), the sensors, the
+    delivery."""
+    from coopmanip.runtime.common import warm_kernels
+
+    run = EngineRun(spec)
+
+    def sensors() -> None:
+        meas, noise = run.meas.copy(), np.zeros((spec.n, 2))
+        sense(run.q, run.contacts_body, meas, True, float(spec.sigma), noise, False)
+
+    def delivery() -> None:
+        u = np.ones(len(run.indices))
+        inbox = run.inbox.copy()
+        deliver(1, run.hist.copy(), int(spec.latency), run.indptr, run.indices, inbox, 0.0, u)
+
+    return [lambda: warm_kernels(spec, robot=False), sensors, delivery]
