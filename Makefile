@@ -13,15 +13,19 @@ OUT    ?= results
 # pandas; the test suite starts dozens of processes (robots, campaign workers, CLI runs).
 unexport PYTHONDONTWRITEBYTECODE
 
-# Installs $(1) into the venv in one resolver run. uv (put into the venv by pip, a few
-# seconds) resolves and downloads in parallel: a fresh clone installs the test extras in
-# about a third of pip's time; where uv cannot be had, pip does the same install.
-# Neither byte-compiles at install: a module is compiled when first imported (see above).
+# Installs $(1) into the venv in one resolver run. The venv is made without pip (Python's
+# ensurepip takes about 6 s); the host's pip puts uv into it (a few seconds), and uv
+# resolves and downloads in parallel, pip included: a fresh clone installs the test
+# extras in about a third of pip's time. Where that cannot be had (no pip on the host,
+# or one older than 22.3, without --python), the venv gets its own pip and pip does the
+# same install. Neither byte-compiles at install: a module is compiled when first
+# imported (see above).
 define install
-	$(PYTHON) -m venv $(VENV)
-	{ $(PY) -m pip install -q --disable-pip-version-check 'uv>=0.4' >/dev/null 2>&1 \
-	  && $(VENV)/bin/uv pip install -q --python $(PY) $(1); } \
-	|| $(PY) -m pip install -q --no-compile --disable-pip-version-check $(1)
+	$(PYTHON) -m venv --without-pip $(VENV)
+	{ $(PYTHON) -m pip --python $(PY) install -q --disable-pip-version-check 'uv>=0.4' >/dev/null 2>&1 \
+	  && $(VENV)/bin/uv pip install -q --python $(PY) pip $(1); } \
+	|| { $(PY) -m ensurepip --default-pip >/dev/null && \
+	     $(PY) -m pip install -q --no-compile --disable-pip-version-check $(1); }
 endef
 
 $(VENV)/.installed: pyproject.toml
