@@ -541,6 +541,27 @@ def test_9_bugs_show_a_traceback_and_exit_70():
     assert issubclass(__import__("coopmanip.results").results.RunFormatError, CoopmanipError)
 
 
+def test_9_an_interrupt_turned_into_another_error_is_an_interrupt_not_a_bug():
+    # a signal handler's exception raised inside a library call that replaces it with an
+    # error of its own (numpy does so in some calls): exit 143, one line, no traceback
+    code = (
+        "import signal, sys, coopmanip.scenario.loader as l, coopmanip.cli as c\n"
+        "from coopmanip.signals import Terminated\n"
+        "def slip(*a):\n"
+        "    try:\n"
+        "        signal.raise_signal(signal.SIGTERM)\n"
+        "    except Terminated as exc:\n"
+        "        raise TypeError('a library error') from exc\n"
+        "l.load_scenario = slip\n"
+        "sys.exit(c.main(['show', 'paper-n4']))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 143, r.stderr
+    assert [ln for ln in r.stderr.splitlines() if ln.strip()] == [
+        "coopmanip: interrupted (SIGTERM; it surfaced as TypeError: a library error)"
+    ], r.stderr
+
+
 # -- 10-17: misleading output ---------------------------------------------------------------
 
 

@@ -9,7 +9,9 @@ enough signal, or the run ended before the schedule did): control never started.
 
 User errors (:class:`coopmanip.errors.CoopmanipError`: a bad scenario, a missing run
 directory, ...) print one line ``coopmanip: error: ...`` on stderr and exit with status 2;
-any other exception is a bug (traceback, exit 70). Exit statuses: 0 ok, 1 ``tune``: rho
+any other exception is a bug (traceback, exit 70), except one after SIGINT, SIGTERM or
+SIGHUP arrived: the interrupt turned into another error by a library it was raised inside,
+reported in one line with the interrupt's status. Exit statuses: 0 ok, 1 ``tune``: rho
 below the bound, 2 user error, 3 estimation failed, 4 the run diverged, 70 internal error,
 130 interrupted (SIGINT), 143 terminated (SIGTERM); see :mod:`coopmanip.errors`.
 """
@@ -425,7 +427,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = signals.last_signal_name() or "SIGINT"
         print(f"coopmanip: interrupted ({name})", file=sys.stderr)
         return errors.EXIT_SIGTERM if term else errors.EXIT_SIGINT
-    except Exception:
+    except Exception as exc:
+        if signals.last_signal() is not None:
+            # the interrupt, turned into another error by a library it was raised inside
+            # (numpy does so in some of its calls): an interrupted run, not a bug
+            name = signals.last_signal_name() or "SIGTERM"
+            print(
+                f"coopmanip: interrupted ({name}; it surfaced as {type(exc).__name__}: "
+                f"{' '.join(str(exc).split())})",
+                file=sys.stderr,
+            )
+            return errors.EXIT_SIGINT if name == "SIGINT" else errors.EXIT_SIGTERM
         import traceback
 
         traceback.print_exc()

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
 from builders import preset_spec
 from coopmanip.model.load import load_step
+from coopmanip.signals import Terminated, interrupts_from_signals
 from coopmanip.sim.engine import EngineRun, run_in_chunks, simulate
 from coopmanip.sim.physics import Physics
 
@@ -59,6 +62,35 @@ def test_the_driver_stops_a_physics_whose_state_diverges():
     # tiny chunks (the smallest the driver allows: 100 steps) so it checks early
     assert not run_in_chunks(phys, spec.n_steps + 1, advance, None, 1e-9, first=200)
     assert 500 < phys.k <= 700  # stopped at the first check after the state went bad
+
+
+def test_an_interrupt_a_library_turned_into_another_error_stops_the_run_keeping_it():
+    # numpy turns an exception raised by a signal handler inside some of its calls into
+    # its own error (seen: TypeError from np.unique under SIGTERM): the driver stops the
+    # run as interrupted, with what was computed; the same error without a signal is raised
+    spec = preset_spec("paper-n4", ["duration=3", "log.every=10"])
+    for signalled in (True, False):
+        phys = _OwnLoop(EngineRun(spec))
+
+        def advance(k1: int, phys=phys, signalled=signalled) -> None:
+            phys.advance(k1)
+            if phys.k > 500:
+                try:
+                    if signalled:
+                        signal.raise_signal(signal.SIGTERM)
+                    raise ValueError("not a signal")
+                except Terminated as exc:
+                    raise TypeError("a library's own error") from exc
+
+        with interrupts_from_signals():
+            if signalled:
+                assert not run_in_chunks(phys, spec.n_steps + 1, advance, None, 1e-9, first=200)
+            else:
+                with pytest.raises(ValueError, match="not a signal"):
+                    run_in_chunks(phys, spec.n_steps + 1, advance, None, 1e-9, first=200)
+        assert 500 < phys.k <= 700
+        out = phys.arrays()
+        assert np.isfinite(out["p_C"]).all() and len(out["t"]) > 50
 
 
 NETWORK = ["network.loss=0.2", "network.latency=2", "log.every=7"]

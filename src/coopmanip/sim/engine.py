@@ -431,7 +431,8 @@ def run_in_chunks(
     """Call ``advance(k1)`` until ``run.k == total`` in chunks sized to take about
     ``chunk_seconds`` each, reporting ``progress(done, total)`` after each; return False
     if interrupted (``KeyboardInterrupt``, or a signal recorded by
-    :mod:`coopmanip.signals`), keeping what was computed, or if
+    :mod:`coopmanip.signals`, also when the interrupt surfaced as another exception),
+    keeping what was computed, or if
     ``run.check_divergence()`` reports a non-finite state after a chunk. Shared by every
     physics backend (:class:`coopmanip.sim.physics.Physics`); ``advance`` is
     ``run.advance`` or a wrapper of it."""
@@ -456,4 +457,10 @@ def run_in_chunks(
                 chunk = int(np.clip(chunk * chunk_seconds / elapsed, *bounds))
     except KeyboardInterrupt:
         return False
+    except Exception:
+        if pending():
+            # the interrupt, turned into another error by a library it was raised inside
+            # (numpy does so in some of its calls): stopped by the signal, not by a fault
+            return False
+        raise
     return True
