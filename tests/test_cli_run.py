@@ -128,12 +128,53 @@ def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
     imported = threading.Event()
     monkeypatch.setattr(figures, "preload", imported.set)
     told: list[tuple[int, int]] = []
-    thread, go, progress = runner._preload_beside(lambda d, n: told.append((d, n)))
-    assert not imported.wait(0.3) and not go.is_set()
-    progress(2000, 200001)  # the first chunk is done
+    pre = runner._Preload(lambda d, n: told.append((d, n)))
+    assert not imported.wait(0.3)
+    pre.told(2000, 200001)  # the first chunk is done
     assert imported.wait(5.0) and told == [(2000, 200001)]
-    thread.join(5.0)
-    assert not thread.is_alive()
+    pre.thread.join(5.0)
+    assert not pre.thread.is_alive()
+
+
+def test_a_run_stopped_before_its_first_sample_leaves_no_thread_importing(tmp_path, monkeypatch):
+    """Interrupted before the first sample (nothing to save, no figures), ``run_scenario``
+    raises only once the figures' import thread is idle: it never starts the import, and
+    an import already under way is waited for (a process exiting while a thread imports
+    extension modules can crash in Python's finalization)."""
+    import threading
+    import time
+
+    from coopmanip import runner
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.viz import figures
+
+    events: list[str] = []
+
+    def slow_import() -> None:
+        events.append("import started")
+        time.sleep(0.3)
+        events.append("import done")
+
+    monkeypatch.setattr(figures, "preload", slow_import)
+    before = threading.active_count()
+    for first_chunk_done in (False, True):
+        events.clear()
+
+        def stopped(scenario, progress, first_chunk_done=first_chunk_done):
+            if first_chunk_done:
+                progress(2000, 10001)
+                time.sleep(0.05)  # the import is under way
+            return {"t": np.zeros(0)}, False
+
+        monkeypatch.setattr(runner, "_simulate", stopped)
+        scen = load_scenario("paper-n4", ["duration=10"])
+        with pytest.raises(KeyboardInterrupt):
+            runner.run_scenario(scen, tmp_path / f"r{first_chunk_done}", plots=True)
+        # at the moment the interrupt propagates, the thread is done (not importing)
+        assert events == (["import started", "import done"] if first_chunk_done else [])
+        time.sleep(0.1)
+        assert events == (["import started", "import done"] if first_chunk_done else [])
+        assert threading.active_count() == before  # the thread ended
 
 
 def test_the_command_freezes_the_collector_only_as_a_program_of_its_own(monkeypatch, capsys):

@@ -79,42 +79,65 @@ def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     return simulate(spec, progress=progress)
 
 
-def _preload_beside(progress: Callable[[int, int], None] | None) -> tuple[Any, Any, Any]:
+class _Preload:
     """A started thread that imports matplotlib (:func:`coopmanip.viz.figures.preload`)
-    once the compiled loop runs, the event that lets it start, and the progress callback
-    that sets the event (the loop's first chunk is done; set it when the run ends too).
-    Started at once, the import competed for the GIL with the loading of the compiled
-    loop and delayed the run by about as long as the import took.
+    once the compiled loop runs: :meth:`told` (the progress callback, which the loop's
+    first chunk calls) lets it start. Started at once, the import competed for the GIL
+    with the loading of the compiled loop and delayed the run by about as long as the
+    import took.
 
     While it imports, the thread switch interval is 0.5 ms instead of 5 ms: the loop
     returns to Python between chunks and blocks of random draws, and each return waits
     for the GIL until the importing thread hands it over. Measured: a two-phase paper-n10
     run beside a busy Python thread took 2.2 s with the default interval and 1.5 s with
     0.5 ms, as beside a busy process (0.75 s alone; the two CPUs of this machine slow each
-    other down)."""
-    import threading
+    other down).
 
-    from coopmanip.viz.figures import preload as _preload
+    The process never leaves while the thread imports (:meth:`settle`): Python's
+    finalization beside a thread in the middle of importing extension modules can crash
+    the process (a ``coopmanip run`` terminated before its first sample once exited with
+    SIGSEGV instead of 143)."""
 
-    go = threading.Event()
+    def __init__(self, progress: Callable[[int, int], None] | None) -> None:
+        import threading
 
-    def work() -> None:
-        go.wait()
+        self._progress = progress
+        self._go = threading.Event()
+        self._skip = False
+        self.thread = threading.Thread(target=self._work, daemon=True)
+        self.thread.start()
+
+    def _work(self) -> None:
+        from coopmanip.viz.figures import preload
+
+        self._go.wait()
+        if self._skip:
+            return
         interval = sys.getswitchinterval()
         sys.setswitchinterval(min(interval, 0.0005))
         try:
-            _preload()
+            preload()
         finally:
             sys.setswitchinterval(interval)
 
-    def told(done: int, total: int) -> None:
-        go.set()
-        if progress is not None:
-            progress(done, total)
+    def told(self, done: int, total: int) -> None:
+        """The progress callback of the run: starts the import, then reports progress."""
+        self._go.set()
+        if self._progress is not None:
+            self._progress(done, total)
 
-    thread = threading.Thread(target=work, daemon=True)
-    thread.start()
-    return thread, go, told
+    def join(self) -> None:
+        """Import now if not yet started, and wait until it is done."""
+        self._go.set()
+        self.thread.join()
+
+    def settle(self) -> None:
+        """No figures will be drawn: an import under way is waited for, one not yet
+        started never starts."""
+        if not self._go.is_set():
+            self._skip = True
+            self._go.set()
+        self.thread.join()
 
 
 def _interrupt_reason(t_end: float) -> str:
@@ -159,18 +182,22 @@ def run_scenario(
     size = preflight(scenario)
     preload = None
     if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
-        preload, loop_runs, progress = _preload_beside(progress)
+        preload = _Preload(progress)
+        progress = preload.told
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )
     with stage as tmp:
         try:
             arrays, completed = _simulate(scenario, progress)
-        finally:
+        except BaseException:
             if preload is not None:
-                loop_runs.set()
+                preload.settle()
+            raise
         divergence = getattr(arrays, "divergence", None)
         if int(len(arrays.get("t", ()))) == 0:
+            if preload is not None:
+                preload.settle()
             if divergence is None:  # interrupted before the first sample: nothing to save
                 raise KeyboardInterrupt
             raise DivergedError(

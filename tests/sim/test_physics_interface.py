@@ -135,3 +135,33 @@ def test_control_takes_any_state_vector_and_keeps_the_run():
     np.testing.assert_array_equal(b.log_q, a.log_q)
     np.testing.assert_array_equal(b.log_wrench, a.log_wrench)
     assert np.abs(a.log_wrench).max() > 0  # the robots acted on the given state
+
+
+def test_an_interrupt_while_the_loop_loads_from_the_cache_comes_once_it_is_loaded(monkeypatch):
+    # the first call of the compiled loop in a process loads its machine code from the
+    # numba cache; a SIGTERM then is held until that call returns, and then stops the run
+    from coopmanip.sim import engine
+
+    real = engine._run_steps
+    events: list[str] = []
+
+    class Loading:
+        """The loop as seen before its first call: nothing loaded, SIGTERM mid-load."""
+
+        overloads: dict = {}
+
+        def __call__(self, *args):
+            events.append("loading")
+            signal.raise_signal(signal.SIGTERM)
+            events.append("loaded")
+            real(*args)
+            self.overloads = {"loaded": True}
+
+    monkeypatch.setattr(engine, "_run_steps", Loading())
+    monkeypatch.setattr(engine, "loop_is_cached", lambda: True)
+    spec = preset_spec("paper-n4", ["duration=3", "log.every=10"])
+    run = EngineRun(spec)
+    with interrupts_from_signals():
+        assert not run_in_chunks(run, spec.n_steps + 1, run.advance, None, 0.05, first=500)
+    assert events == ["loading", "loaded"]  # the load was not cut; one call, then stopped
+    assert run.k == 500 and len(run.arrays()["t"]) > 0  # the chunk it ran is kept

@@ -23,6 +23,7 @@ the logs), built once per run by :class:`EngineRun`.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 
@@ -33,6 +34,7 @@ from coopmanip.model.load import NQ, load_step
 from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import team_step
+from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.reference import eval_reference
@@ -132,6 +134,12 @@ def _control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
     sense_step(k, clock, q, sensors, team, ref, noise)
     _team_round(k, clock, team, net, ref, lossu)
     log_step(k, clock, q, team, ref, logs)
+
+
+def _loads_the_loop() -> bool:
+    """Whether the next call of the engine's loop loads its machine code from the numba
+    cache: none is loaded in this process yet, and the cache holds it."""
+    return getattr(_run_steps, "overloads", None) == {} and loop_is_cached()
 
 
 def loop_is_cached() -> bool:
@@ -308,18 +316,25 @@ class EngineRun:
             self.loss_buf = np.ones((1, m))
 
     def advance(self, k1: int) -> None:
-        """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled)."""
+        """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled).
+
+        The first call in a process that loads the loop's machine code from the numba
+        cache holds SIGINT, SIGTERM and SIGHUP until that call returns (about a second):
+        an interrupt raised inside numba's loading of it could leave the library's
+        half-loaded code to be freed as the process exits. A compilation (a cold cache)
+        stays interruptible."""
         s = self.spec
         while self.k < k1:
             self._draws(self.k)
             kend = min(k1, self.noise_k0 + self.noise_buf.shape[0])
-            with compiling_the_loop():  # the estimator is inlined into this loop only
+            hold = deferred() if _loads_the_loop() else contextlib.nullcontext()
+            with compiling_the_loop(), hold:  # the estimator is inlined into this loop only
                 _run_steps(
                     self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
                     self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
                     float(s.load.mass), float(s.load.inertia), int(s.substeps),
                 )  # fmt: skip
-            self.k = kend
+                self.k = kend
 
     def control(self, k: int, q: np.ndarray) -> np.ndarray:
         """Sense, communicate, run every robot and log at step ``k`` for load state ``q``.
