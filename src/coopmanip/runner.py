@@ -95,8 +95,7 @@ class _Preload:
 
     The process never leaves while the thread imports (:meth:`settle`): Python's
     finalization beside a thread in the middle of importing extension modules can crash
-    the process (a ``coopmanip run`` terminated before its first sample once exited with
-    SIGSEGV instead of 143)."""
+    the process."""
 
     def __init__(self, progress: Callable[[int, int], None] | None) -> None:
         import threading
