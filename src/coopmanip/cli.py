@@ -428,16 +428,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"coopmanip: interrupted ({name})", file=sys.stderr)
         return errors.EXIT_SIGTERM if term else errors.EXIT_SIGINT
     except Exception as exc:
-        if signals.last_signal() is not None:
+        sig = signals.last_signal_name()
+        if sig is not None:
             # the interrupt, turned into another error by a library it was raised inside
             # (numpy does so in some of its calls): an interrupted run, not a bug
-            name = signals.last_signal_name() or "SIGTERM"
             print(
-                f"coopmanip: interrupted ({name}; it surfaced as {type(exc).__name__}: "
+                f"coopmanip: interrupted ({sig}; it surfaced as {type(exc).__name__}: "
                 f"{' '.join(str(exc).split())})",
                 file=sys.stderr,
             )
-            return errors.EXIT_SIGINT if name == "SIGINT" else errors.EXIT_SIGTERM
+            return errors.EXIT_SIGINT if sig == "SIGINT" else errors.EXIT_SIGTERM
         import traceback
 
         traceback.print_exc()
