@@ -541,6 +541,24 @@ def test_9_bugs_show_a_traceback_and_exit_70():
     assert issubclass(__import__("coopmanip.results").results.RunFormatError, CoopmanipError)
 
 
+def test_9_a_crash_in_compiled_code_says_where_it_happened():
+    # a segmentation fault (here a read of address 0 through ctypes, standing in for a
+    # fault in compiled code) kills the process, but not silently: every thread's stack
+    code = (
+        "import ctypes, sys, coopmanip.scenario.loader as l, coopmanip.cli as c\n"
+        "def crash(*a): ctypes.string_at(0)\n"
+        "l.load_scenario = crash\n"
+        "sys.exit(c.console(['show', 'paper-n4']))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONFAULTHANDLER"}
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert r.returncode == -signal.SIGSEGV, r.stderr
+    assert "Fatal Python error: Segmentation fault" in r.stderr
+    assert "line 2 in crash" in r.stderr and "in _cmd_show" in r.stderr, r.stderr
+
+
 def test_9_an_interrupt_turned_into_another_error_is_an_interrupt_not_a_bug():
     # a signal handler's exception raised inside a library call that replaces it with an
     # error of its own (numpy does so in some calls): exit 143, one line, no traceback

@@ -457,7 +457,15 @@ def console(argv: Sequence[str] | None = None) -> int:
     numba's compiler and matplotlib leave a great many: measured on ``run paper-n10``, the
     process took 0.5-0.8 s to exit after ``main`` returned, 0.15 s with the objects frozen
     (``gc.freeze``: the collector skips them; the process frees them as it ends). Callers
-    that go on after :func:`main` (tests, scripts) call it directly instead."""
+    that go on after :func:`main` (tests, scripts) call it directly instead.
+
+    A crash of the interpreter (a fault in compiled code: numba's, a library's) prints
+    every thread's Python stack on stderr before the process dies (``faulthandler``), so
+    that it says where it happened."""
+    import faulthandler
+
+    with contextlib.suppress(ValueError, RuntimeError, OSError, AttributeError):
+        faulthandler.enable(all_threads=True)
     status = main(argv)
     import gc
 
