@@ -155,6 +155,74 @@ def test_5_signal_inside_a_deferred_section_arrives_after_it():
         helper.join()
 
 
+#: a storm of SIGTERM at the engine's noise draws (run in its own process: the fault it
+#: guards against kills the interpreter)
+_STORM = """
+import os, signal, sys, threading, time
+import numpy as np
+from coopmanip import signals
+from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.loader import load_scenario
+from coopmanip.sim.engine import EngineRun
+
+spec = build_spec(load_scenario("paper-n4", ["network.loss=0.1", "duration=1"]))
+run = EngineRun(spec)
+run._next_block()  # (the fill kernels loaded before the storm)
+
+go = threading.Event()
+
+def storm(seconds):
+    go.wait()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1e-4)
+
+caught = 0
+with signals.interrupts_from_signals():
+    t = threading.Thread(target=storm, args=(float(sys.argv[1]),))
+    t.start()
+    quiet_since = None
+    while True:  # (everything inside the try: a SIGTERM may land at any line)
+        try:
+            go.set()
+            if not t.is_alive():
+                if quiet_since is None:
+                    quiet_since = time.monotonic()
+                elif time.monotonic() > quiet_since + 0.2:
+                    break
+            run._next_block()
+        except signals.Terminated:
+            caught += 1
+ref = EngineRun(spec)
+for _ in range(run.noise_block + 1):
+    ref._next_block()
+same = (
+    np.array_equal(ref.noise_buf, run.noise_buf)
+    and np.array_equal(ref.loss_buf, run.loss_buf)
+    and ref.rng_sense.bit_generator.state == run.rng_sense.bit_generator.state
+    and ref.rng_net.bit_generator.state == run.rng_net.bit_generator.state
+)
+print(caught, run.noise_block + 1, same)
+"""
+
+
+@pytest.mark.slow(10)
+def test_5_sigterm_while_the_engine_draws_its_noise_never_crashes_it():
+    """numba converts a numpy Generator argument by calling ``ctypes.cast`` in Python and
+    reads the result unchecked, so an interrupt raised there by a signal handler crashed
+    the interpreter (SIGSEGV: seen as a ``coopmanip run`` killed mid-simulation by
+    SIGTERM, about once in 85). Under SIGTERM every 0.1 ms for 3 s the draws are
+    interrupted only between blocks, and the blocks drawn are the seed's stream."""
+    r = subprocess.run(
+        [sys.executable, "-c", _STORM, "3.0"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    caught, blocks, same = r.stdout.split()
+    assert int(caught) > 100 and int(blocks) > 100, r.stdout  # the storm did land
+    assert same == "True", r.stdout
+
+
 def test_5_interrupt_lost_in_a_finalizer_is_delivered_again(capsys):
     """An interrupt raised while a finalizer runs (numba compiles through such callbacks)
     is not printed as an ignored traceback and still stops the program."""

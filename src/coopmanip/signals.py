@@ -132,32 +132,54 @@ def _interrupt_signals() -> list[signal.Signals]:
     return sigs
 
 
+_INTERRUPT_SIGNALS = tuple(int(s) for s in _interrupt_signals())
+
+
+# The C functions behind ``signal`` (same arguments): its wrappers look every handler up
+# in an enum, which for a function raises and catches a ValueError (measured: 19 us a
+# call of signal.signal against 3 us).
+try:
+    import _signal as _csignal  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - not CPython
+    _csignal = signal  # type: ignore[assignment]
+
+
 @contextlib.contextmanager
 def deferred() -> Iterator[None]:
     """Hold SIGINT/SIGTERM/SIGHUP back for the duration of the block: one that arrives is
     recorded and delivered when the block ends (main thread only; elsewhere a no-op).
 
     The Python-level handlers are swapped, not the thread's signal mask, so a signal that
-    the kernel hands to another thread is held back too."""
+    the kernel hands to another thread is held back too. Cheap enough (about 30 us) for a
+    block that a long loop enters once per chunk. Should an interrupt cut the restore of
+    the handlers short, a signal that still finds the holding handler puts the previous
+    one back and is delivered to it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     held: list[int] = []
+    over = False
+    old: dict[int, Any] = {}
 
     def hold(signum: int, _frame) -> None:
+        if over:
+            _csignal.signal(signum, old[signum])
+            signal.raise_signal(signum)
+            return
         held.append(signum)
 
-    old: dict[signal.Signals, Any] = {}
-    for sig in _interrupt_signals():
-        old[sig] = signal.getsignal(sig)
-        if old[sig] is signal.SIG_IGN:
-            continue
-        signal.signal(sig, hold)
-    try:
+    try:  # (an interrupt that lands while the handlers are swapped: the finally restores)
+        for sig in _INTERRUPT_SIGNALS:
+            fn = _csignal.getsignal(sig)
+            if fn == signal.SIG_IGN or fn is None:  # ignored, or not installed from Python
+                continue
+            old[sig] = fn
+            _csignal.signal(sig, hold)
         yield
     finally:
+        over = True
         for sig, fn in old.items():
-            signal.signal(sig, fn)
+            _csignal.signal(sig, fn)
         if held:
             signal.raise_signal(held[0])
 

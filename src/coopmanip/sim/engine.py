@@ -301,19 +301,25 @@ class EngineRun:
     def _next_block(self) -> None:
         n = self.spec.n
         B = self._block_steps()
-        self.noise_block += 1
-        self.noise_k0 = self.noise_block * B
         if self.noise_buf.shape[0] != B:
             self.noise_buf = np.zeros((B, n, 2))
-        if self.spec.sigma > 0.0:
-            _fill_normal(self.rng_sense, self.noise_buf.reshape(-1))
         m = max(len(self.indices), 1)
-        if self.spec.loss > 0.0:
-            if self.loss_buf.shape[0] != B:
-                self.loss_buf = np.zeros((B, m))
-            _fill_uniform(self.rng_net, self.loss_buf.reshape(-1))
-        elif self.loss_buf.shape[0] != 1:
+        if self.spec.loss > 0.0 and self.loss_buf.shape[0] != B:
+            self.loss_buf = np.zeros((B, m))
+        elif self.spec.loss <= 0.0 and self.loss_buf.shape[0] != 1:
             self.loss_buf = np.ones((1, m))
+        # The fills are held apart from SIGINT/SIGTERM (signals.deferred, about 30 us):
+        # numba converts a Generator argument by calling ctypes.cast in Python, where a
+        # signal handler can raise, and then reads the result without checking it, which
+        # crashes the interpreter (SIGSEGV). Held, the interrupt comes once the block is
+        # drawn and counted, so an interrupted run's draws stay the seed's stream.
+        with deferred():
+            if self.spec.sigma > 0.0:
+                _fill_normal(self.rng_sense, self.noise_buf.reshape(-1))
+            if self.spec.loss > 0.0:
+                _fill_uniform(self.rng_net, self.loss_buf.reshape(-1))
+            self.noise_block += 1
+            self.noise_k0 = self.noise_block * B
 
     def advance(self, k1: int) -> None:
         """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled).
