@@ -11,7 +11,11 @@
   but the Zenoh traffic of each tick: ticks/s and CPU per tick of all processes;
 - start-up: a launch of 11 ticks with the nodes forked from the launcher (the default on
   Linux) and executed afresh, wall and CPU of all processes (this process has the kernels
-  loaded already, as a ``coopmanip launch`` process has after its first 1-2 s).
+  loaded already, as a ``coopmanip launch`` process has after its first 1-2 s);
+- scheduling (where this process may use ``SCHED_FIFO``): lock-step paper-n10 ticks/s
+  under the ordinary scheduler and with ``--rt-priority 10``, alternated; real time at
+  100 Hz with it; and both again with two busy processes beside the nodes (other jobs on
+  the machine).
 
 Run: ``.venv/bin/python benchmarks/bench_runtime.py [--quick]`` (quick: 10 s of real time,
 shorter lock-step runs).
@@ -31,9 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from _util import save  # noqa: I001
+from coopmanip.errors import CoopmanipError
 from coopmanip.runtime import spawn, wire
 from coopmanip.runtime.common import warm_kernels
 from coopmanip.runtime.launcher import free_port, launch
+from coopmanip.runtime.priority import check_realtime
 from coopmanip.runtime.transport import Transport
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
@@ -191,7 +197,11 @@ def _children_cpu() -> float:
 
 
 def run_launch(
-    preset: str, over: list[str], mode: str = "lockstep", fork: bool | None = None
+    preset: str,
+    over: list[str],
+    mode: str = "lockstep",
+    fork: bool | None = None,
+    rt_priority: int | None = None,
 ) -> dict:
     """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
     included) and ``launch_wall_s``."""
@@ -200,7 +210,7 @@ def run_launch(
         t0 = time.perf_counter()
         code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over).team.n,
                       mode=mode, rate=100.0, quiet=True, plots=False,
-                      connect_timeout=300.0, fork=fork)  # fmt: skip
+                      connect_timeout=300.0, fork=fork, rt_priority=rt_priority)  # fmt: skip
         wall = time.perf_counter() - t0
         if code != 0:
             raise RuntimeError(f"launch {preset} exited with {code}")
@@ -245,6 +255,58 @@ def cpu_per_tick(preset: str, over: list[str], dur: float) -> dict:
     }
 
 
+#: the real-time priority the scheduling comparison gives every node
+RT_PRIORITY = 10
+BUSY = "import time\nend = time.time() + {s}\nwhile time.time() < end:\n    pass\n"
+
+
+def _realtime_row(rt: dict) -> dict:
+    resp = [r["response_ms_p99"] for r in rt["robots"]]
+    return {
+        **{
+            k: rt[k]
+            for k in ("ticks", "wall_seconds", "missed_total", "missed_fraction", "world_overruns")
+        },  # fmt: skip
+        "response_ms_median": float(np.median([r["response_ms_median"] for r in rt["robots"]])),
+        "response_ms_p99_max": float(max(resp)),
+        "late_total": int(sum(r["late"] for r in rt["robots"])),
+        "scheduling": rt.get("scheduling"),
+    }
+
+
+def scheduling(est: list[str], pairs: int, rt_dur: float, busy: int = 0) -> dict | None:
+    """Lock-step paper-n10 (1001 ticks) ticks/s under the ordinary scheduler and with
+    every node under SCHED_FIFO (``--rt-priority``), ``pairs`` alternated pairs, then real
+    time paper-n10 at 100 Hz for ``rt_dur`` s (SCHED_FIFO; with ``busy`` the ordinary
+    scheduler too), with ``busy`` spinning processes beside them. None where this process
+    may not use SCHED_FIFO."""
+    try:
+        check_realtime(RT_PRIORITY)
+    except CoopmanipError:
+        return None
+    total = pairs * 12.0 + rt_dur * (2 if busy else 1) + 60.0
+    spin = [subprocess.Popen([sys.executable, "-c", BUSY.format(s=total)]) for _ in range(busy)]
+    try:
+        rows: dict[str, list[float]] = {"plain": [], "fifo": []}
+        for _ in range(pairs):
+            for name, prio in (("plain", None), ("fifo", RT_PRIORITY)):
+                rt = run_launch("paper-n10", [*est, "duration=10"], rt_priority=prio)
+                rows[name].append(rt["ticks_per_second"])
+        rt_over = [*est, f"duration={rt_dur}", 'controller.type="robust"']
+        out: dict = {"busy": busy, "lockstep_ticks_per_second": rows}
+        out["realtime_fifo"] = _realtime_row(
+            run_launch("paper-n10", rt_over, mode="realtime", rt_priority=RT_PRIORITY)
+        )
+        if busy:
+            out["realtime_plain"] = _realtime_row(run_launch("paper-n10", rt_over, "realtime"))
+        out["load_avg_1min_end"] = os.getloadavg()[0]
+        return out
+    finally:
+        for p in spin:
+            p.kill()
+            p.wait()
+
+
 def main(quick: bool = False) -> dict:
     est = ["dt=0.01", "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5",
            "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
@@ -263,16 +325,9 @@ def main(quick: bool = False) -> dict:
     rt = run_launch(
         "paper-n10", [*est, f"duration={rt_dur}", 'controller.type="robust"'], mode="realtime"
     )
-    resp = [r["response_ms_p99"] for r in rt["robots"]]
-    out["realtime_paper-n10"] = {
-        **{
-            k: rt[k]
-            for k in ("ticks", "wall_seconds", "missed_total", "missed_fraction", "world_overruns")
-        },  # fmt: skip
-        "response_ms_median": float(np.median([r["response_ms_median"] for r in rt["robots"]])),
-        "response_ms_p99_max": float(max(resp)),
-        "late_total": int(sum(r["late"] for r in rt["robots"])),
-    }
+    out["realtime_paper-n10"] = _realtime_row(rt)
+    out["scheduling"] = scheduling(est, 2 if quick else 3, rt_dur)
+    out["scheduling_busy"] = scheduling(est, 1 if quick else 2, 10.0 if quick else 20.0, busy=2)
     out["latency"] = latency(2000 if quick else 5000)
     out["floor_n10"] = floor(10, 1000 if quick else 2000)
     out["load_avg_1min_end"] = os.getloadavg()[0]
@@ -324,6 +379,26 @@ def report(out: dict) -> str:
         f"| real time: robot response median / worst p99 | {rt['response_ms_median']:.2f} / "
         f"{rt['response_ms_p99_max']:.2f} ms | < 8 ms (budget) |"
     )
+    for key, what in (("scheduling", "quiet"), ("scheduling_busy", "2 busy processes beside")):
+        sc = out.get(key)
+        if sc is None:
+            lines.append(f"| scheduling ({what}) | not measured: SCHED_FIFO refused | |")
+            continue
+        ls = sc["lockstep_ticks_per_second"]
+        lines.append(
+            f"| lock-step paper-n10 ({what}): ticks/s, ordinary / SCHED_FIFO {RT_PRIORITY}, "
+            f"alternated | {' '.join(f'{x:.0f}' for x in ls['plain'])} / "
+            f"{' '.join(f'{x:.0f}' for x in ls['fifo'])} | >= 500 |"
+        )
+        for name in ("realtime_plain", "realtime_fifo"):
+            if name in sc:
+                r = sc[name]
+                lines.append(
+                    f"| real time paper-n10 ({what}), {r['scheduling']}, {r['ticks']} ticks: "
+                    f"missed / response median, worst p99 | {100 * r['missed_fraction']:.3f} % "
+                    f"({r['missed_total']}) / {r['response_ms_median']:.2f}, "
+                    f"{r['response_ms_p99_max']:.2f} ms | < 0.1 % |"
+                )
     lines.append(
         f"\nload average (1 min) {out['load_avg_1min_start']:.1f} at the start, "
         f"{out['load_avg_1min_end']:.1f} at the end (2 CPUs)"

@@ -45,11 +45,17 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _launch(over, out, **kw):
+def _launch(over, out, watch=None, **kw):
     procs: list[Launch] = []
+
+    def on_start(p: Launch) -> None:
+        procs.append(p)
+        if watch is not None:
+            watch(p)
+
     try:
         code = launch("paper-n4", over, str(out), n=4, quiet=True, plots=False,
-                      connect_timeout=120.0, on_start=procs.append, **kw)  # fmt: skip
+                      connect_timeout=120.0, on_start=on_start, **kw)  # fmt: skip
     finally:
         pids = procs[0].pids() if procs else []
         assert pids and not [p for p in pids if _alive(p)], "a child process outlived launch"
@@ -109,11 +115,57 @@ def test_killing_a_robot_ends_the_run_naming_it_and_keeps_the_partial_run(tmp_pa
     assert "robot 2" in run.metrics["runtime"]["fault"]
 
 
+def _rt_allowed() -> bool:
+    from coopmanip.errors import CoopmanipError
+    from coopmanip.runtime.priority import check_realtime
+
+    try:
+        check_realtime(1)
+    except CoopmanipError:
+        return False
+    return True
+
+
+def _policies(pid: int) -> list[tuple[int, int]]:
+    """(policy, real-time priority) of every thread of ``pid`` (``/proc``: fields 41, 40)."""
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # fields[0] is field 3
+        out.append((int(fields[38]), int(fields[37])))
+    return out
+
+
 def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
-    """10 s at 100 Hz: paced by the wall clock, so long in wall time but light on CPU."""
+    """10 s at 100 Hz: paced by the wall clock, so long in wall time but light on CPU.
+    Where this process may use real-time scheduling, with ``rt_priority=1``: every thread
+    of every node is seen under SCHED_FIFO 1 during the run (read from ``/proc``)."""
     over = ['controller.type="partial"', 'controller.twist_source="sensors"', "dt=0.01",
             "duration=10", "network.latency=1"]  # fmt: skip
-    code = _launch(over, tmp_path / "run", mode="realtime", rate=100.0)
+    rt_priority = 1 if _rt_allowed() else None
+    fifo_seen: dict[int, bool] = {}
+    done = threading.Event()
+
+    def watch(procs: Launch) -> None:
+        pids = procs.pids()
+        fifo_seen.update({p: False for p in pids})
+        while not done.wait(0.2):
+            for p in pids:
+                try:
+                    pol = _policies(p)
+                except (OSError, IndexError):  # ended meanwhile
+                    continue
+                if pol and all(x == (os.SCHED_FIFO, 1) for x in pol):
+                    fifo_seen[p] = True
+
+    def on_start(procs: Launch) -> None:
+        threading.Thread(target=watch, args=(procs,), daemon=True).start()
+
+    try:
+        code = _launch(over, tmp_path / "run", mode="realtime", rate=100.0,
+                       rt_priority=rt_priority, watch=on_start)  # fmt: skip
+    finally:
+        done.set()
     assert code == 0
     rt = load_run(tmp_path / "run").metrics["runtime"]
     assert rt["mode"] == "realtime" and rt["rate_hz"] == 100.0
@@ -124,6 +176,33 @@ def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
         assert r["msg_age_rounds_median"] >= 1  # latency 1 round at least
         assert r["response_ms_median"] is not None
     assert rt["missed_total"] == sum(r["missed"] for r in rt["robots"])
+    if rt_priority is None:
+        assert rt["scheduling"] == "SCHED_OTHER"
+        assert not any(fifo_seen.values())
+    else:
+        assert rt["scheduling"] == "SCHED_FIFO 1"
+        assert len(fifo_seen) == 5 and all(fifo_seen.values()), fifo_seen
+
+
+def test_a_refused_rt_priority_is_one_line_before_any_process_starts(tmp_path, capsys, monkeypatch):
+    from coopmanip.cli import main
+
+    def refuse(*_a):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    started = []
+    monkeypatch.setattr("coopmanip.runtime.spawn.start_node", lambda *a, **k: started.append(a))
+    out = tmp_path / "run"
+    assert main(["launch", "paper-n4", "--out", str(out), "-q", "--rt-priority", "20"]) == 2
+    err = capsys.readouterr().err
+    assert "--rt-priority 20" in err and "SCHED_FIFO" in err and "ulimit -r" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not started and not out.exists()
+    with pytest.raises(SystemExit) as exc:  # (argparse) out of range
+        main(["launch", "paper-n4", "--out", str(out), "--rt-priority", "100"])
+    assert exc.value.code == 2 and not out.exists()
+    assert "--rt-priority: expected an integer 1..99, got '100'" in capsys.readouterr().err
 
 
 def test_sigterm_to_the_launcher_writes_the_partial_run_and_stops_every_child(tmp_path):

@@ -63,6 +63,28 @@ def _positive(kind: type, what: str):
     return parse
 
 
+def _rt_priority(text: str) -> int:
+    from coopmanip.runtime.priority import PRIORITY_RANGE
+
+    lo, hi = PRIORITY_RANGE
+    try:
+        v = int(text)
+    except ValueError:
+        v = lo - 1
+    if not lo <= v <= hi:
+        raise argparse.ArgumentTypeError(f"expected an integer {lo}..{hi}, got {text!r}")
+    return v
+
+
+def _add_rt_priority(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rt-priority", type=_rt_priority, default=None, metavar="P",
+        help="run the steps under real-time scheduling (Linux SCHED_FIFO) at priority P, "
+        "1..99: a node then preempts ordinary processes at once (needs root, CAP_SYS_NICE "
+        "or an rtprio limit; default: the ordinary scheduler)",
+    )  # fmt: skip
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
@@ -78,14 +100,17 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--mode", choices=MODES, default="lockstep",
         help="lockstep: the world's tick orders everything; realtime: wall-clock ticks",
     )  # fmt: skip
+    _add_rt_priority(p)
 
 
 def _cmd_robot(args: argparse.Namespace) -> int:
+    from coopmanip.runtime.priority import check_realtime, enter_realtime
     from coopmanip.runtime.robot_node import RobotNode
     from coopmanip.runtime.transport import Transport, check_endpoint
     from coopmanip.scenario.loader import load_scenario
 
     _node_process()
+    check_realtime(args.rt_priority)  # refused: say so before waiting on the network
     scenario = load_scenario(args.scenario, args.set)
     ep = check_endpoint(args.connect, "--connect")
     node = RobotNode(  # checks --id before anything waits on the network
@@ -104,6 +129,8 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     try:
         node.subscribe()
         _freeze_gc()  # before the handshake: the world's step 0 follows it at once
+        if args.rt_priority is not None:  # (every thread: Zenoh's have started by now)
+            enter_realtime(args.rt_priority)
         node.handshake(args.connect_timeout)
         code = node.run()
         if not args.quiet:
@@ -143,6 +170,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
             rate=args.rate, timeout=args.timeout, budget=args.budget,
             connect_timeout=args.connect_timeout, progress=update, plots=not args.no_plots,
             overwrite=args.overwrite, log=log, on_ready=_freeze_gc,
+            rt_priority=args.rt_priority,
         )  # fmt: skip
     finally:
         close()
@@ -182,7 +210,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
             args.scenario, args.set, args.out, n=n, mode=args.mode, rate=args.rate,
             timeout=args.timeout, connect_timeout=args.connect_timeout, quiet=args.quiet,
             plots=not args.no_plots, overwrite=args.overwrite, formats=args.format,
-            progress=update,
+            progress=update, rt_priority=args.rt_priority,
         )  # fmt: skip
     finally:
         close()
@@ -243,6 +271,7 @@ def add_parser(sub) -> None:
     la.add_argument("--out", "-o", required=True, help="run directory to write")
     la.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     la.add_argument("--mode", choices=MODES, default="lockstep")
+    _add_rt_priority(la)
     _world_options(la)
     la.set_defaults(func=_cmd_launch)
 
@@ -278,6 +307,7 @@ def summary(stats: dict[str, Any]) -> str:
         f"{stats['ticks']} steps in {stats['wall_seconds']:.2f} s "
         f"({stats['ticks_per_second'] or 0:.0f} steps/s, {stats['mode']}"
         + (f" at {stats['rate_hz']:g} Hz" if stats["rate_hz"] else "")
+        + (f", {stats['scheduling']}" if stats.get("scheduling") else "")
         + f"); missed deadlines: {stats['missed_total']} "
         f"({100 * stats['missed_fraction']:.3f} %), world overruns: {stats['world_overruns']}"
     ]

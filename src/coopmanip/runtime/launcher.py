@@ -28,6 +28,7 @@ from typing import IO
 
 from coopmanip.errors import EXIT_ROBOT_FAULT
 from coopmanip.runtime import spawn
+from coopmanip.runtime.priority import check_realtime
 from coopmanip.runtime.spawn import Node
 
 __all__ = ["Launch", "free_port", "launch"]
@@ -182,6 +183,7 @@ def launch(
     on_start: Callable[[Launch], None] | None = None,
     err: IO[str] | None = None,
     fork: bool | None = None,
+    rt_priority: int | None = None,
 ) -> int:
     """Run ``scenario`` (file or preset, with ``--set`` overrides) as a world and ``n``
     robot processes on loopback; write the run directory ``out``; return the exit status
@@ -192,8 +194,11 @@ def launch(
     the pids). ``fork``: fork the nodes from this process instead of executing each
     afresh (``runtime.spawn``); by default, where that is safe
     (:func:`~coopmanip.runtime.spawn.fork_is_safe`: Linux, and no Zenoh session opened in
-    this process). Every child is stopped before this returns.
+    this process). ``rt_priority``: every node runs its steps under ``SCHED_FIFO`` at that
+    priority (:mod:`coopmanip.runtime.priority`; a refusal is a ``CoopmanipError`` raised
+    before any process starts). Every child is stopped before this returns.
     """
+    check_realtime(rt_priority)
     fork = spawn.fork_is_safe() if fork is None else fork
     err = err or sys.stderr
     session = f"launch-{os.getpid()}-{secrets.token_hex(4)}"
@@ -202,6 +207,7 @@ def launch(
     g = _load_and_compile(scenario, overrides, quiet, err, fork).graph
     robot_eps = _free_endpoints(n, {port})
     common = ["--scenario", scenario, "--session", session, "--mode", mode]
+    common += [] if rt_priority is None else ["--rt-priority", str(int(rt_priority))]
     for item in overrides:
         common += ["--set", item]
     world_cmd = _world_cmd(

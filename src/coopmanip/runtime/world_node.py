@@ -30,7 +30,7 @@ from coopmanip._jit import FixedTypesCall
 from coopmanip.errors import EXIT_ROBOT_FAULT, CoopmanipError
 from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
-from coopmanip.runtime import keys, wire
+from coopmanip.runtime import keys, priority, wire
 from coopmanip.runtime.common import (
     MODES,
     Identity,
@@ -381,6 +381,7 @@ def run_world(
     overwrite: bool = False,
     log: Callable[[str], None] | None = None,
     on_ready: Callable[[], None] | None = None,
+    rt_priority: int | None = None,
 ) -> WorldResult:
     """Connect the robots, run the scenario, write the run directory, stop the robots.
 
@@ -389,7 +390,8 @@ def run_world(
     A robot fault or an interrupt ends the run early: the partial results are written
     (``metrics["completed"] = False``; figures only for completed runs) and the status
     says why. ``on_ready()`` is called once every robot is connected, before the first
-    step.
+    step. ``rt_priority``: the steps (not the saving) run under ``SCHED_FIFO`` at it,
+    ``stats["scheduling"]`` names the policy they ran under (``runtime.priority``).
     """
     from coopmanip.runner import finish_run  # noqa: F401  (imported now: a fault must write fast)
 
@@ -397,6 +399,7 @@ def run_world(
         from coopmanip.io.rundir import check_output_dir
 
         check_output_dir(out_dir, overwrite=overwrite)  # before anyone waits on us
+    priority.check_realtime(rt_priority)
     spec = build_spec(scenario)
     ident = identity(scenario, spec)
     warm_kernels(spec)
@@ -420,19 +423,18 @@ def run_world(
         progress(0, spec.n_steps + 1)
     if log:
         log(f"world: {spec.n} robots ready; running {spec.n_steps + 1} steps ({mode})")
-    try:
-        completed = run_in_chunks(
-            driver, spec.n_steps + 1, driver.advance, progress, 0.1, first=first, bounds=bounds
-        )
-        if not completed:
-            status, message = 130, "world: interrupted"
-    except RobotFault as exc:
-        completed = False
-        status, message = EXIT_ROBOT_FAULT, f"world: {exc}"
+    with priority.realtime(rt_priority) as scheduling:
+        try:
+            completed = run_in_chunks(
+                driver, spec.n_steps + 1, driver.advance, progress, 0.1, first=first, bounds=bounds
+            )
+            if not completed:
+                status, message = 130, "world: interrupted"
+        except RobotFault as exc:
+            completed = False
+            status, message = EXIT_ROBOT_FAULT, f"world: {exc}"
     remote.stop(status)
-    stats = remote.stats()
-    if message:
-        stats["fault"] = message
+    stats = remote.stats() | {"scheduling": scheduling} | ({"fault": message} if message else {})
     arrays = driver.arrays()
     run = None
     if len(arrays["t"]) > 0:
