@@ -136,6 +136,57 @@ def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
     assert not pre.thread.is_alive()
 
 
+def test_an_interrupt_while_the_run_waits_for_the_figures_import_comes_once_it_is_done(
+    monkeypatch,
+):
+    """Ctrl-C while the run waits for matplotlib's import (before drawing) is raised once
+    that import has finished: the thread is never left importing while the caller goes on
+    (a second import of matplotlib meanwhile could be handed its half-made modules)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from coopmanip import runner
+    from coopmanip.viz import figures
+
+    events: list[str] = []
+
+    def slow_import() -> None:
+        events.append("import started")
+        time.sleep(0.4)
+        events.append("import done")
+
+    monkeypatch.setattr(figures, "preload", slow_import)
+    pre = runner._Preload(None)
+    pre.told(1, 10)
+    timer = threading.Timer(0.1, os.kill, args=(os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        pre.join()
+    assert events == ["import started", "import done"] and not pre.thread.is_alive()
+    timer.join()
+
+
+def test_matplotlib_is_preloaded_by_one_thread_at_a_time():
+    """``figures.preload`` is serialized: a caller waits while another one imports (here
+    the lock is held by the test; matplotlib may be imported already, so an unserialized
+    call would return at once)."""
+    import threading
+    import time
+
+    from coopmanip.viz import figures
+
+    figures.preload()
+    th = threading.Thread(target=figures.preload)
+    with figures._PRELOAD_LOCK:
+        th.start()
+        time.sleep(0.2)
+        assert th.is_alive()  # waiting for the lock
+    th.join(30)
+    assert not th.is_alive()
+
+
 def test_a_run_stopped_before_its_first_sample_leaves_no_thread_importing(tmp_path, monkeypatch):
     """Interrupted before the first sample (nothing to save, no figures), ``run_scenario``
     raises only once the figures' import thread is idle: it never starts the import, and

@@ -128,7 +128,7 @@ class _Preload:
     def join(self) -> None:
         """Import now if not yet started, and wait until it is done."""
         self._go.set()
-        self.thread.join()
+        self._wait()
 
     def settle(self) -> None:
         """No figures will be drawn: an import under way is waited for, one not yet
@@ -136,7 +136,17 @@ class _Preload:
         if not self._go.is_set():
             self._skip = True
             self._go.set()
-        self.thread.join()
+        self._wait()
+
+    def _wait(self) -> None:
+        """Join the thread with SIGINT/SIGTERM held (delivered once it has ended): an
+        interrupt that cut the wait short would leave the thread importing matplotlib
+        while the caller goes on, and a second import of it meanwhile (the next run of
+        this process) can see its modules half made."""
+        from coopmanip import signals
+
+        with signals.deferred():
+            self.thread.join()
 
 
 def _interrupt_reason(t_end: float) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -48,12 +49,19 @@ def _render(jobs: list[tuple[Callable[..., list[Path]], tuple]]) -> list[Path]:
     return paths
 
 
+#: held while :func:`preload` imports: two threads importing matplotlib's circularly
+#: dependent modules at once can each be handed the other's half-made modules
+_PRELOAD_LOCK = threading.Lock()
+
+
 def preload() -> None:
     """Import matplotlib and its Agg canvas (about a second of CPU); ``run_scenario`` calls
-    this in a thread while the (GIL-free) simulation runs, so the figures start at once."""
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-    import matplotlib.mathtext  # noqa: F401
+    this in a thread while the (GIL-free) simulation runs, so the figures start at once.
+    A second caller meanwhile waits for the first one's import."""
+    with _PRELOAD_LOCK:
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+        import matplotlib.mathtext  # noqa: F401
 
 
 def plot_run(
