@@ -75,3 +75,20 @@ def test_a_platform_without_sched_fifo_is_named(monkeypatch):
     with pytest.raises(CoopmanipError, match="no SCHED_FIFO scheduling"):
         priority.check_realtime(5)
     priority.leave_realtime()  # lowering is a no-op there, not an error
+
+
+def test_a_refusal_part_way_leaves_every_thread_at_the_default(monkeypatch):
+    calls: list[tuple[int, int]] = []
+
+    def fake(tid, policy, _param):  # the probe (tid 0) passes, a thread of its own fails
+        calls.append((tid, policy))
+        if tid != 0 and policy == os.SCHED_FIFO:
+            raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", fake)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda _tid: os.SCHED_OTHER)
+    monkeypatch.setattr(os, "sched_getparam", lambda _tid: os.sched_param(0))
+    with pytest.raises(CoopmanipError, match="--rt-priority 5: the system refused"):
+        priority.enter_realtime(5)
+    tids = {t for t, _p in calls if t != 0}
+    assert tids and all((t, os.SCHED_OTHER) in calls for t in tids)

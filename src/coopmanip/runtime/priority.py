@@ -79,8 +79,8 @@ def check_realtime(priority: int | None, option: str = "--rt-priority") -> None:
 def enter_realtime(priority: int, option: str = "--rt-priority") -> None:
     """Put every thread of this process under ``SCHED_FIFO`` at ``priority``.
 
-    Raises :class:`CoopmanipError` (naming ``option``) if that is refused; a thread that
-    ends meanwhile is skipped."""
+    Raises :class:`CoopmanipError` (naming ``option``) if that is refused, with every
+    thread back under the default policy; a thread that ends meanwhile is skipped."""
     check_realtime(priority, option)
     param = os.sched_param(priority)
     for tid in _threads():
@@ -89,6 +89,7 @@ def enter_realtime(priority: int, option: str = "--rt-priority") -> None:
         except ProcessLookupError:  # the thread ended
             continue
         except OSError as exc:
+            leave_realtime()
             raise _refused(priority, option, exc) from None
 
 
