@@ -136,6 +136,24 @@ def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
     assert not pre.thread.is_alive()
 
 
+def _slow_preload(monkeypatch, seconds: float) -> list[str]:
+    """Replace matplotlib's preload by a stand-in that takes ``seconds``; the list it
+    returns records when the stand-in starts and ends."""
+    import time
+
+    from coopmanip.viz import figures
+
+    events: list[str] = []
+
+    def slow_import() -> None:
+        events.append("import started")
+        time.sleep(seconds)
+        events.append("import done")
+
+    monkeypatch.setattr(figures, "preload", slow_import)
+    return events
+
+
 def test_an_interrupt_while_the_run_waits_for_the_figures_import_comes_once_it_is_done(
     monkeypatch,
 ):
@@ -145,19 +163,10 @@ def test_an_interrupt_while_the_run_waits_for_the_figures_import_comes_once_it_i
     import os
     import signal
     import threading
-    import time
 
     from coopmanip import runner
-    from coopmanip.viz import figures
 
-    events: list[str] = []
-
-    def slow_import() -> None:
-        events.append("import started")
-        time.sleep(0.4)
-        events.append("import done")
-
-    monkeypatch.setattr(figures, "preload", slow_import)
+    events = _slow_preload(monkeypatch, 0.4)
     pre = runner._Preload(None)
     pre.told(1, 10)
     timer = threading.Timer(0.1, os.kill, args=(os.getpid(), signal.SIGINT))
@@ -197,16 +206,8 @@ def test_a_run_stopped_before_its_first_sample_leaves_no_thread_importing(tmp_pa
 
     from coopmanip import runner
     from coopmanip.scenario.loader import load_scenario
-    from coopmanip.viz import figures
 
-    events: list[str] = []
-
-    def slow_import() -> None:
-        events.append("import started")
-        time.sleep(0.3)
-        events.append("import done")
-
-    monkeypatch.setattr(figures, "preload", slow_import)
+    events = _slow_preload(monkeypatch, 0.3)
     before = threading.active_count()
     for first_chunk_done in (False, True):
         events.clear()
