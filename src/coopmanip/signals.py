@@ -125,14 +125,10 @@ def _unraisable(hook):
     return handle
 
 
-def _interrupt_signals() -> list[signal.Signals]:
-    sigs = [signal.SIGINT, signal.SIGTERM]
-    if hasattr(signal, "SIGHUP"):
-        sigs.append(signal.SIGHUP)
-    return sigs
-
-
-_INTERRUPT_SIGNALS = tuple(int(s) for s in _interrupt_signals())
+#: the signals :func:`deferred` holds back (as ints, for the C functions below)
+_INTERRUPT_SIGNALS = tuple(
+    int(getattr(signal, name)) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
 
 
 # The C functions behind ``signal`` (same arguments): its wrappers look every handler up
