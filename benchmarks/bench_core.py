@@ -22,34 +22,36 @@ from scipy.integrate import solve_ivp
 from _util import median_time, save  # noqa: I001
 from coopmanip._jit import njit
 from coopmanip.control.partial import partial_force, tracking_input
+from coopmanip.model.geometry import anchored_cos_sin, new_anchors
 from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import simulate
-from coopmanip.sim.reference import eval_reference
+from coopmanip.sim.reference import eval_reference, reference_anchors
 
 
 @njit
 def _floor_loop(
-    q, rb, z_b, zc_b, m, J, S, kv, kw, dt, n_steps, substeps, terms, tt, tx, task, u, wrench
+    q, rb, z_b, zc_b, m, J, S, kv, kw, dt, n_steps, substeps, terms, tt, tx, task, u, wrench,
+    ref_anchors, anchors, load_anchors,
 ):  # fmt: skip
     """The floor: per step the task ``x^d(t_k)``, every robot's eq. (3) force from the exact
-    load state (one attitude cos/sin per step), and the zero-order-hold load step; no
-    sensors, noise, messages, records or logs."""
+    load state (the attitude's cosine and sine from an anchor, as the engine's sensors get
+    them), and the zero-order-hold load step; no sensors, noise, messages, records or
+    logs. ``anchors``, ``load_anchors``: the floor's own and the physics' (3,)."""
     n = rb.shape[0]
     for k in range(n_steps):
-        eval_reference(terms, tt, tx, k * dt, task)
+        eval_reference(terms, tt, tx, k * dt, task, ref_anchors)
         tracking_input(task, q[3], q[4], q[5], kv, kw, u)
-        c = np.cos(q[2])
-        s = np.sin(q[2])
+        c, s = anchored_cos_sin(anchors, 0, q[2])
         zcx = c * zc_b[0] - s * zc_b[1]
         zcy = s * zc_b[0] + c * zc_b[1]
         for i in range(n):
             zix = c * z_b[i, 0] - s * z_b[i, 1]
             ziy = s * z_b[i, 0] + c * z_b[i, 1]
             partial_force(n, m, J, S, zix, ziy, zcx, zcy, u, wrench[i])
-        load_step(q, rb, wrench, m, J, dt, substeps)
+        load_step(q, rb, wrench, m, J, dt, substeps, load_anchors)
     return q
 
 
@@ -66,6 +68,7 @@ def floor_run(spec, n_steps: int | None = None) -> np.ndarray:
         np.ascontiguousarray(ld.z_C_body), float(ld.mass), float(ld.inertia), float(ld.S),
         kv, kw, float(spec.dt), int(spec.n_steps if n_steps is None else n_steps),
         int(spec.substeps), terms, tt, tx, np.zeros(6), np.zeros(3), np.zeros((ld.n, 3)),
+        reference_anchors(terms), new_anchors(1), new_anchors(1),
     )  # fmt: skip
 
 

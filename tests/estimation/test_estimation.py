@@ -106,13 +106,22 @@ def _python_loop(spec, k_end, perturb=None):
     states = []
     for k in range(k_end):
         t = spec.t0 + k * spec.dt
-        sense(run.q, run.contacts_body, run.meas, True, spec.sigma, np.zeros((spec.n, 2)), False)
+        sense(
+            run.q,
+            run.contacts_body,
+            run.meas,
+            True,
+            spec.sigma,
+            np.zeros((spec.n, 2)),
+            False,
+            run.sensors.anchors,
+        )
         if perturb is not None and k == perturb[0]:
             if perturb[2] == "meas":
                 run.meas[perturb[1], L.M_VX] += 0.5
             else:
                 run.state[perturb[1], E.S_CX] += 0.5
-        eval_reference(run.ref_terms, run.ref_tt, run.ref_tx, t, run.task)
+        eval_reference(run.ref_terms, run.ref_tt, run.ref_tx, t, run.task, run.ref_anchors)
         deliver(
             k,
             run.hist,
@@ -134,6 +143,7 @@ def _python_loop(spec, k_end, perturb=None):
             spec.load.inertia,
             spec.dt,
             spec.substeps,
+            run.load_anchors,
         )
     return np.array(states)
 

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
+from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import contact_points, contact_velocities, load_step
 
 M, J = 7.0, 2.5
@@ -16,8 +17,9 @@ RB = np.array([[1.0, 0.2], [-0.7, 0.9], [-0.3, -1.1]])
 
 def run(q0, wrench, dt, steps, substeps=1):
     q = np.array(q0, dtype=float)
+    anchors = new_anchors(1)
     for _ in range(steps):
-        load_step(q, RB, wrench, M, J, dt, substeps)
+        load_step(q, RB, wrench, M, J, dt, substeps, anchors)
     return q
 
 
@@ -30,8 +32,9 @@ def test_constant_wrench_closed_form():
     q0 = np.array([1.0, 2.0, 0.3, 0.5, -0.2, 0.1])
     dt, steps = 0.01, 300
     q = q0.copy()
+    anchors = new_anchors(1)
     for _ in range(steps):
-        load_step(q, rb, wrench, M, J, dt, 1)
+        load_step(q, rb, wrench, M, J, dt, 1, anchors)
     T = dt * steps
     ax, ay, al = 3.0 / M, -2.0 / M, 0.7 / J
     expect = [
@@ -94,8 +97,9 @@ def test_contact_points_keep_body_distances():
     q = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 3.0])
     out = np.zeros((3, 2))
     d0 = np.linalg.norm(RB[:, None] - RB[None], axis=-1)
+    anchors = new_anchors(1)
     for _ in range(2000):
-        load_step(q, RB, wrench, M, J, 0.01, 1)
+        load_step(q, RB, wrench, M, J, 0.01, 1, anchors)
     contact_points(q, RB, out)
     d = np.linalg.norm(out[:, None] - out[None], axis=-1)
     np.testing.assert_allclose(d, d0, atol=1e-12)

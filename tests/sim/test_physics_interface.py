@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from builders import preset_spec
+from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import load_step
 from coopmanip.signals import Terminated, interrupts_from_signals
 from coopmanip.sim.engine import EngineRun, run_in_chunks, simulate
@@ -20,6 +21,7 @@ class _OwnLoop:
     def __init__(self, team: EngineRun) -> None:
         self.team, self.k = team, 0
         self.q = team.q
+        self.anchors = new_anchors(1)
 
     def advance(self, k1: int) -> None:
         s = self.team.spec
@@ -28,7 +30,9 @@ class _OwnLoop:
             w = self.team.control(k, self.q)
             self.k = k + 1
             if k < s.n_steps:
-                load_step(self.q, self.team.contacts_body, w, m, J, dt, int(s.substeps))
+                load_step(
+                    self.q, self.team.contacts_body, w, m, J, dt, int(s.substeps), self.anchors
+                )
 
     def check_divergence(self) -> bool:
         return self.team.check_divergence()

@@ -26,6 +26,7 @@ from coopmanip.sim.reference import (
     Sum,
     bound_xdot,
     eval_reference,
+    reference_anchors,
 )
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -69,13 +70,15 @@ times = st.floats(-8.0, 12.0, allow_nan=False)
 
 
 def compiled(ref: Reference, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Evaluate with eval_reference, one time at a time."""
+    """Evaluate with eval_reference, one time at a time (one anchor cache for all: the
+    sinusoids' cosines come from it whenever two times are close)."""
     terms, table_t, table_x = ref.to_arrays()
+    anchors = reference_anchors(terms)
     out = np.empty(6)
     x = np.empty((ts.size, 3))
     xd = np.empty((ts.size, 3))
     for k, t in enumerate(ts):
-        eval_reference(terms, table_t, table_x, float(t), out)
+        eval_reference(terms, table_t, table_x, float(t), out, anchors)
         x[k] = out[:3]
         xd[k] = out[3:]
     return x, xd
@@ -193,8 +196,9 @@ def test_compiled_runs_without_jit(tmp_path: Path) -> None:
         "r = Sinusoid((1, 2, 3), (0.5, 1, 2), offset=(1, 0, 0)) + PiecewiseLinear("
         "[0, 1, 2], [[0, 0, 0], [1, 2, 3], [0, 1, 0]], smoothing=0.5) + Constant((1, 1, 1))\n"
         "out = np.empty(6)\n"
-        "for t in np.linspace(-1, 3, 41):\n"
-        "    eval_reference(*r.to_arrays(), float(t), out)\n"
+        "a = reference_anchors(r.to_arrays()[0])\n"
+        "for t in np.linspace(-1, 3, 401):\n"
+        "    eval_reference(*r.to_arrays(), float(t), out, a)\n"
         "    x, xd = r.evaluate(t)\n"
         "    assert np.allclose(out, np.concatenate([x, xd]), rtol=1e-14, atol=1e-14)\n"
         "print('ok')\n"

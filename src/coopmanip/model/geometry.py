@@ -8,7 +8,9 @@ lengths in m. :func:`rot` is the rotation every module outside the compiled kern
 the numba kernels (``sim/sensors.py``, ``sim/mujoco_backend.py``, ``sim/engine.py``'s log,
 ``estimation/``, ``robot/``) write the same two lines inline on scalars, and get the cosine
 and sine of an angle a small increment away from one they hold from :func:`rotated`
-(angle addition, no libm call).
+(angle addition, no libm call). An angle that moves slowly from step to step (the load's
+attitude, a sinusoid's phase) keeps an anchor (:func:`anchored_cos_sin`): the cosine and
+sine of an angle it passed, from which the next ones follow by :func:`rotated`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,15 @@ import numpy as np
 
 from coopmanip._jit import njit_inline
 
-__all__ = ["ROT_TAYLOR_MAX", "gamma", "perp", "rot", "rotated"]
+__all__ = [
+    "ROT_TAYLOR_MAX",
+    "anchored_cos_sin",
+    "gamma",
+    "new_anchors",
+    "perp",
+    "rot",
+    "rotated",
+]
 
 #: below this angle increment (rad) ``rotated`` uses its Taylor series (truncation error
 #: under 3e-21, far below the round-off of the cos/sin themselves)
@@ -80,3 +90,34 @@ def rotated(c: float, s: float, d: float, angle: float) -> tuple:
         sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
         return c * cd - s * sd, s * cd + c * sd
     return np.cos(angle), np.sin(angle)
+
+
+def new_anchors(count: int) -> np.ndarray:
+    """A fresh cache of ``count`` anchors for :func:`anchored_cos_sin`: ``(3 count,)``
+    float64 of NaN (no anchor yet)."""
+    return np.full(3 * int(count), np.nan)
+
+
+@njit_inline
+def anchored_cos_sin(anchors: np.ndarray, i: int, angle: float) -> tuple:
+    """``(cos(angle), sin(angle))`` using the anchor ``anchors[i : i + 3]`` =
+    ``(angle_a, cos(angle_a), sin(angle_a))`` (a cache of :func:`new_anchors`, or three
+    floats of a robot's own record, NaN when empty).
+
+    While ``angle`` is within ``ROT_TAYLOR_MAX`` rad of the anchor they follow from its
+    cosine and sine by :func:`rotated` (no libm call); otherwise (also for a NaN anchor or
+    angle) they are computed directly and ``angle`` becomes the anchor. The result equals
+    the direct one to round-off; it depends only on the sequence of angles asked for, so a
+    run's values do not depend on how it is chunked. For an angle that advances by less
+    than ``ROT_TAYLOR_MAX`` per call (the load's attitude, a sinusoid's phase at the
+    control rate) most calls make no libm call.
+    """
+    d = angle - anchors[i]
+    if abs(d) < ROT_TAYLOR_MAX:
+        return rotated(anchors[i + 1], anchors[i + 2], d, angle)
+    c = np.cos(angle)
+    s = np.sin(angle)
+    anchors[i] = angle
+    anchors[i + 1] = c
+    anchors[i + 2] = s
+    return c, s

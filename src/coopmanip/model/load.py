@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopmanip._jit import njit
-from coopmanip.model.geometry import rotated
+from coopmanip.model.geometry import anchored_cos_sin, rotated
 
 __all__ = [
     "LoadModel",
@@ -130,11 +130,15 @@ def integrate_zoh(
     inertia: float,
     dt: float,
     substeps: int,
+    anchors: np.ndarray,
 ) -> None:
     """Advance the load state ``q`` (6,) in place by ``dt`` seconds under a held wrench.
 
     Translation is exact (constant acceleration ``F/m``); rotation uses ``substeps`` steps
     of RK4 on ``J theta'' = a cos(theta) - b sin(theta) + T`` (global error O(h^4)).
+    ``anchors`` (``(3,)``, :func:`~coopmanip.model.geometry.new_anchors`) keeps the
+    cosine and sine of a recent attitude from call to call, so the attitude's own cosine
+    and sine need no libm call while it moves less than ``ROT_TAYLOR_MAX`` rad from it.
     """
     ax = fx / mass
     ay = fy / mass
@@ -146,10 +150,9 @@ def integrate_zoh(
     th = q[TH]
     om = q[OM]
     inv_j = 1.0 / inertia
-    # one cos/sin per call: the stage attitudes are small increments from the substep's
-    # start, whose cos/sin follow from the previous substep's (angle addition)
-    c1 = np.cos(th)
-    s1 = np.sin(th)
+    # the stage attitudes are small increments from the substep's start, whose cos/sin
+    # follow from the previous substep's (angle addition), the first from the anchor
+    c1, s1 = anchored_cos_sin(anchors, 0, th)
     for i in range(substeps):
         k1t = om
         k1w = (a * c1 - b * s1 + tt) * inv_j
@@ -183,10 +186,13 @@ def load_step(
     inertia: float,
     dt: float,
     substeps: int,
+    anchors: np.ndarray,
 ) -> None:
-    """One zero-order-hold step of eq. (1): ``q`` (6,) in place, ``wrench`` (n, 3) world."""
+    """One zero-order-hold step of eq. (1): ``q`` (6,) in place, ``wrench`` (n, 3) world;
+    ``anchors`` the attitude's cosine cache of :func:`integrate_zoh` (kept by the caller
+    from step to step)."""
     fx, fy, a, b, tt = wrench_moments(contacts_body, wrench)
-    integrate_zoh(q, fx, fy, a, b, tt, mass, inertia, dt, substeps)
+    integrate_zoh(q, fx, fy, a, b, tt, mass, inertia, dt, substeps, anchors)
 
 
 @njit

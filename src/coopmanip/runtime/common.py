@@ -70,10 +70,10 @@ def warm_kernels(spec: SimSpec, *, robot: bool = True) -> None:
     log_step(0, run.clock, run.q, run.team, run.ref, run.logs)
     load_step(
         run.q, run.contacts_body, run.wrench, float(s.load.mass), float(s.load.inertia),
-        float(s.dt), int(s.substeps),
+        float(s.dt), int(s.substeps), run.load_anchors,
     )  # fmt: skip
     task = np.zeros(L.NTASK)
-    eval_reference(run.ref_terms, run.ref_tt, run.ref_tx, float(s.t0), task)
+    eval_reference(run.ref_terms, run.ref_tt, run.ref_tx, float(s.t0), task, run.ref_anchors)
     if not robot:
         return
     robot_step(

@@ -33,7 +33,7 @@ from coopmanip.runtime.common import MODES, identity, log_index
 from coopmanip.runtime.transport import Transport
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.models import Scenario
-from coopmanip.sim.reference import eval_reference
+from coopmanip.sim.reference import eval_reference, reference_anchors
 
 __all__ = ["RobotNode", "Refused"]
 
@@ -93,6 +93,7 @@ class RobotNode:
         self.scratch = np.zeros(w)
         self.task = np.zeros(L.NTASK)
         self.ref_terms, self.ref_tt, self.ref_tx = spec.reference.to_arrays()
+        self.ref_anchors = reference_anchors(self.ref_terms)
         self.log_idx = log_index(spec)
         lay, scn = self.ident.layout_int, self.ident.scenario_int
         # the two packets sent every step, built once; the wrench packet's values are
@@ -174,7 +175,10 @@ class RobotNode:
 
     def warm(self) -> None:
         """Call the compiled kernels once on copies (load them from the on-disk cache)."""
-        eval_reference(self.ref_terms, self.ref_tt, self.ref_tx, self.t0, self.task.copy())
+        eval_reference(
+            self.ref_terms, self.ref_tt, self.ref_tx, self.t0, self.task.copy(),
+            reference_anchors(self.ref_terms),
+        )  # fmt: skip
         robot_step(
             self.t0, self.task.copy(), self.cfg.copy(), self.state.copy(), self.meas.copy(),
             self.inbox.copy(), self.n_in, self.wrench.copy(), self.msg.copy(),
@@ -368,7 +372,7 @@ class RobotNode:
         """Control step ``k`` with the world's sensor payload (``meas`` + slot flags)."""
         self.meas[:] = payload[: L.NMEAS]
         t = self.t0 + k * self.dt
-        eval_reference(self.ref_terms, self.ref_tt, self.ref_tx, t, self.task)
+        eval_reference(self.ref_terms, self.ref_tt, self.ref_tx, t, self.task, self.ref_anchors)
         is_round = k % self.period == 0
         if is_round:
             r = k // self.period

@@ -28,6 +28,7 @@ import numpy as np
 
 from coopmanip._jit import FixedTypesCall
 from coopmanip.errors import EXIT_ROBOT_FAULT, CoopmanipError
+from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
 from coopmanip.runtime import keys, priority, wire
@@ -335,6 +336,7 @@ class _BuiltinPhysics:
     def __init__(self, run: RemoteTeamRun) -> None:
         self.run = run
         self.k = 0
+        self.anchors = new_anchors(1)  # integrate_zoh's, kept from step to step
 
     def advance(self, k1: int) -> None:
         run, s = self.run, self.run.spec
@@ -344,7 +346,7 @@ class _BuiltinPhysics:
             w = run.control(k, q)
             self.k = k + 1
             if k < s.n_steps:
-                load_step(q, cb, w, m, J, dt, sub)
+                load_step(q, cb, w, m, J, dt, sub, self.anchors)
 
     def check_divergence(self) -> bool:
         """See :meth:`coopmanip.sim.engine.EngineRun.check_divergence`."""

@@ -21,9 +21,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import NQ
 from coopmanip.network.rounds import history_depth
 from coopmanip.robot import layout as L
+from coopmanip.sim.reference_kernel import reference_anchors
 from coopmanip.sim.spec import SimSpec
 
 __all__ = [
@@ -78,6 +80,7 @@ class SensorArrays(NamedTuple):
     sigma: float  #: noise standard deviation per velocity component, m/s
     sensor_period: int  #: control steps per fresh sample (>= 1)
     oracle: bool  #: whether the records carry the load state Sec. III assumes known
+    anchors: np.ndarray  #: (3,) the attitude's cosine anchor (``geometry.anchored_cos_sin``)
 
 
 class TaskArrays(NamedTuple):
@@ -87,6 +90,7 @@ class TaskArrays(NamedTuple):
     table_t: np.ndarray  #: (P,) knot times of the piecewise-linear terms, s
     table_x: np.ndarray  #: (P, 3) knot values of the piecewise-linear terms, m/s, rad/s
     task: np.ndarray  #: (NTASK,) the task record: ``x^d(t_k)``, ``xdot^d(t_k)``
+    anchors: np.ndarray  #: (9 T,) the sinusoids' cosine anchors (``eval_reference``)
 
 
 class LogArrays(NamedTuple):
@@ -157,8 +161,10 @@ def bundles(
         sigma=float(spec.sigma),
         sensor_period=int(spec.sensor_period),
         oracle=bool(spec.oracle),
+        anchors=new_anchors(1),
     )
-    ref = TaskArrays(*spec.reference.to_arrays(), task=np.zeros(L.NTASK))
+    terms, table_t, table_x = spec.reference.to_arrays()
+    ref = TaskArrays(terms, table_t, table_x, np.zeros(L.NTASK), reference_anchors(terms))
     idx = log_slots(spec.log_fields)[0]
     logs = LogArrays(
         every=int(spec.log_every),

@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from coopmanip._jit import FixedTypesCall, compiling_the_loop, is_cached, njit, njit_inline
+from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import NQ, load_step
 from coopmanip.network.rounds import deliver
 from coopmanip.robot import layout as L
@@ -73,8 +74,8 @@ def sense_step(k, clock, q, sensors, team, ref, noise):
     t = clock.t0 + k * clock.dt
     s = sensors
     fresh = _mod(k, s.sensor_period) == 0
-    sense(q, s.contacts_body, team.meas, fresh, s.sigma, noise, s.oracle)
-    eval_reference(ref.terms, ref.table_t, ref.table_x, t, ref.task)
+    sense(q, s.contacts_body, team.meas, fresh, s.sigma, noise, s.oracle, s.anchors)
+    eval_reference(ref.terms, ref.table_t, ref.table_x, t, ref.task, ref.anchors)
 
 
 @njit_inline
@@ -151,10 +152,11 @@ def loop_is_cached() -> bool:
 @njit
 def _run_steps(
     k0, k1, kb, clock, q, team, net, sensors, ref, logs, noise_buf, loss_buf,
-    mass, inertia, substeps,
+    mass, inertia, substeps, anchors,
 ):  # fmt: skip
     """Steps ``k0 .. k1 - 1`` with the built-in physics: the control step, then eq. (1)
-    over ``[t_k, t_k+1)`` (mass kg, inertia kg m^2, ``substeps`` RK4 substeps). The
+    over ``[t_k, t_k+1)`` (mass kg, inertia kg m^2, ``substeps`` RK4 substeps; ``anchors``
+    the physics' attitude cosine anchor, ``model.load.integrate_zoh``). The
     random draws of step ``k`` are ``noise_buf[k - kb]`` and ``loss_buf[k - kb]`` (a
     single row of ones when there is no loss)."""
     nl = loss_buf.shape[0]
@@ -163,7 +165,9 @@ def _run_steps(
         lossu = loss_buf[_mod(j, nl)]
         _control_step(k, clock, q, team, net, sensors, ref, logs, noise_buf[j], lossu)
         if k < clock.n_steps:
-            load_step(q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps)
+            load_step(
+                q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps, anchors
+            )  # fmt: skip
 
 
 @njit
@@ -207,7 +211,8 @@ class EngineRun:
         self.cfg, self.state, self.meas, self.inbox = tm.cfg, tm.state, tm.meas, tm.inbox
         self.n_in, self.wrench, self.scratch, self.hist = tm.n_in, tm.wrench, tm.scratch, tm.hist
         self.indptr, self.indices = self.net.indptr, self.net.indices
-        self.ref_terms, self.ref_tt, self.ref_tx, self.task = self.ref
+        self.ref_terms, self.ref_tt, self.ref_tx, self.task, self.ref_anchors = self.ref
+        self.load_anchors = new_anchors(1)  # the built-in physics' (integrate_zoh)
         lg = self.logs
         self.log_pos, self.log_t, self.log_q, self.log_wrench = lg.pos, lg.t, lg.q, lg.wrench
         self.log_task, self.log_vmeas, self.log_idx, self.log_state = (
@@ -339,6 +344,7 @@ class EngineRun:
                     self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
                     self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
                     float(s.load.mass), float(s.load.inertia), int(s.substeps),
+                    self.load_anchors,
                 )  # fmt: skip
                 self.k = kend
 

@@ -47,6 +47,7 @@ from coopmanip.sim.reference_kernel import (
     TERM_WIDTH,
     TWO_PI,
     eval_reference,
+    reference_anchors,
 )
 
 __all__ = [
@@ -66,6 +67,7 @@ __all__ = [
     "eval_reference",
     "finite_number",
     "is_number",
+    "reference_anchors",
     "vec3",
 ]
 

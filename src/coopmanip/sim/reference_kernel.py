@@ -13,8 +13,17 @@ import math
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.model.geometry import anchored_cos_sin, new_anchors
 
-__all__ = ["KIND_CONSTANT", "KIND_PWL", "KIND_SINUSOID", "TERM_WIDTH", "TWO_PI", "eval_reference"]
+__all__ = [
+    "KIND_CONSTANT",
+    "KIND_PWL",
+    "KIND_SINUSOID",
+    "TERM_WIDTH",
+    "TWO_PI",
+    "eval_reference",
+    "reference_anchors",
+]
 
 #: Kind code (column 0 of a term row) of a constant term.
 KIND_CONSTANT = 0
@@ -27,6 +36,12 @@ TERM_WIDTH = 12
 
 #: 2 pi, the one value both evaluation paths use
 TWO_PI = 2.0 * math.pi
+
+
+def reference_anchors(terms: np.ndarray) -> np.ndarray:
+    """A fresh anchor cache for :func:`eval_reference` of ``terms``: ``(9 T,)`` NaN, one
+    anchor (3 floats) per component of each term row."""
+    return new_anchors(3 * max(int(np.shape(terms)[0]), 1))
 
 
 # --------------------------------------------------------------------------------------
@@ -87,7 +102,7 @@ def _accumulate_pwl(table_t, table_x, start, count, h, t, out):  # pragma: no co
 
 
 @njit
-def eval_reference(terms, table_t, table_x, t, out):  # pragma: no cover - compiled
+def eval_reference(terms, table_t, table_x, t, out, anchors):  # pragma: no cover - compiled
     """Evaluate a flattened reference at one time, without allocating.
 
     Parameters
@@ -99,11 +114,17 @@ def eval_reference(terms, table_t, table_x, t, out):  # pragma: no cover - compi
     out : numpy.ndarray
         float64, shape (>= 6,), written in place: ``out[0:3] = x^d(t)`` (m/s, m/s, rad/s)
         and ``out[3:6] = xdot^d(t)`` (m/s^2, m/s^2, rad/s^2).
+    anchors : numpy.ndarray
+        float64, shape (9 T,) (:func:`reference_anchors`), kept by the caller from call
+        to call: the cosine and sine of each sinusoid component's recent phase, from
+        which the next ones follow without a libm call while the phase moves less than
+        ``ROT_TAYLOR_MAX`` rad (``model.geometry.anchored_cos_sin``).
 
     Notes
     -----
     Plain Python under ``NUMBA_DISABLE_JIT=1``. Agrees with :meth:`Reference.evaluate` to
-    rounding: the same operations are done in the same order.
+    rounding: the same operations are done in the same order, the sinusoids' cosine and
+    sine equal to round-off.
     """
     for k in range(6):
         out[k] = 0.0
@@ -117,8 +138,9 @@ def eval_reference(terms, table_t, table_x, t, out):  # pragma: no cover - compi
                 a = terms[r, 1 + k]
                 w = TWO_PI * terms[r, 4 + k]
                 arg = w * t + terms[r, 7 + k]
-                out[k] += a * np.sin(arg)
-                out[3 + k] += (a * w) * np.cos(arg)
+                c, s = anchored_cos_sin(anchors, 3 * (3 * r + k), arg)
+                out[k] += a * s
+                out[3 + k] += (a * w) * c
         elif kind == KIND_PWL:
             _accumulate_pwl(
                 table_t, table_x, int(terms[r, 1]), int(terms[r, 2]), 0.5 * terms[r, 3], t, out

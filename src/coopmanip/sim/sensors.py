@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip._jit import njit_inline
+from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.model.load import OM, TH, VX, VY
 from coopmanip.robot import layout as L
 
@@ -30,15 +31,18 @@ def sense(
     sigma: float,
     noise: np.ndarray,
     oracle: bool,
+    anchors: np.ndarray,
 ) -> None:
     """Fill every robot's measurement record ``meas`` (n, NMEAS) from the load state ``q``.
 
     ``q`` is the load state (6,), ``contacts_body`` the body-frame contact points (n, 2),
     ``noise`` (n, 2) standard-normal draws for this step (scaled by ``sigma``).
+    ``anchors`` (``(3,)``, :func:`~coopmanip.model.geometry.new_anchors`, kept by the
+    caller from step to step) holds the cosine and sine of a recent attitude, from which
+    this step's follow without a libm call (:func:`~coopmanip.model.geometry.anchored_cos_sin`).
     """
     n = contacts_body.shape[0]
-    c = np.cos(q[TH])
-    s = np.sin(q[TH])
+    c, s = anchored_cos_sin(anchors, 0, q[TH])
     w = q[OM]
     for i in range(n):
         if fresh:

@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from coopmanip.model.geometry import new_anchors
 from coopmanip.network.rounds import deliver
 from coopmanip.robot.step import team_step
 from coopmanip.sim.engine import EngineRun
@@ -139,7 +140,7 @@ def independent_entry_points(spec: SimSpec) -> list[Callable[[], None]]:
 
     def sensors() -> None:
         meas, noise = run.meas.copy(), np.zeros((spec.n, 2))
-        sense(run.q, run.contacts_body, meas, True, float(spec.sigma), noise, False)
+        sense(run.q, run.contacts_body, meas, True, float(spec.sigma), noise, False, new_anchors(1))
 
     def delivery() -> None:
         u = np.ones(len(run.indices))
