@@ -125,7 +125,7 @@ def test_record_constants_are_their_tables_and_every_slot_is_declared():
                 cover[s.index : s.index + s.width] += 1
         holes = [r.width for seg in rec.segments for r in seg.rows if isinstance(r, Reserved)]
         assert cover.max() == 1 and (cover == 0).sum() == sum(holes), rec.name
-    assert (L.NCFG, L.NSTATE, E.NSTATE_EST, E.MSG_WIDTH_EST) == (64, 520, 520, 55)
+    assert (L.NCFG, L.NSTATE, E.NSTATE_EST, E.MSG_WIDTH_EST) == (64, 528, 528, 55)
 
 
 def test_record_tables_refuse_overlap_gap_and_drift():

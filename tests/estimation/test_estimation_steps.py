@@ -225,13 +225,13 @@ def test_step3_least_squares_recovers_the_centre_of_mass():
 def test_step3_common_force_turns_whole_periods_in_its_window():
     """f_bar(t) has the amplitude gain |f_bar| and whole turns in [t0, t1): its impulse
     over the window is zero, so the load ends Step 3 with the velocity it began with."""
-    cfg, _ = _records()
+    cfg, state = _records()
     cfg[E.C_FBAR], cfg[E.C_NUF] = 2.5, 0.9
     t0, t1, dt, gain = 40.0, 67.0, 0.01, 1.5
     impulse = np.zeros(2)
     for t in np.arange(t0, t1, dt):
         wrench = np.zeros(3)
-        fx, fy = common_force(cfg, t, t0, t1, wrench, gain)
+        fx, fy = common_force(cfg, state, t, t0, t1, wrench, gain)
         assert (wrench[0], wrench[1]) == (fx, fy) and wrench[2] == 0.0
         assert np.hypot(fx, fy) == pytest.approx(gain * 2.5)
         impulse += np.array([fx, fy]) * dt

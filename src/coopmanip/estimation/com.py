@@ -30,6 +30,7 @@ from coopmanip.estimation import layout as E
 from coopmanip.estimation.common import own_get
 from coopmanip.estimation.diagnosis import flag_failure, record_info
 from coopmanip.estimation.inertia import whole_periods
+from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.robot import layout as L
 
 __all__ = ["LS_FRACTION", "common_force", "ls3_add", "ls3_solve", "step3_pair"]
@@ -39,16 +40,24 @@ LS_FRACTION = 0.4  #: share of Step 3's excitation used for the least-squares wa
 
 @njit
 def common_force(
-    cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray, gain: float
+    cfg: np.ndarray,
+    state: np.ndarray,
+    t: float,
+    t0: float,
+    t1: float,
+    wrench: np.ndarray,
+    gain: float,
 ) -> tuple:
     """Add the common force ``gain f_bar(t)`` (world, N) to ``wrench``; return it.
 
     It turns at ``nu_f`` rounded to whole turns in the window ``[t0, t1)``, so its impulse
     over the window is zero and the load ends the window with the velocity it began with.
+    Its phase's cosine and sine come from the anchor ``S_EXC_CS + 3`` of ``state``.
     """
     a = whole_periods(cfg[E.C_NUF], t1 - t0) * (t - t0)
-    fx = gain * cfg[E.C_FBAR] * np.cos(a)
-    fy = gain * cfg[E.C_FBAR] * np.sin(a)
+    c, s = anchored_cos_sin(state, E.S_EXC_CS + 3, a)
+    fx = gain * cfg[E.C_FBAR] * c
+    fy = gain * cfg[E.C_FBAR] * s
     wrench[0] += fx
     wrench[1] += fy
     return fx, fy

@@ -62,6 +62,7 @@ import numpy as np
 from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.common import min_flood
+from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.robot import layout as L
 
 __all__ = ["fit_length", "probe_step", "step1_agree", "step1_excitation", "step1_update"]
@@ -95,7 +96,8 @@ def step1_excitation(t: float, cfg: np.ndarray, state: np.ndarray, wrench: np.nd
     """Step 1 wrench: no force, local torque ``g tau_0 sin(2 pi (t - t_0) / (T1 - t_0))``
     (N m), ``g = 1``, ``t_0 = 0`` unless the probe adapted it; while braking, the mirror
     image (in time, negated) of the profile being left, which returns the load's rotation
-    rate to its value at that profile's start whatever J is."""
+    rate to its value at that profile's start whatever J is. The profile's sine comes
+    from the anchor ``S_EXC_CS`` of ``state``."""
     t0 = state[E.S_G1START]
     t1 = cfg[E.C_T1]
     if t < t0 and not np.isnan(state[E.S_BRAKE0]):
@@ -105,7 +107,8 @@ def step1_excitation(t: float, cfg: np.ndarray, state: np.ndarray, wrench: np.nd
             -state[E.S_BRAKE_G] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (tm - b0) / (t1 - b0))
         )
         return
-    wrench[2] = state[E.S_GAIN] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (t - t0) / (t1 - t0))
+    _c, sp = anchored_cos_sin(state, E.S_EXC_CS, 2.0 * np.pi * (t - t0) / (t1 - t0))
+    wrench[2] = state[E.S_GAIN] * cfg[E.C_TAU0] * sp
 
 
 @njit

@@ -32,6 +32,7 @@ from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_value
 from coopmanip.estimation.common import attitude_cos_sin, metropolis, omega_from_edges, own_get
+from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.robot import layout as L
 
 __all__ = [
@@ -99,19 +100,29 @@ def spin_excitation(
 ) -> float:
     """Add ``gain k_z cos(nu (t - t0)) z_i_hat^perp`` (world, N) to ``wrench`` for a window
     ``[t0, t1)`` (``nu`` rounded to whole periods); return the team's angular impulse
-    rate ``gain k_z S_hat cos(...)`` (N m) this robot assumes."""
-    g = gain * cfg[E.C_KZ] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    rate ``gain k_z S_hat cos(...)`` (N m) this robot assumes. The cosine comes from the
+    anchor ``S_EXC_CS`` of ``state``."""
+    cp, _sp = anchored_cos_sin(state, E.S_EXC_CS, whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    g = gain * cfg[E.C_KZ] * cp
     return _spin_forces(state, g, c, s, wrench)
 
 
 @njit
 def spin_torque(
-    cfg: np.ndarray, t: float, t0: float, t1: float, wrench: np.ndarray, gain: float
+    cfg: np.ndarray,
+    state: np.ndarray,
+    t: float,
+    t0: float,
+    t1: float,
+    wrench: np.ndarray,
+    gain: float,
 ) -> float:
     """Step 2.3 with local torques: ``tau_i = gain tau_J cos(nu (t - t0))``; return the
     team's torque ``n gain tau_J cos(...)`` (N m). Known exactly, whatever the geometry
-    estimates (``gain`` is the team's agreed excitation gain)."""
-    g = gain * cfg[E.C_JTAU] * np.cos(whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    estimates (``gain`` is the team's agreed excitation gain). The cosine comes from the
+    anchor ``S_EXC_CS`` of ``state``."""
+    cp, _sp = anchored_cos_sin(state, E.S_EXC_CS, whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    g = gain * cfg[E.C_JTAU] * cp
     wrench[2] += g
     return cfg[L.C_N] * g
 

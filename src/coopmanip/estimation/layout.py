@@ -139,7 +139,11 @@ S_REG5 = S_REGI + 9  #: Step 2.3: weighted normal equations of the attitude fit 
 #: an angle (rad) and its cosine and sine (3): those of S_PSI when it was last propagated,
 #: so that attitudes a small increment away need no libm call (common.attitude_cos_sin)
 S_PSI_CS = S_REG5 + 20
-NSTATE_EST = S_PSI_CS + 3 + 5  # (5 reserved)
+#: two anchors (angle, cosine, sine) of the excitations' phases: the torque or spin
+#: profile (Steps 1-3) and the common force (Steps 3-4), so that the cosines of a phase
+#: that advances a little every step need no libm call (geometry.anchored_cos_sin)
+S_EXC_CS = S_PSI_CS + 3
+NSTATE_EST = S_EXC_CS + 6 + 7  # (7 reserved)
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE
@@ -388,7 +392,8 @@ STATE_TABLE = Segment(
         ),
         Field("S_REG5", 20, "", "Step 2.3: weighted normal equations of the attitude fit"),
         Field("S_PSI_CS", 3, "rad, -, -", "S_PSI when last propagated, its cosine and sine"),
-        Reserved(L.NSTATE - L.S_EST_BASE - 483),
+        Field("S_EXC_CS", 6, "rad, -, -", "anchors of the profile's and the force's phases"),
+        Reserved(L.NSTATE - L.S_EST_BASE - 489),
     ),
 )
 MSG_TABLE = Segment(

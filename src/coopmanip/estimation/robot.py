@@ -90,6 +90,7 @@ def init_state(state: np.ndarray) -> None:
     state[E.S_DIAGT] = 0.0
     state[E.S_INFO : E.S_INFO + E.NINFO] = np.nan
     state[E.S_PSI_CS : E.S_PSI_CS + 3] = np.nan
+    state[E.S_EXC_CS : E.S_EXC_CS + 6] = np.nan
 
 
 @njit_inline
@@ -174,7 +175,7 @@ def _j_fit_work(
     t0 = cfg[E.C_T1] + 2 * cfg[E.C_WIN]
     t1 = cfg[E.C_T2] - cfg[E.C_WIN]
     if cfg[E.C_JTAU] > 0.0:
-        rate = spin_torque(cfg, t, t0, t1, wrench, state[E.S_GAINL])
+        rate = spin_torque(cfg, state, t, t0, t1, wrench, state[E.S_GAINL])
     else:
         rate = spin_excitation(cfg, state, t, t0, t1, c, s, wrench, state[E.S_GAINF])
     # J from the attitude (inertia.attitude_sample, fed with each pair), and from the
@@ -205,7 +206,7 @@ def _zc_fit_work(
     t_end = cfg[E.C_T3] - cfg[E.C_WIN]
     gf = state[E.S_GAINF]
     rate = spin_excitation(cfg, state, t, cfg[E.C_T2], t_end, c, s, wrench, gf)
-    fx, fy = common_force(cfg, t, cfg[E.C_T2], t_end, wrench, gf)
+    fx, fy = common_force(cfg, state, t, cfg[E.C_T2], t_end, wrench, gf)
     if in_stage:
         step3_pair(cfg, state, stamp, ts)
     # regressors of this step's impulse (midpoint attitude)
@@ -235,7 +236,8 @@ def _m_fit_work(
     regression's sample; ``c, s`` the cosine and sine of the attitude now."""
     dt = cfg[L.C_DT]
     n = cfg[L.C_N]
-    fx, fy = common_force(cfg, t, cfg[E.C_T3], cfg[E.C_T4] - cfg[E.C_WIN], wrench, state[E.S_GAINF])
+    t_end = cfg[E.C_T4] - cfg[E.C_WIN]
+    fx, fy = common_force(cfg, state, t, cfg[E.C_T3], t_end, wrench, state[E.S_GAINF])
     hold_rotation(cfg, state, n, c, s, fx, fy, wrench)
     probe4_step(cfg, state, inbox, n_in, t, stamp)
     # every robot samples the same steps (own data, C_LAT rounds old, so the newest
@@ -399,10 +401,10 @@ def step_kernels() -> list[tuple[Any, tuple]]:
         (step1_excitation, (f8, v, v, v)),
         (centroid_step, (v, v, m, i8, i8)),
         (avg_step, (v, v, m, i8, i8)),
-        (spin_torque, (v, f8, f8, f8, v, f8)),
+        (spin_torque, (v, v, f8, f8, f8, v, f8)),
         (spin_excitation, (v, v, f8, f8, f8, f8, f8, v, f8)),
         (ls3_add, (v, i8, f8, f8, f8)),
-        (common_force, (v, f8, f8, f8, v, f8)),
+        (common_force, (v, v, f8, f8, f8, v, f8)),
         (step3_pair, (v, v, i8, f8)),
         (hold_rotation, (v, v, f8, f8, f8, f8, f8, v)),
         (probe4_step, (v, v, m, i8, f8, i8)),

@@ -111,7 +111,7 @@ S_VC_HAT = 24  #: v_C_hat(t), 2 floats, m/s
 S_W_HAT = 26  #: omega_hat(t), rad/s
 S_EST_OK = 27  #: 1.0 once every estimate is usable by a controller
 S_EST_BASE = 32  #: estimator private memory: S_EST_BASE .. NSTATE-1
-NSTATE = 520
+NSTATE = 528
 
 # ---------------------------------------------------------------------------- msg
 MSG_VALID = 0  #: 1.0 if the message carries content (0 until the first delivery)

@@ -31,7 +31,7 @@ __all__ = [
 #: measurement); per-robot state fields logged: without / with the estimator
 _LOG_FIELDS = {False: 4, True: 16}
 #: bytes per robot outside the logs (configuration, state, messages, graph): a bound
-_BYTES_PER_ROBOT = 8 * (64 + 520 + 8 * 64 + 64)
+_BYTES_PER_ROBOT = 8 * (64 + 528 + 8 * 64 + 64)
 
 
 @dataclass(frozen=True)
