@@ -37,6 +37,7 @@ from coopmanip.robot import layout as L
 from coopmanip.robot.step import team_step
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
+from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.reference import eval_reference
 from coopmanip.sim.sensors import sense
@@ -227,46 +228,24 @@ class EngineRun:
         self.noise_buf = np.zeros((0, n, 2))
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
         self._step = FixedTypesCall(_control_step)
+        # (a Generator argument's type is found in Python at every call: 70 us a block)
+        self._fill_normal = FixedTypesCall(_fill_normal)
+        self._fill_uniform = FixedTypesCall(_fill_uniform)
         self.k = 0  # next step to run
         self.divergence: Divergence | None = None
         self._checked = 0  # logged samples already checked for finiteness
 
-    #: logged quantities (schema names) -> (log array attribute, column slice)
-    _CHECKS = (
-        ("v_C", "log_q", slice(3, 5)),
-        ("omega", "log_q", slice(5, 6)),
-        ("p_C", "log_q", slice(0, 2)),
-        ("theta", "log_q", slice(2, 3)),
-        ("forces", "log_wrench", (slice(None), slice(0, 2))),
-        ("torques", "log_wrench", (slice(None), slice(2, 3))),
-        ("v_C_ref", "log_task", slice(0, 2)),
-        ("omega_ref", "log_task", slice(2, 3)),
-    )
-
     def check_divergence(self) -> bool:
         """Check the load state, wrenches and task logged since the last call, and the
-        current load state: on the first non-finite value, drop that sample and everything
-        after it, record a :class:`Divergence` in ``self.divergence`` and return True."""
+        current load state (:mod:`coopmanip.sim.divergence`): on the first non-finite
+        value, drop that sample and everything after it, record a :class:`Divergence` in
+        ``self.divergence`` and return True."""
         j1 = int(self.log_pos[0])
-        j0 = self._checked
-        rows = slice(j0, j1)
-        bad = np.zeros(j1 - j0, dtype=bool)
-        for _name, attr, cols in self._CHECKS if j1 > j0 else ():
-            a = getattr(self, attr)[rows]
-            a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
-            bad |= ~(np.abs(a.reshape(j1 - j0, -1)) <= DIVERGED).all(axis=1)
-        # the robots' logged memory (estimates, diagnostics) is not checked: an estimator
-        # may legitimately hold NaN or inf (no estimate, no signal) while the load is fine
+        j = first_bad_row(self._checked, j1, self.log_q, self.log_wrench, self.log_task, DIVERGED)
         self._checked = j1
-        if bad.any():
-            j = j0 + int(np.flatnonzero(bad)[0])
-            names = []
-            for name, attr, cols in self._CHECKS:
-                a = getattr(self, attr)[j]
-                a = a[cols] if isinstance(cols, tuple) else a[cols]
-                if not (np.abs(a) <= DIVERGED).all():
-                    names.append(name)
-            self._stop(tuple(names) or ("state",), float(self.log_t[j]), j)
+        if j >= 0:
+            names = bad_quantities(self.logs, j, DIVERGED) or ("state",)
+            self._stop(names, float(self.log_t[j]), j)
             return True
         if not (np.abs(self.q) <= DIVERGED).all():  # went bad after the last logged sample
             k = max(self.k - 1, 0)
@@ -277,14 +256,7 @@ class EngineRun:
     def _stop(self, names: tuple[str, ...], t_bad: float, j: int) -> None:
         self.log_pos[0] = j
         self._checked = j
-        last = float(self.log_t[j - 1]) if j > 0 else float("nan")
-        growth: tuple[float, ...] = ()
-        for name, attr, cols in self._CHECKS:
-            if name == names[0] and j > 0:
-                a = getattr(self, attr)[max(0, j - 5) : j]
-                a = a[(slice(None), *cols)] if isinstance(cols, tuple) else a[:, cols]
-                growth = tuple(float(x) for x in np.abs(a.reshape(a.shape[0], -1)).max(axis=1))
-        self.divergence = Divergence(names, t_bad, last, growth)
+        self.divergence = divergence_before(self.logs, names, t_bad, j)
 
     #: steps of random draws made at a time (sensor noise, packet-loss uniforms)
     BLOCK_STEPS = 4096
@@ -320,9 +292,9 @@ class EngineRun:
         # drawn and counted, so an interrupted run's draws stay the seed's stream.
         with deferred():
             if self.spec.sigma > 0.0:
-                _fill_normal(self.rng_sense, self.noise_buf.reshape(-1))
+                self._fill_normal(self.rng_sense, self.noise_buf.reshape(-1))
             if self.spec.loss > 0.0:
-                _fill_uniform(self.rng_net, self.loss_buf.reshape(-1))
+                self._fill_uniform(self.rng_net, self.loss_buf.reshape(-1))
             self.noise_block += 1
             self.noise_k0 = self.noise_block * B
 
