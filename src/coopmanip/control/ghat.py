@@ -122,15 +122,24 @@ def force_matrices(
     Sh = _scalar_kn(S_hat, "S_hat", n)
     K = int(np.broadcast_shapes(zi.shape[:1], zc.shape[:1], mh.shape[:1], Jh.shape[:1],
                                 Sh.shape[:1])[0])  # fmt: skip
-    p = np.broadcast_to(_perp(zi), (K, n, 2))
-    q = np.broadcast_to(_perp(zc), (K, n, 2))
+    # p = z_i_hat^perp, q = z_C_hat^perp, component by component as (K, n) arrays:
+    # A_i = [[m/n, 0], [0, m/n]] - (m/S) p q^T | (J/S) p  (one contiguous pass each; the
+    # same operations, in the same order, as on the stacked (K, n, 2, 3) array)
+    px, py = np.broadcast_to(-zi[..., 1], (K, n)), np.broadcast_to(zi[..., 0], (K, n))
+    qx, qy = np.broadcast_to(-zc[..., 1], (K, n)), np.broadcast_to(zc[..., 0], (K, n))
     mh, Jh, Sh = (np.broadcast_to(a, (K, n)) for a in (mh, Jh, Sh))
     with np.errstate(divide="ignore", invalid="ignore"):
-        A = np.zeros((K, n, 2, 3))
-        A[..., 0, 0] = mh / n
-        A[..., 1, 1] = mh / n
-        A[..., :, :2] -= (mh / Sh)[..., None, None] * p[..., :, None] * q[..., None, :]
-        A[..., :, 2] = (Jh / Sh)[..., None] * p
+        mn = mh / n
+        ms = mh / Sh
+        js = Jh / Sh
+        msx, msy = ms * px, ms * py
+        A = np.empty((K, n, 2, 3))
+        A[..., 0, 0] = mn - msx * qx
+        A[..., 0, 1] = 0.0 - msx * qy
+        A[..., 1, 0] = 0.0 - msy * qx
+        A[..., 1, 1] = mn - msy * qy
+        A[..., 0, 2] = js * px
+        A[..., 1, 2] = js * py
     return A
 
 
