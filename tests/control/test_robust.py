@@ -408,13 +408,6 @@ def test_g_hat_of_an_estimator_run(est_run):
     run = est_run
     assert run.G_hat is not None and run.G_hat.shape == (run.K, 3, 3)
     np.testing.assert_array_equal(run.G_hat, T.g_hat_from_run(run))
-    # only the samples with an m_hat or a J_hat are computed: the rest must be the NaN
-    # that eq. (11) over every sample gives them
-    S = run.extras.get("S_hat", np.sum(run.z_i_hat**2, axis=(1, 2)))
-    every = T.g_hat_batch(run.mass, run.inertia, run.z_i_true, run.z_C_true, run.m_hat,
-                          run.J_hat, S, run.z_i_hat, run.z_C_hat)  # fmt: skip
-    np.testing.assert_array_equal(run.G_hat, every)
-    assert np.isnan(every[np.isnan(run.J_hat).all(axis=1)]).all()
     done = run.t >= 15.0
     before = np.all(np.isnan(run.m_hat), axis=1)
     assert before.any() and np.isnan(run.G_hat[before][:, :2, :2]).all()

@@ -302,21 +302,11 @@ def g_hat_from_run(run: RunResult) -> np.ndarray:
     S_hat = run.extras.get("S_hat")
     if S_hat is None:
         S_hat = np.sum(z_i_hat**2, axis=(1, 2))
-    m_hat = np.asarray(run.m_hat, dtype=np.float64)
-    J_hat = np.asarray(run.J_hat, dtype=np.float64)
-    # a sample where no robot has m_hat nor J_hat yet (NaN) has every A_i of eq. (9) NaN,
-    # so G-hat NaN: only the other samples are computed (the estimation phase's are NaN)
-    some = np.isfinite(m_hat).reshape(len(m_hat), -1).any(axis=1)
-    some |= np.isfinite(J_hat).reshape(len(J_hat), -1).any(axis=1)
-    G = np.full((len(m_hat), 3, 3), np.nan)
-    if some.any():
-        G[some] = g_hat_batch(
-            float(run.mass), float(run.inertia), run.z_i_true[some], run.z_C_true[some],
-            m_hat[some], J_hat[some],
-            np.asarray(S_hat, dtype=np.float64)[some], z_i_hat[some],
-            np.asarray(run.z_C_hat, dtype=np.float64)[some],
-        )  # fmt: skip
-    return G
+    return g_hat_batch(
+        float(run.mass), float(run.inertia), run.z_i_true, run.z_C_true,
+        np.asarray(run.m_hat, dtype=np.float64), np.asarray(run.J_hat, dtype=np.float64),
+        np.asarray(S_hat, dtype=np.float64), z_i_hat, np.asarray(run.z_C_hat, dtype=np.float64),
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------
