@@ -83,7 +83,9 @@ def compute_metrics(
     t_end = float(t[-1])
 
     e = np.asarray(run.e, dtype=float)
-    e_norm = np.linalg.norm(e, axis=1)
+    # (the norms only where the metrics read them, from k0 on: a row's norm is the same)
+    e_norm = np.full(K, np.nan)
+    e_norm[k0:] = np.linalg.norm(e[k0:], axis=1)
     below = e_norm[k0:] < threshold  # NaN counts as not below
     converged = bool(below[-1])
     if converged:
@@ -99,7 +101,8 @@ def compute_metrics(
     transient = slice(k0, k_ss)
 
     forces = np.asarray(run.forces, dtype=float)
-    f_norm = np.linalg.norm(forces, axis=-1)  # (K, n)
+    f_norm = np.full(forces.shape[:2], np.nan)  # (K, n), from k0 on (ss, transient)
+    f_norm[k0:] = np.linalg.norm(forces[k0:], axis=-1)
     ss_force_per_robot = np.max(f_norm[ss], axis=0)
     e_ss = e_norm[ss]
 
@@ -209,16 +212,17 @@ def _estimation_metrics(run: RunResult, ss: slice) -> dict[str, Any] | None:
     if run.z_i_hat is not None:
         err = np.linalg.norm(np.asarray(run.z_i_hat, float)[-1] - run.z_i_true[-1], axis=-1)
         out["z_i_error"] = _median_max(err)
+    # the twist errors over the steady-state window only (it ends at the last sample)
     if run.v_C_hat is not None:
         err = np.linalg.norm(
-            np.asarray(run.v_C_hat, float) - np.asarray(run.v_C, float)[:, None, :], axis=-1
-        )  # (K, n)
+            np.asarray(run.v_C_hat, float)[ss] - np.asarray(run.v_C, float)[ss, None, :], axis=-1
+        )  # (K_ss, n)
         out["v_C_error"] = _median_max(err[-1])
-        out["v_C_ss_rms_error"] = _median_max(np.sqrt(np.mean(err[ss] ** 2, axis=0)))
+        out["v_C_ss_rms_error"] = _median_max(np.sqrt(np.mean(err**2, axis=0)))
     if run.omega_hat is not None:
-        err = np.abs(np.asarray(run.omega_hat, float) - np.asarray(run.omega, float)[:, None])
+        err = np.abs(np.asarray(run.omega_hat, float)[ss] - np.asarray(run.omega, float)[ss, None])
         out["omega_error"] = _median_max(err[-1])
-        out["omega_ss_rms_error"] = _median_max(np.sqrt(np.mean(err[ss] ** 2, axis=0)))
+        out["omega_ss_rms_error"] = _median_max(np.sqrt(np.mean(err**2, axis=0)))
     if run.phase is not None:
         phase = np.asarray(run.phase)
         team_phase = phase.min(axis=1)

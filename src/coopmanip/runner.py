@@ -163,6 +163,7 @@ def run_scenario(
     progress: Callable[[int, int], None] | None = None,
     plots: bool = True,
     overwrite: bool = False,
+    g_hat: bool = True,
 ) -> RunResult:
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
@@ -182,6 +183,10 @@ def run_scenario(
 
     ``metrics["provenance"]`` records versions, source hash, command line, scenario hash,
     seed, start and wall time (:func:`coopmanip.provenance.provenance`).
+
+    ``g_hat=False`` leaves ``G_hat`` (eq. (11) from the estimates, no metric reads it) to
+    be computed later if wanted (``control.tuning.g_hat_from_run``); campaign trials that
+    keep no run directory do so (a few ms of a paper-n4 trial).
 
     Raises :class:`coopmanip.errors.CoopmanipError` before simulating for a run that
     cannot fit in memory, is known to be unstable, or cannot be written at ``out_dir``.
@@ -218,7 +223,7 @@ def run_scenario(
         with write_errors_named(out_dir):
             run = finish_run(
                 scenario, arrays, completed, tmp, plots=plots, start=start,
-                wall_time=time.perf_counter() - t_start,
+                wall_time=time.perf_counter() - t_start, g_hat=g_hat,
             )  # fmt: skip
         if tmp is not None and out_dir is not None:
             run.directory = Path(out_dir).absolute()
@@ -249,6 +254,7 @@ def finish_run(
     extra_metrics: dict[str, Any] | None = None,
     start: datetime.datetime | None = None,
     wall_time: float = float("nan"),
+    g_hat: bool = True,
 ) -> RunResult:
     """Turn a trajectory in the results schema into a :class:`RunResult` with metrics and,
     if ``out_dir`` is given, write the run directory into it (``scenario.toml``,
@@ -261,14 +267,17 @@ def finish_run(
     ``metrics["completed"]`` is True only for "ok". ``extra_metrics`` are merged into the
     metrics (e.g. the runtime's per-robot deadline counts); ``start`` (UTC) and
     ``wall_time`` (s) go into the provenance record. Figures are drawn only when ``plots``
-    and the run has more than one sample.
+    and the run has more than one sample. ``G_hat`` is computed from the estimates when
+    ``g_hat`` (and it is not given).
     """
     divergence = getattr(arrays, "divergence", None)
     if len(arrays["t"]) == 0:
         _no_samples(divergence)
     run = RunResult.from_arrays(arrays)
-    if run.G_hat is None and all(
-        getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat")
+    if (
+        g_hat
+        and run.G_hat is None
+        and all(getattr(run, k) is not None for k in ("m_hat", "J_hat", "z_i_hat", "z_C_hat"))
     ):
         from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
 

@@ -356,7 +356,7 @@ def test_statuses_metrics_and_provenance_columns(tmp_path, monkeypatch):
     class _Run:
         pass
 
-    def fake_run_scenario(scenario, out_dir, plots=False):
+    def fake_run_scenario(scenario, out_dir, plots=False, g_hat=True):
         r = _Run()
         r.metrics = dict(metrics)
         return r

@@ -404,6 +404,18 @@ def est_run():
     return run_preset("paper-n4", EST)
 
 
+def test_a_run_left_without_g_hat_has_the_same_metrics_and_can_compute_it_later(est_run):
+    # (what campaign trials without a run directory do: no metric reads G-hat)
+    from coopmanip.runner import run_scenario
+    from coopmanip.scenario.loader import load_scenario
+
+    run = run_scenario(load_scenario("paper-n4", EST), None, plots=False, g_hat=False)
+    assert run.G_hat is None and est_run.G_hat is not None
+    mine = {k: v for k, v in run.metrics.items() if k != "provenance"}
+    assert mine == {k: v for k, v in est_run.metrics.items() if k != "provenance"}
+    np.testing.assert_array_equal(T.g_hat_from_run(run), est_run.G_hat)
+
+
 def test_g_hat_of_an_estimator_run(est_run):
     run = est_run
     assert run.G_hat is not None and run.G_hat.shape == (run.K, 3, 3)

@@ -178,7 +178,7 @@ def run_trial(task) -> dict[str, Any]:
         else:
             from coopmanip.runner import run_scenario
 
-            run = run_scenario(task.scenario, None, plots=False)
+            run = run_scenario(task.scenario, None, plots=False, g_hat=False)
         metrics = dict(run.metrics or {})
         for name in task.extra_metrics:
             metrics[name] = EXTRA_METRICS[name](run)
