@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.averaging import avg_value
 from coopmanip.estimation.common import attitude_cos_sin, metropolis, omega_from_edges, own_get
@@ -86,6 +86,14 @@ def whole_periods(nu: float, duration: float) -> float:
     return 2.0 * np.pi * k / duration
 
 
+@njit_inline
+def _spin_cos(cfg: np.ndarray, state: np.ndarray, t: float, t0: float, t1: float) -> float:
+    """``cos(nu (t - t0))`` of the Steps 2-3 spin profile (``nu`` rounded to whole periods
+    of ``[t0, t1)``), from the anchor ``S_EXC_CS`` of ``state``."""
+    c, _s = anchored_cos_sin(state, E.S_EXC_CS, whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    return c
+
+
 @njit
 def spin_excitation(
     cfg: np.ndarray,
@@ -102,7 +110,7 @@ def spin_excitation(
     ``[t0, t1)`` (``nu`` rounded to whole periods); return the team's angular impulse
     rate ``gain k_z S_hat cos(...)`` (N m) this robot assumes. The cosine comes from the
     anchor ``S_EXC_CS`` of ``state``."""
-    cp, _sp = anchored_cos_sin(state, E.S_EXC_CS, whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    cp = _spin_cos(cfg, state, t, t0, t1)
     g = gain * cfg[E.C_KZ] * cp
     return _spin_forces(state, g, c, s, wrench)
 
@@ -121,7 +129,7 @@ def spin_torque(
     team's torque ``n gain tau_J cos(...)`` (N m). Known exactly, whatever the geometry
     estimates (``gain`` is the team's agreed excitation gain). The cosine comes from the
     anchor ``S_EXC_CS`` of ``state``."""
-    cp, _sp = anchored_cos_sin(state, E.S_EXC_CS, whole_periods(cfg[E.C_NU], t1 - t0) * (t - t0))
+    cp = _spin_cos(cfg, state, t, t0, t1)
     g = gain * cfg[E.C_JTAU] * cp
     wrench[2] += g
     return cfg[L.C_N] * g
