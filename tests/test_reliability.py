@@ -156,44 +156,57 @@ def test_5_signal_inside_a_deferred_section_arrives_after_it():
 
 
 #: a storm of SIGTERM at the engine's noise draws (run in its own process: the fault it
-#: guards against kills the interpreter)
+#: guards against kills the interpreter). The product's handler runs only while the block
+#: is being drawn (``inside``), and then once: a signal that lands in this script's own
+#: bookkeeping (the loop, the except clause) is dropped, so only the engine is under test.
+#: A hang prints every thread's stack before the test's timeout.
 _STORM = """
-import os, signal, sys, threading, time
+import faulthandler, os, signal, sys, threading, time
 import numpy as np
 from coopmanip import signals
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import EngineRun
 
+faulthandler.dump_traceback_later(45.0, exit=True)
 spec = build_spec(load_scenario("paper-n4", ["network.loss=0.1", "duration=1"]))
 run = EngineRun(spec)
 run._next_block()  # (the fill kernels loaded before the storm)
-
-go = threading.Event()
+done = [False]
+inside = [False]
 
 def storm(seconds):
-    go.wait()
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(1e-4)
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1e-4)
+    finally:
+        done[0] = True
 
 caught = 0
 with signals.interrupts_from_signals():
+    product = signal.getsignal(signal.SIGTERM)
+
+    def gated(signum, frame):
+        if inside[0]:
+            inside[0] = False
+            product(signum, frame)
+
+    signal.signal(signal.SIGTERM, gated)
     t = threading.Thread(target=storm, args=(float(sys.argv[1]),))
     t.start()
-    quiet_since = None
-    while True:  # (everything inside the try: a SIGTERM may land at any line)
+    quiet_until = None
+    while quiet_until is None or time.monotonic() < quiet_until:
+        if done[0] and quiet_until is None:
+            quiet_until = time.monotonic() + 0.2
         try:
-            go.set()
-            if not t.is_alive():
-                if quiet_since is None:
-                    quiet_since = time.monotonic()
-                elif time.monotonic() > quiet_since + 0.2:
-                    break
+            inside[0] = True
             run._next_block()
+            inside[0] = False
         except signals.Terminated:
             caught += 1
+    t.join()
 ref = EngineRun(spec)
 for _ in range(run.noise_block + 1):
     ref._next_block()
