@@ -22,7 +22,7 @@ import pytest
 
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.com import common_force, ls3_add, ls3_solve
-from coopmanip.estimation.edges import FIT_END, FIT_MID, step1_update
+from coopmanip.estimation.edges import FIT_END, FIT_MID, step1_agree, step1_update
 from coopmanip.estimation.inertia import (
     NR5,
     attitude_sample,
@@ -31,7 +31,7 @@ from coopmanip.estimation.inertia import (
     whole_periods,
 )
 from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
-from coopmanip.estimation.robot import init_state
+from coopmanip.estimation.robot import _write_message, init_state
 from coopmanip.robot import layout as L
 
 
@@ -126,6 +126,53 @@ def test_step1_without_rotation_fits_nothing():
             step1_update(cfg, state, 1, k * 0.01, 0.01)
     assert state[E.S_PSI_OK] == 1.0 and state[b + E.E_D] == 0.0
     assert state[E.S_INFO] == np.inf  # no signal: the predicted error is unbounded
+
+
+def _edge_records(me: int, edges: dict[int, tuple[float, float]]):
+    """A robot ``me`` whose inbox slots hold the neighbours ``edges`` (id -> own z_ij^B)."""
+    cfg, state = _records(n=6)
+    cfg[0], cfg[E.C_DEG] = me, len(edges)  # C_INDEX
+    for sl, (j, zb) in enumerate(edges.items()):
+        b = E.S_EDGE + sl * E.EW
+        state[b + E.E_ID] = j
+        state[b + E.E_ZB : b + E.E_ZB + 2] = zb
+    return cfg, state
+
+
+def test_step1_messages_carry_the_own_edges_from_the_end_of_the_fit_to_step2():
+    """The (id, z_ij^B) entries go out from the end of Step 1's fit to the end of the
+    centroid stage, one per own edge (the live length counts them), none otherwise."""
+    cfg, state = _edge_records(2, {1: (0.5, -0.25), 4: (-1.0, 2.0)})
+    msg = np.full(E.MSG_WIDTH_EST, -7.0)
+    cases = [(E.STAGE_EDGES, 0.0, 0), (E.STAGE_EDGES, 1.0, 2), (E.STAGE_CENTROID, 1.0, 2)]
+    cases += [(E.STAGE_S_AVG, 1.0, 0), (E.STAGE_TRACK, 1.0, 0)]
+    for stage, psi_ok, entries in cases:
+        state[E.S_PSI_OK] = psi_ok
+        msg[:] = -7.0
+        _write_message(cfg, state, 2, 10, stage, msg)
+        assert msg[L.MSG_LEN] == E.MSG_EDGES + 3 * entries
+        got = msg[E.MSG_EDGES : E.MSG_EDGES + 3 * entries].reshape(-1, 3)
+        want = np.array([[1, 0.5, -0.25], [4, -1.0, 2.0]])[:entries]
+        np.testing.assert_array_equal(got, want)
+        assert np.all(msg[E.MSG_EDGES + 3 * entries :] == -7.0)  # beyond: not written
+
+
+def test_step1_agree_adopts_the_lower_end_from_the_live_entries_only():
+    """Robot 3 adopts ``z_3j = -z_j3`` from its lower-indexed neighbour 1 when 1's message
+    lists the edge within its live length; an entry beyond the live length (left from an
+    older message) is not read, nor is the higher neighbour 5's."""
+    for live, adopted in ((2, True), (1, False)):
+        cfg, state = _edge_records(3, {1: (9.0, 9.0), 5: (8.0, 8.0)})
+        inbox = np.zeros((E.DMAX, E.MSG_WIDTH_EST))
+        inbox[0, E.MSG_EDGES : E.MSG_EDGES + 6] = (0, 0.1, 0.2, 3, 0.7, -0.4)  # from 1
+        inbox[0, L.MSG_LEN] = E.MSG_EDGES + 3 * live
+        inbox[1, E.MSG_EDGES : E.MSG_EDGES + 3] = (3, 1.0, 1.0)  # from 5 (higher)
+        inbox[1, L.MSG_LEN] = E.MSG_EDGES + 3
+        step1_agree(cfg, state, inbox, 2)
+        z1 = state[E.S_EDGE + E.E_ZB : E.S_EDGE + E.E_ZB + 2]
+        np.testing.assert_array_equal(z1, (-0.7, 0.4) if adopted else (9.0, 9.0))
+        z5 = state[E.S_EDGE + E.EW + E.E_ZB : E.S_EDGE + E.EW + E.E_ZB + 2]
+        np.testing.assert_array_equal(z5, (8.0, 8.0))
 
 
 # ---------------------------------------------------------------------------- Step 2

@@ -464,14 +464,18 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
 
 @njit
 def step1_agree(cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int) -> None:
-    """Adopt the lower-indexed end's ``z_ij^B`` on every edge (exact antisymmetry)."""
+    """Adopt the lower-indexed end's ``z_ij^B`` on every edge (exact antisymmetry).
+
+    A neighbour's message holds one (id, z^B) entry per edge of the sender, as many as its
+    live length covers (none before the sender's fit has ended)."""
     me = cfg[0]  # C_INDEX
     for sl in range(n_in):
         b = E.S_EDGE + sl * E.EW
         j = state[b + E.E_ID]
         if j < 0 or j > me:
             continue
-        for q in range(E.DMAX):
+        nq = min(max((int(inbox[sl, L.MSG_LEN]) - E.MSG_EDGES) // 3, 0), E.DMAX)
+        for q in range(nq):
             mb = E.MSG_EDGES + 3 * q
             if inbox[sl, mb] == me and not np.isnan(inbox[sl, mb + 1]):
                 state[b + E.E_ZB] = -inbox[sl, mb + 1]

@@ -160,9 +160,9 @@ MSG_AVGZ = MSG_AVGWIN + 1  #: sender's running sum of consensus weight sent
 MSG_PSI_OK = MSG_AVGZ + 1  #: 1 once the sender's MSG_PSI / MSG_WLOC are defined
 MSG_DIAG = MSG_PSI_OK + 1  #: sender's team diagnosis (S_DIAGT), flooded
 MSG_PROBE = MSG_DIAG + 1  #: sender's Step 1 probe minimum (NaN until it has one)
-#: per sender edge: neighbour id, z_ij^B (x, y) as the sender has it; sent only until the
-#: edges are agreed (stages 0-1), so it comes last and the live length (``L.MSG_LEN``)
-#: ends before it afterwards
+#: per sender edge: neighbour id, z_ij^B (x, y) as the sender has it; sent only from the
+#: end of Step 1's fit until the edges are agreed (stages 0-1), one entry per own edge, so
+#: it comes last and the live length (``L.MSG_LEN``) covers just those entries
 MSG_EDGES = MSG_PROBE + 1
 MSG_WIDTH_EST = MSG_EDGES + 3 * DMAX
 
@@ -417,7 +417,7 @@ MSG_TABLE = Segment(
             "MSG_EDGES",
             3 * DMAX,
             "m",
-            "per sender edge: neighbour id, z_ij^B (x, y); sent during stages 0-1 only",
+            "per own edge: neighbour id, z_ij^B (x, y); from the fit to Step 2.1 only",
             shape=(DMAX, 3),
         ),
     ),

@@ -295,19 +295,18 @@ def _write_message(
     else:
         msg[E.MSG_VF] = np.nan
         msg[E.MSG_VF + 1] = np.nan
-    # edges are agreed at the start of Step 2: afterwards the message ends before them
-    msg[L.MSG_LEN] = E.MSG_WIDTH_EST if stage <= E.STAGE_CENTROID else E.MSG_EDGES
-    for q in range(E.DMAX if stage <= E.STAGE_CENTROID else 0):
+    # the edge vectors z_ij^B, agreed at the start of Step 2 (edges.step1_agree): sent from
+    # the end of Step 1's fit (before it, those slots hold no z_ij) until then, one entry
+    # per own edge; the live length says how many, and the message ends before them
+    # afterwards
+    nq = min(n_in, E.DMAX) if stage <= E.STAGE_CENTROID and state[E.S_PSI_OK] > 0.0 else 0
+    msg[L.MSG_LEN] = E.MSG_EDGES + 3 * nq
+    for q in range(nq):
         mb = E.MSG_EDGES + 3 * q
-        if q < n_in:
-            b = E.S_EDGE + q * E.EW
-            msg[mb] = state[b + E.E_ID]
-            msg[mb + 1] = state[b + E.E_ZB]
-            msg[mb + 2] = state[b + E.E_ZB + 1]
-        else:
-            msg[mb] = -1.0
-            msg[mb + 1] = np.nan
-            msg[mb + 2] = np.nan
+        b = E.S_EDGE + q * E.EW
+        msg[mb] = state[b + E.E_ID]
+        msg[mb + 1] = state[b + E.E_ZB]
+        msg[mb + 2] = state[b + E.E_ZB + 1]
 
 
 @njit_inline_in_loop
