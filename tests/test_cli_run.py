@@ -117,64 +117,100 @@ def test_sensor_noise_statistics_and_period():
     assert np.all(vm[1:10] == vm[0]) and vm[10] != vm[0]
 
 
-def test_matplotlib_is_imported_only_once_the_compiled_loop_runs(monkeypatch):
-    """The figures' import waits for the loop's first chunk (else it competes for the GIL
-    with the loading of the compiled loop), and then runs beside the loop."""
-    import threading
+def _short_run():
+    from coopmanip.runner import finish_run
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.engine import simulate
 
-    from coopmanip import runner
+    scen = load_scenario("paper-n4", [])
+    arrays, completed = simulate(build_spec(scen))
+    return finish_run(scen, arrays, completed)
+
+
+def test_the_figure_server_draws_the_figures_of_the_whole_run(tmp_path):
+    """The figure process (forked before a run, sent the run without the estimator's logs)
+    writes the first-look figures byte for byte as drawn here from the whole run."""
     from coopmanip.viz import figures
 
-    imported = threading.Event()
-    monkeypatch.setattr(figures, "preload", imported.set)
-    told: list[tuple[int, int]] = []
-    pre = runner._Preload(lambda d, n: told.append((d, n)))
-    assert not imported.wait(0.3)
-    pre.told(2000, 200001)  # the first chunk is done
-    assert imported.wait(5.0) and told == [(2000, 200001)]
-    pre.thread.join(5.0)
-    assert not pre.thread.is_alive()
+    if not figures.FigureServer.wanted():
+        pytest.skip("no fork or a single CPU: runs draw their figures after the run")
+    run = _short_run()
+    assert run.m_hat is not None  # (estimator logs that the server is not sent)
+    server = figures.FigureServer()
+    got = server.draw(run, tmp_path / "server").finish()
+    want = figures.start_plot_run(run, tmp_path / "here", quick=True, jobs=1).finish()
+    assert (
+        [p.name for p in got]
+        == [p.name for p in want]
+        == [f"{name}.png" for name in ("twist", "topview", "whole_run")]
+    )
+    for a, b in zip(got, want, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert not server.proc.is_alive()
 
 
-def _slow_preload(monkeypatch, seconds: float) -> list[str]:
-    """Replace matplotlib's preload by a stand-in that takes ``seconds``; the list it
-    returns records when the stand-in starts and ends."""
+def test_a_figure_server_stopped_early_or_late_leaves_no_process_nor_temporary_file(tmp_path):
+    """``close`` (no figures to draw) ends the server at once; a cancel while it draws, or a
+    SIGTERM to it, stops its workers and leaves no temporary file in the run directory."""
+    import multiprocessing as mp
+    import os
+    import signal
     import time
 
     from coopmanip.viz import figures
 
-    events: list[str] = []
+    if not figures.FigureServer.wanted():
+        pytest.skip("no fork or a single CPU")
+    server = figures.FigureServer()
+    server.close()
+    assert not server.proc.is_alive() and server.proc not in mp.active_children()
+    run = _short_run()
+    for stop in ("cancel", "sigterm"):
+        out = tmp_path / stop
+        server = figures.FigureServer()
+        pending = server.draw(run, out)
+        time.sleep(0.3)  # drawing
+        if stop == "cancel":
+            pending.cancel()
+        else:
+            os.kill(server.proc.pid, signal.SIGTERM)
+            with pytest.raises(RuntimeError, match="died"):
+                pending.finish()
+        server.proc.join(10.0)
+        assert not server.proc.is_alive()
+        time.sleep(0.2)  # (a worker killed with the server is gone by now)
+        assert list(out.glob(".*.tmp")) == []
 
-    def slow_import() -> None:
-        events.append("import started")
-        time.sleep(seconds)
-        events.append("import done")
 
-    monkeypatch.setattr(figures, "preload", slow_import)
-    return events
-
-
-def test_an_interrupt_while_the_run_waits_for_the_figures_import_comes_once_it_is_done(
-    monkeypatch,
-):
-    """Ctrl-C while the run waits for matplotlib's import (before drawing) is raised once
-    that import has finished: the thread is never left importing while the caller goes on
-    (a second import of matplotlib meanwhile could be handed its half-made modules)."""
+def _figures_in_a_daemon(run, out) -> None:
     import os
-    import signal
-    import threading
 
-    from coopmanip import runner
+    from coopmanip.viz import figures
 
-    events = _slow_preload(monkeypatch, 0.4)
-    pre = runner._Preload(None)
-    pre.told(1, 10)
-    timer = threading.Timer(0.1, os.kill, args=(os.getpid(), signal.SIGINT))
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        pre.join()
-    assert events == ["import started", "import done"] and not pre.thread.is_alive()
-    timer.join()
+    ok = not figures.FigureServer.wanted() and len(figures.plot_run(run, out, quick=True)) == 3
+    os._exit(0 if ok else 3)
+
+
+def test_a_daemonic_process_draws_its_figures_itself(tmp_path):
+    """A daemonic process (a Dask worker is one) may not have children: it neither starts a
+    figure server nor forks workers, and draws the figures itself."""
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork")
+    run = _short_run()
+    proc = mp.get_context("fork").Process(
+        target=_figures_in_a_daemon, args=(run, tmp_path), daemon=True
+    )
+    proc.start()
+    proc.join(120)
+    assert proc.exitcode == 0
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "topview.png",
+        "twist.png",
+        "whole_run.png",
+    ]
 
 
 def test_matplotlib_is_preloaded_by_one_thread_at_a_time():
@@ -196,37 +232,26 @@ def test_matplotlib_is_preloaded_by_one_thread_at_a_time():
     assert not th.is_alive()
 
 
-def test_a_run_stopped_before_its_first_sample_leaves_no_thread_importing(tmp_path, monkeypatch):
+def test_a_run_stopped_before_its_first_sample_leaves_no_figure_process(tmp_path, monkeypatch):
     """Interrupted before the first sample (nothing to save, no figures), ``run_scenario``
-    raises only once the figures' import thread is idle: it never starts the import, and
-    an import already under way is waited for (a process exiting while a thread imports
-    extension modules can crash in Python's finalization)."""
-    import threading
-    import time
+    stops the figure process it forked before simulating; so does a run that fails."""
+    import multiprocessing as mp
 
     from coopmanip import runner
     from coopmanip.scenario.loader import load_scenario
 
-    events = _slow_preload(monkeypatch, 0.3)
-    before = threading.active_count()
-    for first_chunk_done in (False, True):
-        events.clear()
+    def stopped(scenario, progress):
+        return {"t": np.zeros(0)}, False
 
-        def stopped(scenario, progress, first_chunk_done=first_chunk_done):
-            if first_chunk_done:
-                progress(2000, 10001)
-                time.sleep(0.05)  # the import is under way
-            return {"t": np.zeros(0)}, False
+    def failed(scenario, progress):
+        raise RuntimeError("the physics broke")
 
-        monkeypatch.setattr(runner, "_simulate", stopped)
-        scen = load_scenario("paper-n4", ["duration=10"])
-        with pytest.raises(KeyboardInterrupt):
-            runner.run_scenario(scen, tmp_path / f"r{first_chunk_done}", plots=True)
-        # at the moment the interrupt propagates, the thread is done (not importing)
-        assert events == (["import started", "import done"] if first_chunk_done else [])
-        time.sleep(0.1)
-        assert events == (["import started", "import done"] if first_chunk_done else [])
-        assert threading.active_count() == before  # the thread ended
+    scen = load_scenario("paper-n4", ["duration=10"])
+    for how, error in ((stopped, KeyboardInterrupt), (failed, RuntimeError)):
+        monkeypatch.setattr(runner, "_simulate", how)
+        with pytest.raises(error):
+            runner.run_scenario(scen, tmp_path / how.__name__, plots=True)
+        assert mp.active_children() == []
 
 
 def test_the_command_freezes_the_collector_only_as_a_program_of_its_own(monkeypatch, capsys):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -42,6 +41,7 @@ from coopmanip.sim.engine import SimSpec, simulate
 if TYPE_CHECKING:
     from coopmanip.control.tuning import TuneProblem
     from coopmanip.sim.mjcf import MujocoOptions
+    from coopmanip.viz.figures import FigureServer
 
 __all__ = [
     "check_run",
@@ -79,74 +79,13 @@ def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     return simulate(spec, progress=progress)
 
 
-class _Preload:
-    """A started thread that imports matplotlib (:func:`coopmanip.viz.figures.preload`)
-    once the compiled loop runs: :meth:`told` (the progress callback, which the loop's
-    first chunk calls) lets it start. Started at once, the import competed for the GIL
-    with the loading of the compiled loop and delayed the run by about as long as the
-    import took.
+def _figure_server() -> FigureServer | None:
+    """The figure process of a run that draws figures, forked before it is simulated (it
+    imports matplotlib meanwhile, :class:`~coopmanip.viz.figures.FigureServer`), where it
+    can help (``fork``, 2+ CPUs); else None (the figures are drawn after the run)."""
+    from coopmanip.viz.figures import FigureServer
 
-    While it imports, the thread switch interval is 0.5 ms instead of 5 ms: the loop
-    returns to Python between chunks and blocks of random draws, and each return waits
-    for the GIL until the importing thread hands it over. Measured: a two-phase paper-n10
-    run beside a busy Python thread took 2.2 s with the default interval and 1.5 s with
-    0.5 ms, as beside a busy process (0.75 s alone; the two CPUs of this machine slow each
-    other down).
-
-    The process never leaves while the thread imports (:meth:`settle`): Python's
-    finalization beside a thread in the middle of importing extension modules can crash
-    the process."""
-
-    def __init__(self, progress: Callable[[int, int], None] | None) -> None:
-        import threading
-
-        self._progress = progress
-        self._go = threading.Event()
-        self._skip = False
-        self.thread = threading.Thread(target=self._work, daemon=True)
-        self.thread.start()
-
-    def _work(self) -> None:
-        from coopmanip.viz.figures import preload
-
-        self._go.wait()
-        if self._skip:
-            return
-        interval = sys.getswitchinterval()
-        sys.setswitchinterval(min(interval, 0.0005))
-        try:
-            preload()
-        finally:
-            sys.setswitchinterval(interval)
-
-    def told(self, done: int, total: int) -> None:
-        """The progress callback of the run: starts the import, then reports progress."""
-        self._go.set()
-        if self._progress is not None:
-            self._progress(done, total)
-
-    def join(self) -> None:
-        """Import now if not yet started, and wait until it is done."""
-        self._go.set()
-        self._wait()
-
-    def settle(self) -> None:
-        """No figures will be drawn: an import under way is waited for, one not yet
-        started never starts."""
-        if not self._go.is_set():
-            self._skip = True
-            self._go.set()
-        self._wait()
-
-    def _wait(self) -> None:
-        """Join the thread with SIGINT/SIGTERM held (delivered once it has ended): an
-        interrupt that cut the wait short would leave the thread importing matplotlib
-        while the caller goes on, and a second import of it meanwhile (the next run of
-        this process) can see its modules half made."""
-        from coopmanip import signals
-
-        with signals.deferred():
-            self.thread.join()
+    return FigureServer() if FigureServer.wanted() else None
 
 
 def _interrupt_reason(t_end: float) -> str:
@@ -194,41 +133,33 @@ def run_scenario(
     start = datetime.datetime.now(datetime.UTC)
     t_start = time.perf_counter()
     size = preflight(scenario)
-    preload = None
-    if plots and out_dir is not None:  # import matplotlib while the compiled loop runs
-        preload = _Preload(progress)
-        progress = preload.told
+    server = _figure_server() if plots and out_dir is not None else None
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )
-    with stage as tmp:
-        try:
+    try:
+        with stage as tmp:
             arrays, completed = _simulate(scenario, progress)
-        except BaseException:
-            if preload is not None:
-                preload.settle()
-            raise
-        divergence = getattr(arrays, "divergence", None)
-        if int(len(arrays.get("t", ()))) == 0:
-            if preload is not None:
-                preload.settle()
-            if divergence is None:  # interrupted before the first sample: nothing to save
+            divergence = getattr(arrays, "divergence", None)
+            if int(len(arrays.get("t", ()))) == 0:
+                if divergence is None:  # interrupted before the first sample: nothing to save
+                    raise KeyboardInterrupt
+                raise DivergedError(
+                    f"the run diverged in its first step ({divergence.describe()}); "
+                    f"{divergence_cause(scenario)}"
+                )
+            with write_errors_named(out_dir):
+                run = finish_run(
+                    scenario, arrays, completed, tmp, plots=plots, start=start,
+                    wall_time=time.perf_counter() - t_start, g_hat=g_hat, figures=server,
+                )  # fmt: skip
+            if tmp is not None and out_dir is not None:
+                run.directory = Path(out_dir).absolute()
+            if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
                 raise KeyboardInterrupt
-            raise DivergedError(
-                f"the run diverged in its first step ({divergence.describe()}); "
-                f"{divergence_cause(scenario)}"
-            )
-        if preload is not None:
-            preload.join()
-        with write_errors_named(out_dir):
-            run = finish_run(
-                scenario, arrays, completed, tmp, plots=plots, start=start,
-                wall_time=time.perf_counter() - t_start, g_hat=g_hat,
-            )  # fmt: skip
-        if tmp is not None and out_dir is not None:
-            run.directory = Path(out_dir).absolute()
-        if (run.metrics or {}).get("status") == STATUS_INTERRUPTED:
-            raise KeyboardInterrupt
+    finally:
+        if server is not None:
+            server.close()  # (a no-op once it was handed the run)
     return run
 
 
@@ -255,6 +186,7 @@ def finish_run(
     start: datetime.datetime | None = None,
     wall_time: float = float("nan"),
     g_hat: bool = True,
+    figures: FigureServer | None = None,
 ) -> RunResult:
     """Turn a trajectory in the results schema into a :class:`RunResult` with metrics and,
     if ``out_dir`` is given, write the run directory into it (``scenario.toml``,
@@ -267,8 +199,10 @@ def finish_run(
     ``metrics["completed"]`` is True only for "ok". ``extra_metrics`` are merged into the
     metrics (e.g. the runtime's per-robot deadline counts); ``start`` (UTC) and
     ``wall_time`` (s) go into the provenance record. Figures are drawn only when ``plots``
-    and the run has more than one sample. ``G_hat`` is computed from the estimates when
-    ``g_hat`` (and it is not given).
+    and the run has more than one sample, by ``figures`` if given (a
+    :class:`~coopmanip.viz.figures.FigureServer` started before the run), else by workers
+    forked here. ``G_hat`` is computed from the estimates when ``g_hat`` (and it is not
+    given).
     """
     divergence = getattr(arrays, "divergence", None)
     if len(arrays["t"]) == 0:
@@ -303,22 +237,32 @@ def finish_run(
     )
     run.metrics = metrics
     if out_dir is not None:
-        out = Path(out_dir)
-        figures = None
-        if plots and run.K > 1:  # the first-look figures (the rest: plot DIR), drawn by
-            from coopmanip.viz.figures import start_plot_run  # workers while this saves
-
-            figures = start_plot_run(run, out, quick=True)
-        try:
-            save_run(out, run, scenario_text=dumps(scenario), metrics=metrics)
-        except BaseException:
-            if figures is not None:
-                figures.cancel()
-            raise
-        run.directory = out.absolute()
-        if figures is not None:
-            figures.finish()
+        _write_run(scenario, run, Path(out_dir), plots, figures)
     return run
+
+
+def _write_run(
+    scenario: Scenario, run: RunResult, out: Path, plots: bool, figures: FigureServer | None
+) -> None:
+    """The run directory of :func:`finish_run`: the first-look figures (the rest: ``plot
+    DIR``) are drawn by other processes while this process saves the run."""
+    pending = None
+    if plots and run.K > 1:
+        from coopmanip.viz.figures import start_plot_run
+
+        if figures is not None:
+            pending = figures.draw(run, out, quick=True)
+        else:
+            pending = start_plot_run(run, out, quick=True)
+    try:
+        save_run(out, run, scenario_text=dumps(scenario), metrics=run.metrics)
+    except BaseException:
+        if pending is not None:
+            pending.cancel()
+        raise
+    run.directory = out.absolute()
+    if pending is not None:
+        pending.finish()
 
 
 def _no_samples(divergence: Any) -> None:

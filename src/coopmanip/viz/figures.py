@@ -1,5 +1,7 @@
 """Every figure of a run at once (:func:`plot_run`), drawn by forked worker processes when
-there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and ``coopmanip plot``.
+there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and ``coopmanip plot``;
+the process that ``coopmanip run`` forks before it simulates, to import matplotlib meanwhile
+and draw those figures afterwards (:class:`FigureServer`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,14 @@ from coopmanip.viz.plots import plot_estimates, plot_g_hat, plot_twist, plot_who
 from coopmanip.viz.style import as_run, figure_stem
 from coopmanip.viz.topview import plot_topview
 
-__all__ = ["FIRST_LOOK", "PendingFigures", "plot_run", "preload", "start_plot_run"]
+__all__ = [
+    "FIRST_LOOK",
+    "FigureServer",
+    "PendingFigures",
+    "plot_run",
+    "preload",
+    "start_plot_run",
+]
 
 
 #: the figures ``coopmanip run`` draws (PNG only): the ones people look at first
@@ -105,14 +114,19 @@ def start_plot_run(
     run = as_run(run)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    work = _figure_jobs(run, out, quick)
+    return _start(_figure_jobs(run, out, quick), out, jobs)
+
+
+def _start(work: list, out: Path, jobs: int | None) -> PendingFigures:
+    """:func:`start_plot_run` of the figure jobs ``work`` (of :func:`_figure_jobs`)."""
     if jobs is None:
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
     import multiprocessing as mp
 
-    if jobs < 2 or not work or "fork" not in mp.get_all_start_methods():
+    if jobs < 2 or not work or not _can_fork_workers():
         return PendingFigures(out, work, [])
     preload()  # import matplotlib once, before forking: the workers inherit it
+    _flush_std()
     parts = _split(work, jobs)
     ctx = mp.get_context("fork")
     workers: list[tuple[Any, Any]] = []
@@ -151,8 +165,10 @@ class PendingFigures:
     """Figures being drawn by forked workers, or to be drawn here when there are none
     (:func:`start_plot_run`)."""
 
-    def __init__(self, out: Path, work: list, workers: list[tuple[Any, Any]]):
-        self.out, self.work, self.workers = out, work, workers
+    def __init__(
+        self, out: Path, work: list, workers: list[tuple[Any, Any]], graceful: bool = False
+    ):
+        self.out, self.work, self.workers, self.graceful = out, work, workers, graceful
 
     def finish(self) -> list[Path]:
         """Wait for the workers (with one job: draw every figure here); return every
@@ -181,7 +197,7 @@ class PendingFigures:
     def cancel(self) -> None:
         """Stop the workers now and remove the temporary file of any figure they were
         saving."""
-        _stop(self.workers, self.out)
+        _stop(self.workers, self.out, self.graceful)
         self.workers = []
 
 
@@ -195,17 +211,40 @@ def _worker(part: list, send: Any, parent: int) -> None:
         send.send((False, f"{type(exc).__name__}: {exc}"))
 
 
-def _stop(workers: list[tuple[Any, Any]], out: Path) -> None:
+def _stop(workers: list[tuple[Any, Any]], out: Path | None, graceful: bool = False) -> None:
+    """SIGKILL to each worker; ``graceful``: SIGTERM (to a :class:`FigureServer`, which
+    then stops the workers it forked and removes their temporary files), SIGKILL after 5 s."""
     for proc, _recv in workers:
         with contextlib.suppress(Exception):
-            proc.kill()
+            proc.terminate() if graceful else proc.kill()
     for proc, _recv in workers:
         with contextlib.suppress(Exception):
             proc.join(5.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(5.0)
         # a killed worker cannot remove the temporary file of the figure it was saving
-        for tmp in out.glob(f".*.{proc.pid}.tmp"):
+        for tmp in out.glob(f".*.{proc.pid}.tmp") if out is not None else ():
             with contextlib.suppress(OSError):
                 tmp.unlink()
+
+
+def _can_fork_workers() -> bool:
+    """``fork`` is available, and this process may have children (a daemonic process, e.g.
+    a Dask worker, may not: it draws its figures itself)."""
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+
+
+def _flush_std() -> None:
+    """Flush stdout and stderr before a fork: text still buffered would be written again by
+    the child as it exits."""
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
 
 
 def _die_with_parent(parent: int) -> None:
@@ -237,3 +276,159 @@ def _expected_paths(work: list[tuple[Callable[..., list[Path]], tuple]]) -> list
         formats = args[2] if len(args) > 2 else ("png", "pdf")
         paths += [Path(f"{figure_stem(args[1])}.{f}") for f in formats]
     return paths
+
+
+class FigureServer:
+    """A process forked before a run is simulated: it imports matplotlib meanwhile, on the
+    other CPU (a thread importing it would compete with the run for the GIL), and draws the
+    run's first-look figures when :meth:`draw` hands it the run.
+
+    :meth:`draw` sends the figure jobs over a pipe, their arrays as out-of-band buffers
+    (paper-n10: 28 MB in about 30 ms), and returns the :class:`PendingFigures` whose
+    ``finish()`` waits for the server (which forks the workers of :func:`start_plot_run`
+    and waits for them) and ``cancel()`` stops it. :meth:`close` ends a server that will
+    draw nothing. The server dies with its parent (``PR_SET_PDEATHSIG``) and ignores
+    SIGINT; SIGTERM makes it stop its workers, remove their temporary files and exit."""
+
+    def __init__(self) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        job_recv, self._jobs = ctx.Pipe(duplex=False)
+        self._results, result_send = ctx.Pipe(duplex=False)
+        _flush_std()
+        # (not a daemon: daemonic processes may not fork the workers)
+        self.proc = ctx.Process(target=_serve, args=(job_recv, result_send, os.getpid()))
+        self.proc.start()
+        job_recv.close()
+        result_send.close()
+        self._handed = False
+
+    @staticmethod
+    def wanted() -> bool:
+        """Whether a server can help here: ``fork`` is available and there are 2+ CPUs
+        (``COOPMANIP_PLOT_JOBS=1`` turns it off, as it does the workers)."""
+        jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
+        return jobs >= 2 and _can_fork_workers()
+
+    def draw(self, run: RunResult, out_dir: str | os.PathLike, quick: bool = True):
+        """Hand ``run`` to the server: the figures of :func:`plot_run` (``quick``: those of
+        :data:`FIRST_LOOK`, PNG) into ``out_dir``. Returns their :class:`PendingFigures`."""
+        import pickle
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        work = _figure_jobs(run, out, quick)
+        self._handed = True
+        sent = _without_estimates(run) if quick else run
+        jobs = [(fn, (sent, *args[1:])) for fn, args in work]
+        pending = PendingFigures(out, work, [(self.proc, self._results)], graceful=True)
+        try:
+            buffers: list[pickle.PickleBuffer] = []
+            head = pickle.dumps((str(out), jobs), protocol=5, buffer_callback=buffers.append)
+            self._jobs.send((len(head), len(buffers)))
+            self._jobs.send_bytes(head)
+            for buf in buffers:
+                self._jobs.send_bytes(buf.raw())
+            self._jobs.close()
+        except BaseException:
+            pending.cancel()
+            raise
+        return pending
+
+    def close(self) -> None:
+        """No figures will be drawn: stop the server (at once; it has written nothing)."""
+        if self._handed:
+            return
+        self._handed = True
+        _stop([(self.proc, self._results)], None)
+        with contextlib.suppress(Exception):
+            self._jobs.close()
+
+
+#: the fields of a run that no figure of :data:`FIRST_LOOK` reads (the estimator's logs and
+#: the extras): a :class:`FigureServer` is sent the run without them (paper-n10: 5 of 28
+#: MB); the tests check that its figures are those drawn from the whole run
+NOT_FIRST_LOOK = (
+    "v_meas", "m_hat", "J_hat", "z_C_hat", "z_i_hat", "v_C_hat", "omega_hat", "z_C", "z_i",
+    "G_hat", "saturated", "x_hat",
+)  # fmt: skip
+
+
+def _without_estimates(run: RunResult) -> RunResult:
+    import dataclasses
+
+    dropped: dict[str, Any] = dict.fromkeys(NOT_FIRST_LOOK)
+    return dataclasses.replace(run, extras={}, **dropped)
+
+
+def _receive_work(jobs: Any) -> tuple[str, list]:
+    """``(out_dir, figure jobs)`` as :meth:`FigureServer.draw` sent them."""
+    import pickle
+
+    n_head, n_buffers = jobs.recv()
+    head = jobs.recv_bytes()
+    if len(head) != n_head:
+        raise EOFError("the figure jobs arrived cut short")
+    buffers = [jobs.recv_bytes() for _ in range(n_buffers)]
+    return pickle.loads(head, buffers=buffers)
+
+
+def _serve(jobs: Any, send: Any, parent: int) -> None:
+    """The :class:`FigureServer` process: import matplotlib, wait for the figure jobs (an
+    end of the pipe without them: exit), draw them, send the written paths back."""
+    from coopmanip import signals
+
+    _die_with_parent(parent)
+    with signals.interrupts_from_signals():
+        try:
+            preload()
+            _warm_drawing()
+            out, work = _receive_work(jobs)
+        except (EOFError, OSError, KeyboardInterrupt):
+            return
+        try:
+            paths = _start(work, Path(out), None).finish()
+            send.send((True, [str(p) for p in paths]))
+        except KeyboardInterrupt:
+            return
+        except Exception as exc:  # noqa: BLE001 - the parent reports it
+            send.send((False, f"{type(exc).__name__}: {exc}"))
+
+
+#: the mathtext strings of the first-look figures' labels (axis labels at the axes' size,
+#: legend entries at the legend's): parsed once by a :class:`FigureServer` while it waits,
+#: so that its workers find them in matplotlib's parse cache; one missing here is parsed
+#: by the worker that draws it, as before
+_LABELS: dict[str, tuple[str, ...]] = {
+    "axes.labelsize": (
+        r"$\mathbf{f}_i$ [N]", r"$\mathbf{v}_C$ [m/s]", r"$\omega$ [rad/s]",
+        r"$\|\mathbf{e}\|$ [SI]", r"$t$ [s]", r"$x$ [m]", r"$y$ [m]",
+    ),
+    "legend.fontsize": (
+        r"$\omega$", r"$\omega^d$", r"$\|\mathbf{e}\|$", r"$f_{i,x}$", r"$f_{i,y}$",
+        r"$v^d_{C,x}$", r"$v^d_{C,y}$", r"$v_{C,x}$", r"$v_{C,y}$",
+    ),
+}  # fmt: skip
+
+
+def _warm_drawing() -> None:
+    """Draw a small figure in the paper style: its fonts, the labels of :data:`_LABELS`
+    and a log axis' decade tick labels (1e-12 .. 1e3), so that the workers a
+    :class:`FigureServer` forks start with those caches filled."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from coopmanip.viz.style import DPI, paper_style
+
+    with paper_style():
+        fig = Figure(figsize=(3.0, 4.0), dpi=DPI)
+        ax = fig.add_subplot()
+        ax.semilogy([0.0, 1.0], [1e-12, 1e3])
+        ax.set_yticks([10.0**k for k in range(-12, 4)])
+        for key, labels in _LABELS.items():
+            size = matplotlib.rcParams[key]  # type: ignore[index]
+            for j, text in enumerate(labels):
+                ax.text(0.5, 10.0 ** (j - 12), text, fontsize=size)
+        FigureCanvasAgg(fig).draw()
