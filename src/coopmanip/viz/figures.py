@@ -117,8 +117,10 @@ def start_plot_run(
     return _start(_figure_jobs(run, out, quick), out, jobs)
 
 
-def _start(work: list, out: Path, jobs: int | None) -> PendingFigures:
-    """:func:`start_plot_run` of the figure jobs ``work`` (of :func:`_figure_jobs`)."""
+def _start(work: list, out: Path, jobs: int | None, here: bool = False) -> PendingFigures:
+    """:func:`start_plot_run` of the figure jobs ``work`` (of :func:`_figure_jobs`).
+    ``here``: the longest part is drawn by this process (in ``finish()``), the others by
+    forked workers: what a :class:`FigureServer`, a process of its own, does."""
     if jobs is None:
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
     import multiprocessing as mp
@@ -128,6 +130,7 @@ def _start(work: list, out: Path, jobs: int | None) -> PendingFigures:
     preload()  # import matplotlib once, before forking: the workers inherit it
     _flush_std()
     parts = _split(work, jobs)
+    mine = parts.pop(0) if here else []
     ctx = mp.get_context("fork")
     workers: list[tuple[Any, Any]] = []
     try:
@@ -142,7 +145,7 @@ def _start(work: list, out: Path, jobs: int | None) -> PendingFigures:
     except BaseException:
         _stop(workers, out)
         raise
-    return PendingFigures(out, work, workers)
+    return PendingFigures(out, work, workers, mine=mine)
 
 
 #: relative drawing time of each figure (measured), for splitting them between processes
@@ -162,13 +165,19 @@ def _split(work: list, jobs: int) -> list[list]:
 
 
 class PendingFigures:
-    """Figures being drawn by forked workers, or to be drawn here when there are none
-    (:func:`start_plot_run`)."""
+    """Figures being drawn by forked workers (and by this process, for those of
+    ``mine``), or to be drawn here when there are none (:func:`start_plot_run`)."""
 
     def __init__(
-        self, out: Path, work: list, workers: list[tuple[Any, Any]], graceful: bool = False
+        self,
+        out: Path,
+        work: list,
+        workers: list[tuple[Any, Any]],
+        graceful: bool = False,
+        mine: list | None = None,
     ):
         self.out, self.work, self.workers, self.graceful = out, work, workers, graceful
+        self.mine = mine or []  #: the jobs this process draws beside the workers
 
     def finish(self) -> list[Path]:
         """Wait for the workers (with one job: draw every figure here); return every
@@ -176,7 +185,7 @@ class PendingFigures:
         ``RuntimeError`` with its error; an interrupt or error here stops the workers and
         re-raises."""
         try:
-            paths = [] if self.workers else _render(self.work)
+            paths = _render(self.mine) if self.workers else _render(self.work)
             for proc, recv in self.workers:
                 try:
                     ok, msg = recv.recv()
@@ -283,12 +292,14 @@ class FigureServer:
     other CPU (a thread importing it would compete with the run for the GIL), and draws the
     run's first-look figures when :meth:`draw` hands it the run.
 
-    :meth:`draw` sends the figure jobs over a pipe, their arrays as out-of-band buffers
-    (paper-n10: 28 MB in about 30 ms), and returns the :class:`PendingFigures` whose
-    ``finish()`` waits for the server (which forks the workers of :func:`start_plot_run`
-    and waits for them) and ``cancel()`` stops it. :meth:`close` ends a server that will
-    draw nothing. The server dies with its parent (``PR_SET_PDEATHSIG``) and ignores
-    SIGINT; SIGTERM makes it stop its workers, remove their temporary files and exit."""
+    :meth:`draw` sends the figure jobs over a pipe, the run without the fields of
+    :data:`NOT_FIRST_LOOK` and its arrays as out-of-band buffers (paper-n10: 5 MB in about
+    20 ms), and returns the :class:`PendingFigures` whose ``finish()`` waits for the
+    server (which draws the longest figure itself and the others in a worker it forks,
+    as :func:`start_plot_run` splits them) and ``cancel()`` stops it. :meth:`close` ends
+    a server that will draw nothing. The server dies with its parent
+    (``PR_SET_PDEATHSIG``) and ignores SIGINT; SIGTERM makes it stop its worker, remove
+    its temporary files and exit."""
 
     def __init__(self) -> None:
         import multiprocessing as mp
@@ -388,7 +399,7 @@ def _serve(jobs: Any, send: Any, parent: int) -> None:
         except (EOFError, OSError, KeyboardInterrupt):
             return
         try:
-            paths = _start(work, Path(out), None).finish()
+            paths = _start(work, Path(out), None, here=True).finish()
             send.send((True, [str(p) for p in paths]))
         except KeyboardInterrupt:
             return
