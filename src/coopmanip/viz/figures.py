@@ -404,6 +404,8 @@ def _serve(jobs: Any, send: Any, parent: int) -> None:
         except KeyboardInterrupt:
             return
         except Exception as exc:  # noqa: BLE001 - the parent reports it
+            if signals.last_signal() is not None:
+                return  # the SIGTERM, surfaced as another error inside matplotlib
             send.send((False, f"{type(exc).__name__}: {exc}"))
 
 
