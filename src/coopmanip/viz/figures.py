@@ -322,7 +322,9 @@ class FigureServer:
         jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
         return jobs >= 2 and _can_fork_workers()
 
-    def draw(self, run: RunResult, out_dir: str | os.PathLike, quick: bool = True):
+    def draw(
+        self, run: RunResult, out_dir: str | os.PathLike, quick: bool = True
+    ) -> PendingFigures:
         """Hand ``run`` to the server: the figures of :func:`plot_run` (``quick``: those of
         :data:`FIRST_LOOK`, PNG) into ``out_dir``. Returns their :class:`PendingFigures`."""
         import pickle
