@@ -122,7 +122,7 @@ def _start(work: list, out: Path, jobs: int | None, here: bool = False) -> Pendi
     ``here``: the longest part is drawn by this process (in ``finish()``), the others by
     forked workers: what a :class:`FigureServer`, a process of its own, does."""
     if jobs is None:
-        jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
+        jobs = _default_jobs()
     import multiprocessing as mp
 
     if jobs < 2 or not work or not _can_fork_workers():
@@ -238,6 +238,11 @@ def _stop(workers: list[tuple[Any, Any]], out: Path | None, graceful: bool = Fal
                 tmp.unlink()
 
 
+def _default_jobs() -> int:
+    """Figure processes by default: ``COOPMANIP_PLOT_JOBS``, else 2 (1 on a single CPU)."""
+    return int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
+
+
 def _can_fork_workers() -> bool:
     """``fork`` is available, and this process may have children (a daemonic process, e.g.
     a Dask worker, may not: it draws its figures itself)."""
@@ -319,8 +324,7 @@ class FigureServer:
     def wanted() -> bool:
         """Whether a server can help here: ``fork`` is available and there are 2+ CPUs
         (``COOPMANIP_PLOT_JOBS=1`` turns it off, as it does the workers)."""
-        jobs = int(os.environ.get("COOPMANIP_PLOT_JOBS", "0")) or min(2, os.cpu_count() or 1)
-        return jobs >= 2 and _can_fork_workers()
+        return _default_jobs() >= 2 and _can_fork_workers()
 
     def draw(
         self, run: RunResult, out_dir: str | os.PathLike, quick: bool = True
