@@ -475,6 +475,9 @@ def test_5_an_interrupt_while_the_figure_workers_draw_stops_them(est_run, tmp_pa
         raise KeyboardInterrupt
 
     monkeypatch.setattr(figures, "_render", slow)
+    # matplotlib imported first: on a loaded machine its import can outlast the alarm, and
+    # an interrupt inside an import surfaces as another error (not what is tested here)
+    figures.preload()
     before = set(mp.active_children())
     old = signal.signal(signal.SIGALRM, interrupt)
     t0 = time.monotonic()
