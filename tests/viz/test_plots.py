@@ -209,3 +209,48 @@ def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path,
     assert (tmp_path / f"{first}.png").is_file()
     assert not (tmp_path / f"{second}.png").exists()
     assert list(tmp_path.glob(".*.tmp")) == []
+
+
+def _font_fds() -> list[int]:
+    import os
+
+    fds = []
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            path = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:
+            continue
+        if path.lower().endswith(".ttf"):
+            fds.append(int(name))
+    return fds
+
+
+def _move_font_offsets(run, out, formats):
+    import os
+
+    for fd in _font_fds():
+        os.lseek(fd, 4242, os.SEEK_SET)
+    return []
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc/self/fd")
+def test_a_figure_worker_reads_its_fonts_through_descriptors_of_its_own(tmp_path):
+    """A forked figure worker replaces the font descriptors it inherited before it draws:
+    they would share their file offset with this process (and the other workers), and two
+    processes drawing at once read each other's glyph data (``FT_Load_Glyph ... invalid
+    outline``: 2 runs of ``coopmanip run paper-n10`` in 3 failed so once the worker found
+    its labels parsed). Here each worker moves the offsets of its font descriptors; this
+    process's stay where they were."""
+    import os
+
+    from matplotlib import font_manager
+
+    font = font_manager.get_font(font_manager.findfont("DejaVu Sans"))
+    font.set_text("offset")  # (reads glyphs from the file)
+    fds = _font_fds()
+    assert fds, "no font file open"
+    before = {fd: os.lseek(fd, 0, os.SEEK_CUR) for fd in fds}
+    assert 4242 not in before.values()
+    work = [(_move_font_offsets, (None, tmp_path / s, ("png",))) for s in ("a", "b")]
+    assert figures._start(work, tmp_path, 2).finish() == []
+    assert {fd: os.lseek(fd, 0, os.SEEK_CUR) for fd in fds} == before

@@ -23,6 +23,7 @@ __all__ = [
     "FigureServer",
     "PendingFigures",
     "plot_run",
+    "own_font_files",
     "preload",
     "start_plot_run",
 ]
@@ -142,6 +143,7 @@ def _start(work: list, out: Path, jobs: int | None, here: bool = False) -> Pendi
             proc.start()
             send.close()  # (the worker's end: EOF here if it dies without a word)
             workers.append((proc, recv))
+            _wait_ready(recv)  # (no font is read here until it has its own font files)
     except BaseException:
         _stop(workers, out)
         raise
@@ -211,13 +213,57 @@ class PendingFigures:
 
 
 def _worker(part: list, send: Any, parent: int) -> None:
-    """A figure worker: draw ``part``, then send ``(True, written paths)`` or ``(False,
-    the error's text)``."""
+    """A figure worker: open its own font files and say so (``None``), draw ``part``, then
+    send ``(True, written paths)`` or ``(False, the error's text)``."""
     _die_with_parent(parent)
+    own_font_files()
+    send.send(None)
     try:
         send.send((True, [str(p) for p in _render(part)]))
     except Exception as exc:  # noqa: BLE001 - the parent reports it
         send.send((False, f"{type(exc).__name__}: {exc}"))
+
+
+def _wait_ready(recv: Any) -> None:
+    """Wait for a worker's first word (it has its own font files); a worker that died
+    before it is reported by ``finish()``."""
+    with contextlib.suppress(EOFError, OSError):
+        recv.recv()
+
+
+#: what font files are called (the descriptors :func:`own_font_files` replaces)
+_FONT_SUFFIXES = (".ttf", ".otf", ".ttc", ".pfb", ".pfa", ".afm")
+
+
+def own_font_files() -> int:
+    """Give this forked process open file descriptions of its own for the font files it
+    inherited open; return how many were replaced.
+
+    matplotlib reads a glyph from its font file by a seek and a read on a descriptor it
+    opened once. A forked child shares that descriptor's file offset with its parent (and
+    its siblings): two processes drawing at once then read each other's glyph data
+    (``FT_Load_Glyph ... invalid outline``, or wrong glyphs). Each such descriptor is
+    replaced (``dup2``) by a new one on the same file at the same offset; whoever forked
+    this process must not read a font until it has done so (:func:`_start` waits for the
+    worker's first word). Linux (``/proc/self/fd``) only; elsewhere nothing is done."""
+    fd_dir = "/proc/self/fd"
+    if not os.path.isdir(fd_dir):
+        return 0
+    replaced = 0
+    for name in os.listdir(fd_dir):
+        with contextlib.suppress(OSError, ValueError):
+            fd = int(name)
+            path = os.readlink(f"{fd_dir}/{name}")
+            if not path.lower().endswith(_FONT_SUFFIXES):
+                continue
+            new = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+            try:
+                os.lseek(new, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
+                os.dup2(new, fd, inheritable=False)
+                replaced += 1
+            finally:
+                os.close(new)
+    return replaced
 
 
 def _stop(workers: list[tuple[Any, Any]], out: Path | None, graceful: bool = False) -> None:
@@ -397,6 +443,7 @@ def _serve(jobs: Any, send: Any, parent: int) -> None:
     from coopmanip import signals
 
     _die_with_parent(parent)
+    own_font_files()  # (fonts its parent had open: it reads none while this draws)
     with signals.interrupts_from_signals():
         try:
             preload()
