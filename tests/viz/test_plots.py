@@ -211,6 +211,31 @@ def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path,
     assert list(tmp_path.glob(".*.tmp")) == []
 
 
+def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
+    """The renderers of every figure share one mathtext parser (``style.agg_canvas``):
+    after the labels a figure server warms up (``figures._warm_drawing``), the first-look
+    figures parse no label again (each Agg renderer has a parser and a cache of its own
+    otherwise: 17 parses of paper-n10's twist figure), and the pixels are those of a
+    figure drawn on matplotlib's own Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.mathtext import MathTextParser
+
+    cache = MathTextParser._parse_cached
+    run = make_run(n=4)
+    run.metrics = {"threshold": 1e-3}
+    cache.cache_clear()
+    figures._warm_drawing()
+    warmed = cache.cache_info().misses
+    plots.plot_twist(run, tmp_path / "twist", ("png",))
+    plots.plot_whole_run(run, tmp_path / "whole_run", ("png",))
+    assert cache.cache_info().misses == warmed
+    own = plots.twist_figure(run)
+    FigureCanvasAgg(own)
+    with style.paper_style():
+        style.save_figure(own, tmp_path / "own", ("png",))
+    assert (tmp_path / "own.png").read_bytes() == (tmp_path / "twist.png").read_bytes()
+
+
 def _font_fds() -> list[int]:
     import os
 

@@ -483,10 +483,9 @@ def _warm_drawing() -> None:
     and a log axis' decade tick labels (1e-12 .. 1e3), so that the workers a
     :class:`FigureServer` forks start with those caches filled."""
     import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from coopmanip.viz.style import DPI, paper_style
+    from coopmanip.viz.style import DPI, agg_canvas, paper_style
 
     with paper_style():
         fig = Figure(figsize=(3.0, 4.0), dpi=DPI)
@@ -497,4 +496,4 @@ def _warm_drawing() -> None:
             size = matplotlib.rcParams[key]  # type: ignore[index]
             for j, text in enumerate(labels):
                 ax.text(0.5, 10.0 ** (j - 12), text, fontsize=size)
-        FigureCanvasAgg(fig).draw()
+        agg_canvas(fig).draw()

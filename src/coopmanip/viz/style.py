@@ -32,6 +32,7 @@ __all__ = [
     "PAPER_STYLE",
     "PHASE_COLORS",
     "REF_STYLE",
+    "agg_canvas",
     "as_run",
     "decimate",
     "figure_stem",
@@ -113,6 +114,7 @@ def new_figure(
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width, height), layout="none")  # type: ignore[arg-type]  # "none" is valid
+    agg_canvas(fig)
     aw = max(width - left - right - (cols - 1) * wgap, 0.1) / cols
     ah = max(height - top - bottom - (rows - 1) * hgap, 0.1) / rows
     fig.subplots_adjust(
@@ -124,6 +126,38 @@ def new_figure(
         wspace=wgap / aw,
     )
     return fig
+
+
+#: the class of :func:`agg_canvas` (made when first needed: matplotlib is imported then)
+_CANVAS: Any = None
+#: the mathtext parser every renderer of an :func:`agg_canvas` uses (its first renderer's)
+_PARSER: Any = None
+
+
+def agg_canvas(fig: Figure) -> Any:
+    """Attach to ``fig`` (and return) an Agg canvas whose renderers all share one mathtext
+    parser. matplotlib caches parsed mathtext (``$...$`` labels and log tick labels) per
+    parser, and every Agg renderer has a parser of its own, so without this each figure
+    parses every label again (paper-n10's twist figure: 17 parses, about a third of its
+    drawing time). Shared, a label parsed once in a process, or in the process it was forked
+    from, is found in the cache by every later figure. The pixels are unchanged.
+    :func:`new_figure` attaches one; PNGs are drawn by it and PDFs by matplotlib's PDF
+    canvas, as before."""
+    global _CANVAS
+    if _CANVAS is None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        class SharedParserCanvas(FigureCanvasAgg):  # type: ignore[misc]
+            def get_renderer(self) -> Any:
+                global _PARSER
+                renderer = super().get_renderer()
+                if _PARSER is None:
+                    _PARSER = renderer.mathtext_parser
+                renderer.mathtext_parser = _PARSER
+                return renderer
+
+        _CANVAS = SharedParserCanvas
+    return _CANVAS(fig)
 
 
 def figure_stem(path_stem: str | os.PathLike) -> Path:
