@@ -1,7 +1,9 @@
 """Core engine benchmarks: paper-n10 with the partial controller and with the full
 pipeline (estimator + consensus + robust law), each against the *floor* (a minimal compiled
 loop doing only the load dynamics and the Prop. III.1 force of the same scenario), numpy and
-solve_ivp baselines, per-robot-step scaling on a ring and CLI cold start.
+solve_ivp baselines, per-robot-step scaling on a ring and CLI cold start. The runs draw
+their next block of random numbers on a thread where a CPU is spare (``sim.draws``); the
+rows "on the run's thread" are the same runs on one CPU, like the floor.
 
 Run: ``make bench`` (or ``.venv/bin/python benchmarks/bench_core.py``).
 """
@@ -187,6 +189,15 @@ def full_spec(duration: float = 200.0, n: int | None = None, graph: str | None =
     return build_spec(load_scenario("paper-n10", over))
 
 
+def one_cpu(spec):
+    """``simulate(spec)`` with the random draws on the run's own thread
+    (``sim.draws.no_thread``): the run on one CPU, like the floor."""
+    from coopmanip.sim.draws import no_thread
+
+    with no_thread():
+        return simulate(spec)
+
+
 def main(quick: bool = False) -> dict:
     rep = 3 if quick else 5
     out: dict = {}
@@ -196,7 +207,9 @@ def main(quick: bool = False) -> dict:
         {
             "floor": lambda: floor_run(spec),
             "partial": lambda: simulate(spec),
+            "partial_1cpu": lambda: one_cpu(spec),
             "full": lambda: simulate(two),
+            "full_1cpu": lambda: one_cpu(two),
         },
         rep,
     )
@@ -207,6 +220,9 @@ def main(quick: bool = False) -> dict:
     out["paper_n10_full_200s"] = t["full"]
     out["partial_over_floor"] = r["median_s"] / t["floor"]["median_s"]
     out["full_over_floor"] = t["full"]["median_s"] / t["floor"]["median_s"]
+    for k in ("partial_1cpu", "full_1cpu"):  # the draws on the run's thread
+        out[f"paper_n10_{k}_200s"] = t[k]
+        out[f"{k}_over_floor"] = t[k]["median_s"] / t["floor"]["median_s"]
 
     short = 2.0 if quick else 5.0
     steps = int(short / spec.dt)
@@ -233,6 +249,7 @@ def main(quick: bool = False) -> dict:
         if n == 10000:  # the full pipeline over the same steps (Step 1 of the estimator)
             sf = dataclasses.replace(full_spec(dur, n=n, graph="ring"), log_every=log_every)
             fns["full"] = lambda sf=sf: simulate(sf)
+            fns["partial_1cpu"] = lambda sp=sp: one_cpu(sp)
         tn = interleaved(fns, rep)
         rs = {"steps": steps_n}
         for k, v in tn.items():
@@ -240,6 +257,8 @@ def main(quick: bool = False) -> dict:
             rs[f"ns_per_robot_step_{k}"] = v["median_s"] / (steps_n * n) * 1e9
         rs["ns_per_robot_step"] = rs["ns_per_robot_step_partial"]
         rs["partial_over_floor"] = tn["partial"]["median_s"] / tn["floor"]["median_s"]
+        if "partial_1cpu" in tn:
+            rs["partial_1cpu_over_floor"] = tn["partial_1cpu"]["median_s"] / tn["floor"]["median_s"]
         if "full" in tn:
             rs["full_over_floor"] = tn["full"]["median_s"] / tn["floor"]["median_s"]
         scaling[str(n)] = rs
@@ -285,6 +304,10 @@ def report(out: dict) -> str:
         f"({r['realtime_factor']:.0f}x real time) | {po:.2f}x | {_mark(po, 2)} |",
         f"| paper-n10, full pipeline (estimator + consensus + robust law), 200 s | "
         f"{fu['median_s'] * 1e3:.1f} ms | {fo:.2f}x | {_mark(fo, 5)} |",
+        f"| same two, the random draws on the run's thread (one CPU): partial / full | "
+        f"{out['paper_n10_partial_1cpu_200s']['median_s'] * 1e3:.1f} / "
+        f"{out['paper_n10_full_1cpu_200s']['median_s'] * 1e3:.1f} ms | "
+        f"{out['partial_1cpu_over_floor']:.2f}x / {out['full_1cpu_over_floor']:.2f}x | - |",
         f"| numpy per-step loop (same loop) | {out['numpy_loop']['per_sim_second_s']:.3f} s "
         f"per simulated s | - | - |",
         f"| scipy solve_ivp (max_step = dt) | {out['scipy_solve_ivp']['per_sim_second_s']:.3f} s"
@@ -300,6 +323,12 @@ def report(out: dict) -> str:
             f"{rs['ns_per_robot_step_floor']:.1f} / {rs['ns_per_robot_step_partial']:.1f} ns | "
             f"{rs['partial_over_floor']:.2f}x | {tgt} |"
         )
+        if "partial_1cpu_over_floor" in rs:
+            lines.append(
+                f"| per robot-step, ring, n = {n}: partial, the draws on the run's thread | "
+                f"{rs['ns_per_robot_step_partial_1cpu']:.1f} ns | "
+                f"{rs['partial_1cpu_over_floor']:.2f}x | - |"
+            )
         if "full_over_floor" in rs:
             lines.append(
                 f"| per robot-step, ring, n = {n}: full pipeline (estimator Step 1) | "

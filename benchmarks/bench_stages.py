@@ -8,7 +8,9 @@ Method: the two-phase run is simulated up to the end of each stage (``T1``, ``T1
 times each, and a stage's cost is the difference of the medians of consecutive runs over
 the stage's robot-steps (the run up to ``T1`` also carries the start-up of a run, a few
 ms). The partial law is timed with the preset's sensor noise and without it
-(``sensors.sigma = 0`` draws no normals), which measures the draws.
+(``sensors.sigma = 0`` draws no normals), which measures the draws. Every run here draws
+on its own thread (``sim.draws.no_thread``, one CPU, like the floor): the split is of the
+work, not of what a spare CPU hides.
 
 Run: ``.venv/bin/python benchmarks/bench_stages.py [--quick]`` (also part of ``make bench``).
 """
@@ -22,6 +24,7 @@ from bench_core import floor_run, full_spec, interleaved, paper_spec
 from coopmanip.estimation import layout as E
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
+from coopmanip.sim.draws import no_thread
 from coopmanip.sim.engine import simulate
 
 STAGES = ("Step 1 (edges)", "Step 2.1 (centroid, S)", "Step 2.3 (J)", "Step 3 (z_C)",
@@ -51,7 +54,8 @@ def main(quick: bool = False) -> dict:
     fns["partial"] = lambda: simulate(partial)
     fns["partial, no noise"] = lambda: simulate(quiet)
     fns["floor"] = lambda: floor_run(partial)
-    med = {k: v["median_s"] for k, v in interleaved(fns, repeat).items()}
+    with no_thread():
+        med = {k: v["median_s"] for k, v in interleaved(fns, repeat).items()}
     steps = partial.n_steps * n
     out: dict = {"medians_s": med, "repeat": repeat, "n": n, "dt": dt, "stages": []}
     prev_t, prev_s = 0.0, 0.0

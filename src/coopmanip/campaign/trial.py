@@ -8,6 +8,7 @@ Statuses: ``ok``; ``failed`` (the trial raised); ``diverged`` (``metrics["status
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
@@ -170,15 +171,16 @@ def run_trial(task) -> dict[str, Any]:
     metrics: dict[str, Any] = {}
     tmp = None
     try:
-        if task.run_dir is not None:
-            final = Path(task.run_dir)
-            tmp = final.with_name(f".{final.name}.partial-{os.getpid()}")
-            shutil.rmtree(tmp, ignore_errors=True)
-            run = _write_run(task, tmp)
-        else:
-            from coopmanip.runner import run_scenario
+        with _draws_of_a_worker():
+            if task.run_dir is not None:
+                final = Path(task.run_dir)
+                tmp = final.with_name(f".{final.name}.partial-{os.getpid()}")
+                shutil.rmtree(tmp, ignore_errors=True)
+                run = _write_run(task, tmp)
+            else:
+                from coopmanip.runner import run_scenario
 
-            run = run_scenario(task.scenario, None, plots=False, g_hat=False)
+                run = run_scenario(task.scenario, None, plots=False, g_hat=False)
         metrics = dict(run.metrics or {})
         for name in task.extra_metrics:
             metrics[name] = EXTRA_METRICS[name](run)
@@ -262,6 +264,15 @@ def warm_up(
             "estimation.robot.step_kernels lists other argument types than the estimator "
             f"step passes; it compiled {', '.join(stale)}"
         )
+
+
+def _draws_of_a_worker() -> contextlib.AbstractContextManager[None]:
+    """In a pool worker, a trial's random draws stay on its own thread
+    (:func:`coopmanip.sim.draws.no_thread`): the pool's other workers use the other CPUs.
+    A trial run in the campaign's own process may use a spare CPU for them."""
+    from coopmanip.sim.draws import no_thread
+
+    return no_thread() if _in_worker() else contextlib.nullcontext()
 
 
 def _in_worker() -> bool:

@@ -436,6 +436,7 @@ def run_world(
             completed = False
             status, message = EXIT_ROBOT_FAULT, f"world: {exc}"
     remote.stop(status)
+    remote.close_draws()
     stats = remote.stats() | {"scheduling": scheduling} | ({"fault": message} if message else {})
     arrays = driver.arrays()
     run = None

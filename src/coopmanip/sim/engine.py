@@ -14,7 +14,7 @@ The loop runs in chunks so that a progress bar can advance and an interrupt (Ctr
 returns everything computed so far. Deterministic for a seed: sensor noise and packet loss
 use two independent numpy ``Generator`` streams spawned from it, drawn in blocks of
 steps outside the compiled loop (so the per-step entry point for other physics backends
-passes only arrays).
+passes only arrays), the next block on a thread where a CPU is spare (``sim.draws``).
 
 The compiled parts take the run's working arrays grouped into typed bundles
 (``sim.bundles``: the clock, the team's records, the network, the sensors, the task and
@@ -38,6 +38,7 @@ from coopmanip.robot.step import team_step
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
 from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
+from coopmanip.sim.draws import Prefetch, thread_wanted
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.reference import eval_reference
 from coopmanip.sim.sensors import sense
@@ -231,6 +232,9 @@ class EngineRun:
         # (a Generator argument's type is found in Python at every call: 70 us a block)
         self._fill_normal = FixedTypesCall(_fill_normal)
         self._fill_uniform = FixedTypesCall(_fill_uniform)
+        # the next block drawn on a thread while the loop runs this one (sim.draws)
+        random = spec.sigma > 0.0 or spec.loss > 0.0
+        self._prefetch = Prefetch(self._fill) if random and thread_wanted() else None
         self.k = 0  # next step to run
         self.divergence: Divergence | None = None
         self._checked = 0  # logged samples already checked for finiteness
@@ -289,14 +293,35 @@ class EngineRun:
         # numba converts a Generator argument by calling ctypes.cast in Python, where a
         # signal handler can raise, and then reads the result without checking it, which
         # crashes the interpreter (SIGSEGV). Held, the interrupt comes once the block is
-        # drawn and counted, so an interrupted run's draws stay the seed's stream.
+        # drawn and counted, so an interrupted run's draws stay the seed's stream. (The
+        # thread of sim.draws runs no signal handler: Python runs them in the main thread.)
         with deferred():
-            if self.spec.sigma > 0.0:
-                self._fill_normal(self.rng_sense, self.noise_buf.reshape(-1))
-            if self.spec.loss > 0.0:
-                self._fill_uniform(self.rng_net, self.loss_buf.reshape(-1))
+            spare = None
+            if self._prefetch is not None and self._prefetch.pending:
+                spare = (self.noise_buf, self.loss_buf)
+                self.noise_buf, self.loss_buf = self._prefetch.take()
+            else:
+                self._fill(self.noise_buf, self.loss_buf)
             self.noise_block += 1
             self.noise_k0 = self.noise_block * B
+        if self._prefetch is not None and self.noise_k0 + B <= self.spec.n_steps:
+            if spare is None:  # (the first block: buffers for the thread)
+                loss = self.loss_buf.copy() if self.spec.loss > 0.0 else self.loss_buf
+                spare = (np.zeros_like(self.noise_buf), loss)
+            self._prefetch.start(*spare)
+
+    def _fill(self, noise: np.ndarray, loss: np.ndarray) -> None:
+        """The draws of one block into ``noise`` (B, n, 2) and ``loss`` (B, m)."""
+        if self.spec.sigma > 0.0:
+            self._fill_normal(self.rng_sense, noise.reshape(-1))
+        if self.spec.loss > 0.0:
+            self._fill_uniform(self.rng_net, loss.reshape(-1))
+
+    def close_draws(self) -> None:
+        """Wait for a block of draws still being made by :mod:`coopmanip.sim.draws`'s
+        thread (a run that stopped before it needed it)."""
+        if self._prefetch is not None:
+            self._prefetch.close()
 
     def advance(self, k1: int) -> None:
         """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled).
@@ -414,7 +439,10 @@ def simulate(
     smoothly.
     """
     run = EngineRun(spec)
-    completed = run_in_chunks(run, spec.n_steps + 1, run.advance, progress, chunk_seconds)
+    try:
+        completed = run_in_chunks(run, spec.n_steps + 1, run.advance, progress, chunk_seconds)
+    finally:
+        run.close_draws()
     return run.arrays(), completed
 
 

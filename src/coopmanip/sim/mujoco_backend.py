@@ -305,8 +305,11 @@ def simulate_mujoco(
     ``chunk_seconds``). ``timings``: see :meth:`MujocoRun.advance`.
     """
     mr = MujocoRun(spec, mj_options)
-    completed = run_in_chunks(
-        mr, spec.n_steps + 1, lambda k1: mr.advance(k1, timings), progress, chunk_seconds,
-        first=500, bounds=(50, 1_000_000),
-    )  # fmt: skip
+    try:
+        completed = run_in_chunks(
+            mr, spec.n_steps + 1, lambda k1: mr.advance(k1, timings), progress, chunk_seconds,
+            first=500, bounds=(50, 1_000_000),
+        )  # fmt: skip
+    finally:
+        mr.run.close_draws()
     return mr.arrays(), completed

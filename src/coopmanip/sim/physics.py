@@ -44,6 +44,10 @@ class Team(Protocol):
         """The run so far in the results schema (``coopmanip.results``)."""
         ...
 
+    def close_draws(self) -> None:
+        """Wait for random draws still being made for steps the run did not reach."""
+        ...
+
 
 class Physics(Protocol):
     """A physics backend: integrates the load under its team's wrenches."""

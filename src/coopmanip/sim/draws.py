@@ -1,0 +1,112 @@
+"""The next block of a run's random draws, made by a thread while the compiled loop runs
+the current one.
+
+:class:`coopmanip.sim.engine.EngineRun` makes its random draws (sensor noise, packet-loss
+uniforms) in blocks of steps, in order, from two streams of the run's seed. A block costs
+about as much to draw as the loop of the partial law spends on it. paper-n10 is an
+example: the draws are 28 ns of its 64 ns per robot-step. The loop releases the GIL, so
+where a CPU is spare a thread draws block ``b + 1`` while the loop runs block ``b``. Every
+draw, and the order of the draws, is the same as without the thread, and so is every
+result; only the wall time changes.
+
+The thread is used when this process may run on 2 or more CPUs, unless
+``COOPMANIP_DRAW_THREAD=0`` is set or the run is inside :func:`no_thread`. Campaign workers
+run their trials inside :func:`no_thread`, because their CPUs are busy with the other
+trials.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+__all__ = ["Prefetch", "no_thread", "thread_wanted"]
+
+#: how many :func:`no_thread` blocks are open (in any thread of this process)
+_OFF = 0
+
+
+@contextlib.contextmanager
+def no_thread() -> Iterator[None]:
+    """Runs started inside this block draw on their own thread (:func:`thread_wanted` is
+    False)."""
+    global _OFF
+    _OFF += 1
+    try:
+        yield
+    finally:
+        _OFF -= 1
+
+
+def thread_wanted() -> bool:
+    """Whether a new run should draw its next block on a thread: 2+ CPUs available to this
+    process, not inside :func:`no_thread`, and ``COOPMANIP_DRAW_THREAD`` not ``0``."""
+    if _OFF > 0 or os.environ.get("COOPMANIP_DRAW_THREAD", "1").strip() == "0":
+        return False
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return cpus >= 2
+
+
+class Prefetch:
+    """One block of draws being made by a thread into buffers of its own.
+
+    ``fill(noise, loss)`` makes the draws of one block into the two buffers (it is the
+    run's own fill, called here on another thread). :meth:`start` begins it,
+    :meth:`take` waits for it and returns the buffers, and :meth:`close` waits for a block
+    that will not be taken. Only one block is in flight at a time, and the run draws
+    nothing itself while one is, so the streams are drawn in the same order as without
+    the thread."""
+
+    def __init__(self, fill: Callable[[np.ndarray, np.ndarray], None]) -> None:
+        self._fill = fill
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._buffers: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def pending(self) -> bool:
+        """A block was started and not yet taken."""
+        return self._thread is not None
+
+    def start(self, noise: np.ndarray, loss: np.ndarray) -> None:
+        """Begin drawing the next block into ``noise`` and ``loss``."""
+        if self._thread is not None:
+            raise RuntimeError("a block of draws is already being made")
+        self._error = None
+        self._buffers = (noise, loss)
+
+        def work() -> None:
+            try:
+                self._fill(noise, loss)
+            except BaseException as exc:  # noqa: BLE001 - re-raised by take()
+                self._error = exc
+
+        self._thread = threading.Thread(target=work, name="coopmanip-draws", daemon=True)
+        self._thread.start()
+
+    def take(self) -> tuple[np.ndarray, np.ndarray]:
+        """Wait for the block begun by :meth:`start`; return its ``(noise, loss)``
+        buffers. An error of the drawing thread is raised here."""
+        if self._thread is None or self._buffers is None:
+            raise RuntimeError("no block of draws was started")
+        self._thread.join()
+        self._thread = None
+        buffers, self._buffers = self._buffers, None
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+        return buffers
+
+    def close(self) -> None:
+        """Wait for a block in flight (a run that stopped before it needed it)."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            self._buffers = None
