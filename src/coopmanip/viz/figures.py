@@ -22,8 +22,8 @@ __all__ = [
     "FIRST_LOOK",
     "FigureServer",
     "PendingFigures",
-    "plot_run",
     "own_font_files",
+    "plot_run",
     "preload",
     "start_plot_run",
 ]
