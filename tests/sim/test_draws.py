@@ -106,3 +106,23 @@ def test_an_error_of_the_draw_thread_is_raised_where_the_block_is_taken():
     assert not pre.pending
     with pytest.raises(RuntimeError, match="no block"):
         pre.take()
+
+
+def test_a_run_that_goes_on_after_close_draws_keeps_its_stream(small_blocks, monkeypatch):
+    """``close_draws`` waits for the block in flight and keeps it: a run advanced after it
+    (the runtime's warm-up closes a scratch run; a backend may close early) still draws
+    the seed's stream in order."""
+    import coopmanip.sim.engine as engine
+
+    spec = preset_spec("paper-n4", _OVER)
+    monkeypatch.setattr(engine, "thread_wanted", lambda: False)
+    ref = EngineRun(spec)
+    monkeypatch.setattr(engine, "thread_wanted", lambda: True)
+    run = EngineRun(spec)
+    for k in range(0, 1000, 50):
+        ref._draws(k)
+        run._draws(k)
+        run.close_draws()
+        assert not [t for t in threading.enumerate() if t.name == "coopmanip-draws"]
+        np.testing.assert_array_equal(run.noise_buf, ref.noise_buf)
+        np.testing.assert_array_equal(run.loss_buf, ref.loss_buf)

@@ -66,7 +66,7 @@ def warm_kernels(spec: SimSpec, *, robot: bool = True) -> None:
     run = EngineRun(spec)
     s = spec
     run._draws(0)
-    run.close_draws()  # (a scratch run: the next block is never used)
+    run.close_draws()  # (a scratch run: no thread left behind)
     sense_step(0, run.clock, run.q, run.sensors, run.team, run.ref, run.noise_buf[0])
     log_step(0, run.clock, run.q, run.team, run.ref, run.logs)
     load_step(

@@ -28,6 +28,7 @@ __all__ = ["Prefetch", "no_thread", "thread_wanted"]
 
 #: how many :func:`no_thread` blocks are open (in any thread of this process)
 _OFF = 0
+_OFF_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
@@ -35,11 +36,13 @@ def no_thread() -> Iterator[None]:
     """Runs started inside this block draw on their own thread (:func:`thread_wanted` is
     False)."""
     global _OFF
-    _OFF += 1
+    with _OFF_LOCK:
+        _OFF += 1
     try:
         yield
     finally:
-        _OFF -= 1
+        with _OFF_LOCK:
+            _OFF -= 1
 
 
 def thread_wanted() -> bool:
@@ -59,10 +62,10 @@ class Prefetch:
 
     ``fill(noise, loss)`` makes the draws of one block into the two buffers (it is the
     run's own fill, called here on another thread). :meth:`start` begins it,
-    :meth:`take` waits for it and returns the buffers, and :meth:`close` waits for a block
-    that will not be taken. Only one block is in flight at a time, and the run draws
-    nothing itself while one is, so the streams are drawn in the same order as without
-    the thread."""
+    :meth:`take` waits for it and returns the buffers, and :meth:`close` waits for it
+    (it stays to be taken: a run that goes on after ``close`` still gets its blocks in
+    order). Only one block is in flight at a time, and the run draws nothing itself while
+    one is, so the streams are drawn in the same order as without the thread."""
 
     def __init__(self, fill: Callable[[np.ndarray, np.ndarray], None]) -> None:
         self._fill = fill
@@ -73,11 +76,11 @@ class Prefetch:
     @property
     def pending(self) -> bool:
         """A block was started and not yet taken."""
-        return self._thread is not None
+        return self._buffers is not None
 
     def start(self, noise: np.ndarray, loss: np.ndarray) -> None:
         """Begin drawing the next block into ``noise`` and ``loss``."""
-        if self._thread is not None:
+        if self._buffers is not None:
             raise RuntimeError("a block of draws is already being made")
         self._error = None
         self._buffers = (noise, loss)
@@ -94,10 +97,9 @@ class Prefetch:
     def take(self) -> tuple[np.ndarray, np.ndarray]:
         """Wait for the block begun by :meth:`start`; return its ``(noise, loss)``
         buffers. An error of the drawing thread is raised here."""
-        if self._thread is None or self._buffers is None:
+        if self._buffers is None:
             raise RuntimeError("no block of draws was started")
-        self._thread.join()
-        self._thread = None
+        self.close()
         buffers, self._buffers = self._buffers, None
         if self._error is not None:
             error, self._error = self._error, None
@@ -105,8 +107,8 @@ class Prefetch:
         return buffers
 
     def close(self) -> None:
-        """Wait for a block in flight (a run that stopped before it needed it)."""
+        """Wait for a block in flight (a run that stopped before it needed it); no thread
+        is left. The block stays to be taken."""
         if self._thread is not None:
             self._thread.join()
             self._thread = None
-            self._buffers = None

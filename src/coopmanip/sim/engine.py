@@ -319,7 +319,8 @@ class EngineRun:
 
     def close_draws(self) -> None:
         """Wait for a block of draws still being made by :mod:`coopmanip.sim.draws`'s
-        thread (a run that stopped before it needed it)."""
+        thread (a run that stopped before it needed it). The run can go on afterwards:
+        that block is its next one."""
         if self._prefetch is not None:
             self._prefetch.close()
 
