@@ -169,7 +169,14 @@ from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import EngineRun
 
 faulthandler.dump_traceback_later(45.0, exit=True)
-spec = build_spec(load_scenario("paper-n4", ["network.loss=0.1", "duration=1"]))
+threaded = len(sys.argv) > 2  # blocks of argv[2] steps, the next one on sim.draws' thread
+over = ["network.loss=0.1", "duration=1"]
+if threaded:
+    from coopmanip.sim import engine
+    EngineRun.BLOCK_STEPS = int(sys.argv[2])
+    engine.thread_wanted = lambda: True
+    over = ["network.loss=0.1", "duration=300", "log.every=1000"]
+spec = build_spec(load_scenario("paper-n4", over))
 run = EngineRun(spec)
 run._next_block()  # (the fill kernels loaded before the storm)
 done = [False]
@@ -207,12 +214,22 @@ with signals.interrupts_from_signals():
         except signals.Terminated:
             caught += 1
     t.join()
+run.close_draws()
+if threaded:
+    engine.thread_wanted = lambda: False
 ref = EngineRun(spec)
 for _ in range(run.noise_block + 1):
     ref._next_block()
+same = np.array_equal(ref.noise_buf, run.noise_buf) and np.array_equal(ref.loss_buf, run.loss_buf)
+if run._prefetch is not None and run._prefetch.pending:  # its next block, drawn already
+    run._next_block()
+    ref._next_block()
+    run.close_draws()
+    same = same and np.array_equal(ref.noise_buf, run.noise_buf)
+    if run._prefetch.pending:
+        ref._next_block()
 same = (
-    np.array_equal(ref.noise_buf, run.noise_buf)
-    and np.array_equal(ref.loss_buf, run.loss_buf)
+    same
     and ref.rng_sense.bit_generator.state == run.rng_sense.bit_generator.state
     and ref.rng_net.bit_generator.state == run.rng_net.bit_generator.state
 )
@@ -233,6 +250,20 @@ def test_5_sigterm_while_the_engine_draws_its_noise_never_crashes_it():
     assert r.returncode == 0, r.stderr[-3000:]
     caught, blocks, same = r.stdout.split()
     assert int(caught) > 100 and int(blocks) > 100, r.stdout  # the storm did land
+    assert same == "True", r.stdout
+
+
+@pytest.mark.slow(6)
+def test_5_sigterm_while_blocks_are_handed_to_the_draw_thread_keeps_the_stream():
+    """The same storm, with the next block drawn on ``sim.draws``' thread (blocks of 8
+    steps): an interrupt never lands between handing a block to the thread and counting
+    it, so the blocks are still the seed's stream, in order."""
+    r = subprocess.run(
+        [sys.executable, "-c", _STORM, "1.5", "8"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    caught, blocks, same = r.stdout.split()
+    assert int(caught) > 100 and int(blocks) > 200, r.stdout
     assert same == "True", r.stdout
 
 

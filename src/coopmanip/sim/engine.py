@@ -294,7 +294,8 @@ class EngineRun:
         # signal handler can raise, and then reads the result without checking it, which
         # crashes the interpreter (SIGSEGV). Held, the interrupt comes once the block is
         # drawn and counted, so an interrupted run's draws stay the seed's stream. (The
-        # thread of sim.draws runs no signal handler: Python runs them in the main thread.)
+        # thread of sim.draws runs no signal handler: Python runs them in the main thread;
+        # its start is held too, so a block is never half handed to it.)
         with deferred():
             spare = None
             if self._prefetch is not None and self._prefetch.pending:
@@ -304,11 +305,11 @@ class EngineRun:
                 self._fill(self.noise_buf, self.loss_buf)
             self.noise_block += 1
             self.noise_k0 = self.noise_block * B
-        if self._prefetch is not None and self.noise_k0 + B <= self.spec.n_steps:
-            if spare is None:  # (the first block: buffers for the thread)
-                loss = self.loss_buf.copy() if self.spec.loss > 0.0 else self.loss_buf
-                spare = (np.zeros_like(self.noise_buf), loss)
-            self._prefetch.start(*spare)
+            if self._prefetch is not None and self.noise_k0 + B <= self.spec.n_steps:
+                if spare is None:  # (the first block: buffers for the thread)
+                    loss = self.loss_buf.copy() if self.spec.loss > 0.0 else self.loss_buf
+                    spare = (np.zeros_like(self.noise_buf), loss)
+                self._prefetch.start(*spare)
 
     def _fill(self, noise: np.ndarray, loss: np.ndarray) -> None:
         """The draws of one block into ``noise`` (B, n, 2) and ``loss`` (B, m)."""
