@@ -106,6 +106,35 @@ def test_an_error_of_the_draw_thread_is_raised_where_the_block_is_taken():
     assert not pre.pending
     with pytest.raises(RuntimeError, match="no block"):
         pre.take()
+    pre.close()
+    assert not [t for t in threading.enumerate() if t.name == "coopmanip-draws"]
+
+
+def test_the_draw_thread_serves_block_after_block_and_ends_when_idle():
+    """One thread draws block after block (a hand-over, not a new thread, per block); left
+    without a block for ``IDLE_S`` it ends, so a run dropped without ``close_draws`` is not
+    kept alive by it, and a later block starts a new one."""
+    seen: list[int] = []
+
+    def fill(noise, loss):
+        seen.append(threading.get_ident())
+        noise[:] = len(seen)
+
+    pre = draws.Prefetch(fill)
+    pre.IDLE_S = 0.2
+    for j in range(1, 6):
+        pre.start(np.zeros(2), np.zeros(1))
+        noise, _ = pre.take()
+        assert noise[0] == j
+    assert len(set(seen)) == 1
+    for _ in range(100):  # idle: the thread ends
+        if not [t for t in threading.enumerate() if t.name == "coopmanip-draws"]:
+            break
+        threading.Event().wait(0.02)
+    assert not [t for t in threading.enumerate() if t.name == "coopmanip-draws"]
+    pre.start(np.zeros(2), np.zeros(1))
+    assert pre.take()[0][0] == 6 and len(set(seen)) <= 2
+    pre.close()
 
 
 def test_a_run_that_goes_on_after_close_draws_keeps_its_stream(small_blocks, monkeypatch):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+import time
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -58,48 +59,91 @@ def thread_wanted() -> bool:
 
 
 class Prefetch:
-    """One block of draws being made by a thread into buffers of its own.
+    """One block of draws at a time, made by a thread into buffers of its own.
 
     ``fill(noise, loss)`` makes the draws of one block into the two buffers (it is the
-    run's own fill, called here on another thread). :meth:`start` begins it,
-    :meth:`take` waits for it and returns the buffers, and :meth:`close` waits for it
-    (it stays to be taken: a run that goes on after ``close`` still gets its blocks in
-    order). Only one block is in flight at a time, and the run draws nothing itself while
-    one is, so the streams are drawn in the same order as without the thread."""
+    run's own fill, called here on another thread). :meth:`start` hands a block to the
+    thread, :meth:`take` waits for it and returns the buffers, and :meth:`close` waits for
+    it and ends the thread (the block stays to be taken: a run that goes on after
+    ``close`` still gets its blocks in order, from a new thread). The thread waits up to
+    :attr:`IDLE_S` for the next block (a hand-over costs about 16 us here, a new thread
+    about 100 us). Only one block is in flight at a time, and the run draws nothing itself
+    while one is, so the streams are drawn in the same order as without the thread."""
 
     def __init__(self, fill: Callable[[np.ndarray, np.ndarray], None]) -> None:
         self._fill = fill
+        self._cv = threading.Condition()
+        self._job: tuple[np.ndarray, np.ndarray] | None = None  #: being drawn
+        self._stop = False
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
-        self._buffers: tuple[np.ndarray, np.ndarray] | None = None
+        self._buffers: tuple[np.ndarray, np.ndarray] | None = None  #: not yet taken
 
     @property
     def pending(self) -> bool:
         """A block was started and not yet taken."""
         return self._buffers is not None
 
+    #: seconds the thread waits for the next block before it ends (a new one is started
+    #: for a later block): a run dropped without :meth:`close` is not kept alive by it
+    IDLE_S = 0.5
+
     def start(self, noise: np.ndarray, loss: np.ndarray) -> None:
-        """Begin drawing the next block into ``noise`` and ``loss``."""
+        """Hand the next block to the thread (started if there is none): its draws go into
+        ``noise`` and ``loss``."""
         if self._buffers is not None:
             raise RuntimeError("a block of draws is already being made")
-        self._error = None
         self._buffers = (noise, loss)
+        with self._cv:
+            self._error = None
+            self._job = (noise, loss)
+            self._stop = False
+            if self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._serve, name="coopmanip-draws", daemon=True
+                )
+                self._thread.start()
+            self._cv.notify_all()
 
-        def work() -> None:
+    def _serve(self) -> None:
+        """The thread: draw each block handed to it, until :meth:`close` or
+        :attr:`IDLE_S` without a block."""
+        me = threading.current_thread()
+        while True:
+            with self._cv:
+                deadline = time.monotonic() + self.IDLE_S
+                while self._job is None and not self._stop:
+                    left = deadline - time.monotonic()
+                    if left <= 0.0:
+                        break
+                    self._cv.wait(left)
+                job = self._job
+                if job is None:  # closed, or idle too long
+                    if self._thread is me:
+                        self._thread = None
+                    self._cv.notify_all()
+                    return
+            error = None
             try:
-                self._fill(noise, loss)
+                self._fill(*job)
             except BaseException as exc:  # noqa: BLE001 - re-raised by take()
-                self._error = exc
+                error = exc
+            with self._cv:
+                self._error = error
+                self._job = None
+                self._cv.notify_all()
 
-        self._thread = threading.Thread(target=work, name="coopmanip-draws", daemon=True)
-        self._thread.start()
+    def _wait(self) -> None:
+        with self._cv:
+            while self._job is not None:
+                self._cv.wait()
 
     def take(self) -> tuple[np.ndarray, np.ndarray]:
-        """Wait for the block begun by :meth:`start`; return its ``(noise, loss)``
+        """Wait for the block handed over by :meth:`start`; return its ``(noise, loss)``
         buffers. An error of the drawing thread is raised here."""
         if self._buffers is None:
             raise RuntimeError("no block of draws was started")
-        self.close()
+        self._wait()
         buffers, self._buffers = self._buffers, None
         if self._error is not None:
             error, self._error = self._error, None
@@ -107,8 +151,12 @@ class Prefetch:
         return buffers
 
     def close(self) -> None:
-        """Wait for a block in flight (a run that stopped before it needed it); no thread
-        is left. The block stays to be taken."""
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
+        """Wait for a block in flight (a run that stopped before it needed it) and end the
+        thread: none is left. The block stays to be taken."""
+        self._wait()
+        with self._cv:
+            thread = self._thread
+            self._stop = True
+            self._cv.notify_all()
+        if thread is not None:
+            thread.join()
