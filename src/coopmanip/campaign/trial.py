@@ -15,6 +15,7 @@ import math
 import os
 import shutil
 import socket
+import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -278,6 +279,8 @@ def _draws_of_a_worker() -> contextlib.AbstractContextManager[None]:
 def _in_worker() -> bool:
     if IN_WORKER:
         return True
+    if "distributed" not in sys.modules:  # (a Dask worker has imported it: no 0.7 s import)
+        return False
     try:
         from distributed import get_worker
 
