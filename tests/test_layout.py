@@ -193,14 +193,16 @@ MAX_KERNEL_ARGS = 16
 
 
 def test_engine_kernels_take_bundles_and_the_loop_inlines_the_control_step():
-    tree = ast.parse((PKG / "sim" / "engine.py").read_text(encoding="utf-8"))
-    kernels = {
-        f.name: f
-        for f in tree.body
-        if isinstance(f, ast.FunctionDef)
-        and any(isinstance(d, ast.Name) and d.id.startswith("njit") for d in f.decorator_list)
-    }
-    assert {"sense_step", "_team_round", "log_step", "_control_step", "_run_steps"} <= set(kernels)
+    kernels = {}
+    for name in ("engine.py", "control_step.py"):
+        tree = ast.parse((PKG / "sim" / name).read_text(encoding="utf-8"))
+        kernels |= {
+            f.name: f
+            for f in tree.body
+            if isinstance(f, ast.FunctionDef)
+            and any(isinstance(d, ast.Name) and d.id.startswith("njit") for d in f.decorator_list)
+        }
+    assert {"sense_step", "robots_step", "log_step", "control_step", "_run_steps"} <= set(kernels)
     wide = {name: len(f.args.args) for name, f in kernels.items()}
     assert max(wide.values()) <= MAX_KERNEL_ARGS, wide
     called = {
@@ -208,4 +210,4 @@ def test_engine_kernels_take_bundles_and_the_loop_inlines_the_control_step():
         for c in ast.walk(kernels["_run_steps"])
         if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)
     }
-    assert "_control_step" in called and not called & {"sense_step", "_team_round", "log_step"}
+    assert "control_step" in called and not called & {"sense_step", "robots_step", "log_step"}

@@ -20,15 +20,46 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit
+from coopmanip._jit import njit, njit_inline
 from coopmanip.robot import layout as L
 
-__all__ = ["deliver", "history_depth"]
+__all__ = ["deliver", "deliver_to", "history_depth"]
 
 
 def history_depth(latency: int) -> int:
-    """Number of past rounds of outboxes the network must keep for ``latency`` rounds."""
-    return max(int(latency), 1)
+    """Number of past rounds of outboxes the network keeps for ``latency`` rounds: one more
+    than the latency, so the outboxes written in round ``r`` never go into the slot that
+    round ``r`` delivers from. A robot can then receive its messages just before it steps
+    (and robots of one round can step in any order, or at once on several threads)."""
+    return max(int(latency), 1) + 1
+
+
+@njit_inline
+def deliver_to(
+    i: int,
+    src: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    inbox_i: np.ndarray,
+    loss: float,
+    u: np.ndarray,
+) -> None:
+    """Deliver to robot ``i`` the messages of one past round.
+
+    ``src`` (n, w): the outboxes of the round delivered; ``inbox_i`` (max_degree, w): robot
+    ``i``'s inbox, updated in place; ``indptr, indices, loss, u`` as for :func:`deliver`.
+    """
+    start = indptr[i]
+    width = inbox_i.shape[1]
+    for k in range(indptr[i + 1] - start):
+        if loss > 0.0 and u[start + k] < loss:
+            continue
+        j = indices[start + k]
+        w = int(src[j, L.MSG_LEN])
+        if w <= 0 or w > width:  # no live length given: the whole record
+            w = width
+        for f in range(w):
+            inbox_i[k, f] = src[j, f]
 
 
 @njit
@@ -59,16 +90,5 @@ def deliver(
     if q < 0:
         return
     src = hist[q % hist.shape[0]]
-    n = inbox.shape[0]
-    width = inbox.shape[2]
-    for i in range(n):
-        start = indptr[i]
-        for k in range(indptr[i + 1] - start):
-            if loss > 0.0 and u[start + k] < loss:
-                continue
-            j = indices[start + k]
-            w = int(src[j, L.MSG_LEN])
-            if w <= 0 or w > width:  # no live length given: the whole record
-                w = width
-            for f in range(w):
-                inbox[i, k, f] = src[j, f]
+    for i in range(inbox.shape[0]):
+        deliver_to(i, src, indptr, indices, inbox[i], loss, u)

@@ -60,7 +60,8 @@ def warm_kernels(spec: SimSpec, *, robot: bool = True) -> None:
     from coopmanip.model.load import load_step
     from coopmanip.robot import layout as L
     from coopmanip.robot.step import robot_step
-    from coopmanip.sim.engine import EngineRun, log_step, sense_step
+    from coopmanip.sim.control_step import log_step, sense_step
+    from coopmanip.sim.engine import EngineRun
     from coopmanip.sim.reference import eval_reference
 
     run = EngineRun(spec)

@@ -44,7 +44,8 @@ from coopmanip.runtime.transport import Transport, zenoh_version
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.models import Scenario
 from coopmanip.sim.bundles import state_arg
-from coopmanip.sim.engine import EngineRun, SimSpec, log_step, run_in_chunks, sense_step
+from coopmanip.sim.control_step import log_step, sense_step
+from coopmanip.sim.engine import EngineRun, SimSpec, run_in_chunks
 from coopmanip.sim.physics import Physics
 
 __all__ = ["RemoteTeamRun", "WorldResult", "run_world"]

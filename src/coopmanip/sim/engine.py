@@ -1,14 +1,9 @@
 """The in-process simulation engine: a compiled, fixed-step loop over Fig. 2.
 
-Per control step ``k`` (time ``t_k = t0 + k dt``):
-
-1. **sense** - every robot's own measurement record from the load state (``sim.sensors``);
-2. **task** - ``x^d(t_k)`` and its derivative (``sim.reference``);
-3. **network** - on round steps, deliver the messages of ``latency`` rounds ago
-   (``network.rounds``);
-4. **robots** - ``robot_step`` for each robot, from its own records only (``robot.step``);
-5. **log** - every ``log_every`` steps (and the last one);
-6. **load** - integrate eq. (1) over ``[t_k, t_k+1)`` with the wrenches held (``model.load``).
+Per control step ``k`` (time ``t_k = t0 + k dt``): the control step of
+``sim.control_step`` (every robot's measurement and the task, each robot's messages and
+``robot_step``, the logs), then the load: eq. (1) integrated over ``[t_k, t_k+1)`` with the
+wrenches held (``model.load``).
 
 The loop runs in chunks so that a progress bar can advance and an interrupt (Ctrl-C)
 returns everything computed so far. Deterministic for a seed: sensor noise and packet loss
@@ -31,17 +26,16 @@ import numpy as np
 
 from coopmanip._jit import FixedTypesCall, compiling_the_loop, is_cached, njit, njit_inline
 from coopmanip.model.geometry import new_anchors
-from coopmanip.model.load import NQ, load_step
-from coopmanip.network.rounds import deliver
-from coopmanip.robot import layout as L
-from coopmanip.robot.step import team_step
+from coopmanip.model.load import load_step
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
+from coopmanip.sim.control_step import (
+    cheap_mod,
+    control_step,
+)
 from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
 from coopmanip.sim.draws import Prefetch, thread_wanted
 from coopmanip.sim.physics import Physics
-from coopmanip.sim.reference import eval_reference
-from coopmanip.sim.sensors import sense
 from coopmanip.sim.spec import DIVERGED, Divergence, Progress, RunArrays, SimSpec
 
 __all__ = [
@@ -55,88 +49,6 @@ __all__ = [
     "Progress",
     "loop_is_cached",
 ]
-
-
-@njit_inline
-def _mod(a: int, b: int) -> int:
-    """``a % b`` for ``a >= 0``, ``b >= 1``, skipping the integer division (tens of cycles,
-    several per step) when the answer is known: ``b == 1`` or ``a < b``."""
-    if a < b:
-        return a
-    if b == 1:
-        return 0
-    return a % b
-
-
-@njit_inline
-def sense_step(k, clock, q, sensors, team, ref, noise):
-    """Steps 1-2 at step ``k`` for load state ``q`` (6,): every robot's sensor record
-    (``team.meas``) from ``noise`` (n, 2) standard normals, and the task record
-    (``ref.task``) at ``t_k``."""
-    t = clock.t0 + k * clock.dt
-    s = sensors
-    fresh = _mod(k, s.sensor_period) == 0
-    sense(q, s.contacts_body, team.meas, fresh, s.sigma, noise, s.oracle, s.anchors)
-    eval_reference(ref.terms, ref.table_t, ref.table_x, t, ref.task, ref.anchors)
-
-
-@njit_inline
-def _team_round(k, clock, team, net, ref, lossu):
-    """Steps 3-4 at step ``k``: deliver the round's messages (``lossu``: one uniform draw
-    per delivery, in CSR order), then every ``robot_step``."""
-    t = clock.t0 + k * clock.dt
-    tm = team
-    if _mod(k, net.comm_period) == 0:
-        r = k if net.comm_period == 1 else k // net.comm_period
-        deliver(r, tm.hist, net.latency, net.indptr, net.indices, tm.inbox, net.loss, lossu)
-        out = tm.hist[_mod(r, tm.hist.shape[0])]
-    else:
-        out = tm.scratch
-    team_step(t, ref.task, tm.cfg, tm.state, tm.meas, tm.inbox, tm.n_in, tm.wrench, out)
-
-
-@njit_inline
-def log_step(k, clock, q, team, ref, logs):
-    """Step 5 at step ``k``: log the load state ``q``, the task, the wrenches, the
-    measurements and the robots' logged state slots (every ``logs.every`` steps and at
-    the last step)."""
-    if _mod(k, logs.every) == 0 or k == clock.n_steps:
-        wrench, meas, state, x = team.wrench, team.meas, team.state, ref.task
-        n = wrench.shape[0]
-        idx = logs.idx
-        nf = idx.shape[0]
-        j = logs.pos[0]
-        logs.t[j] = clock.t0 + k * clock.dt
-        for a in range(NQ):
-            logs.q[j, a] = q[a]
-        for a in range(6):
-            logs.task[j, a] = x[a]
-        for i in range(n):
-            logs.wrench[j, i, 0] = wrench[i, 0]
-            logs.wrench[j, i, 1] = wrench[i, 1]
-            logs.wrench[j, i, 2] = wrench[i, 2]
-            logs.vmeas[j, i, 0] = meas[i, L.M_VX]
-            logs.vmeas[j, i, 1] = meas[i, L.M_VY]
-            for f in range(nf):
-                logs.state[j, i, f] = state[i, idx[f]]
-        logs.pos[0] = j + 1
-
-
-@njit_inline
-def _control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
-    """Steps 1-5 of the loop at step ``k`` for load state ``q`` (6,): everything but
-    physics. ``noise`` (n, 2): this step's standard normals; ``lossu`` (E2,): its
-    uniform draws for the deliveries.
-
-    Leaves the team's wrench (to hold over the next step) in ``team.wrench`` (n, 3). The
-    built-in loop (``_run_steps``) inlines it; physics backends other than the built-in
-    one (MuJoCo) call it once per control step through :meth:`EngineRun.control`. The
-    networked runtime (``coopmanip.runtime``) runs the same parts, with steps 3-4 split
-    across the robot processes.
-    """
-    sense_step(k, clock, q, sensors, team, ref, noise)
-    _team_round(k, clock, team, net, ref, lossu)
-    log_step(k, clock, q, team, ref, logs)
 
 
 def _loads_the_loop() -> bool:
@@ -164,12 +76,17 @@ def _run_steps(
     nl = loss_buf.shape[0]
     for k in range(k0, k1):
         j = k - kb
-        lossu = loss_buf[_mod(j, nl)]
-        _control_step(k, clock, q, team, net, sensors, ref, logs, noise_buf[j], lossu)
-        if k < clock.n_steps:
-            load_step(
-                q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps, anchors
-            )  # fmt: skip
+        lossu = loss_buf[cheap_mod(j, nl)]
+        control_step(k, clock, q, team, net, sensors, ref, logs, noise_buf[j], lossu)
+        _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors)
+
+
+@njit_inline
+def _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors):
+    """The built-in physics after step ``k``: eq. (1) over ``[t_k, t_k+1)`` with the team's
+    wrenches held (none after the last step)."""
+    if k < clock.n_steps:
+        load_step(q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps, anchors)
 
 
 @njit
@@ -228,7 +145,7 @@ class EngineRun:
         self.noise_k0 = -1
         self.noise_buf = np.zeros((0, n, 2))
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
-        self._step = FixedTypesCall(_control_step)
+        self._step = FixedTypesCall(control_step)
         # (a Generator argument's type is found in Python at every call: 70 us a block)
         self._fill_normal = FixedTypesCall(_fill_normal)
         self._fill_uniform = FixedTypesCall(_fill_uniform)
@@ -354,7 +271,8 @@ class EngineRun:
         frame, N and N m) to apply at the contact points over ``[t_k, t_k+1)``. ``q`` is
         ``[p_Cx, p_Cy, theta, v_Cx, v_Cy, omega]`` at ``t_k`` as the backend sees it.
         Random draws are made in blocks, so this call passes only the run's bundles and
-        arrays to the compiled step (``_control_step``, the code the built-in loop inlines).
+        arrays to the compiled step (``sim.control_step.control_step``, which the built-in loop
+        inlines).
         """
         self._draws(k)
         j = k - self.noise_k0
