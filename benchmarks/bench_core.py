@@ -31,6 +31,7 @@ from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
 from coopmanip.sim.engine import simulate
 from coopmanip.sim.reference import eval_reference, reference_anchors
+from coopmanip.sim.team_threads import team_threads
 
 
 @njit
@@ -198,6 +199,41 @@ def one_cpu(spec):
         return simulate(spec)
 
 
+def robots_on(threads: int, spec):
+    """``simulate(spec)`` with the robots' steps on ``threads`` threads
+    (``COOPMANIP_TEAM_THREADS``), the random draws on a thread of their own."""
+    old = os.environ.get("COOPMANIP_TEAM_THREADS")
+    os.environ["COOPMANIP_TEAM_THREADS"] = str(threads)
+    try:
+        return simulate(spec)
+    finally:
+        if old is None:
+            del os.environ["COOPMANIP_TEAM_THREADS"]
+        else:
+            os.environ["COOPMANIP_TEAM_THREADS"] = old
+
+
+def team_thread_rows(rep: int) -> dict:
+    """The full pipeline of large ring teams (Step 1, 0.2 s) with the robots' steps on
+    several threads (``sim.team_threads``: its default number, and at least 2) against
+    one thread, alternated."""
+    rows = {}
+    for n in (4096, 10000):
+        sf = dataclasses.replace(full_spec(0.2, n=n, graph="ring"), log_every=20)
+        k = max(2, team_threads(n, estimator=True, draw_thread=True))
+        t = interleaved(
+            {"threads": lambda sf=sf, k=k: robots_on(k, sf), "one": lambda sf=sf: robots_on(1, sf)},
+            rep,
+        )
+        rows[str(n)] = {
+            "threads": k,
+            "median_s_threads": t["threads"]["median_s"],
+            "median_s_one_thread": t["one"]["median_s"],
+            "ratio": t["threads"]["median_s"] / t["one"]["median_s"],
+        }
+    return rows
+
+
 def main(quick: bool = False) -> dict:
     rep = 3 if quick else 5
     out: dict = {}
@@ -248,7 +284,8 @@ def main(quick: bool = False) -> dict:
         fns = {"floor": lambda sp=sp: floor_run(sp), "partial": lambda sp=sp: simulate(sp)}
         if n == 10000:  # the full pipeline over the same steps (Step 1 of the estimator)
             sf = dataclasses.replace(full_spec(dur, n=n, graph="ring"), log_every=log_every)
-            fns["full"] = lambda sf=sf: simulate(sf)
+            fns["full"] = lambda sf=sf: simulate(sf)  # (its robots on threads: sim.team_threads)
+            fns["full_1cpu"] = lambda sf=sf: one_cpu(sf)
             fns["partial_1cpu"] = lambda sp=sp: one_cpu(sp)
         tn = interleaved(fns, rep)
         rs = {"steps": steps_n}
@@ -261,8 +298,11 @@ def main(quick: bool = False) -> dict:
             rs["partial_1cpu_over_floor"] = tn["partial_1cpu"]["median_s"] / tn["floor"]["median_s"]
         if "full" in tn:
             rs["full_over_floor"] = tn["full"]["median_s"] / tn["floor"]["median_s"]
+            rs["full_1cpu_over_floor"] = tn["full_1cpu"]["median_s"] / tn["floor"]["median_s"]
+            rs["full_team_threads"] = team_threads(n, estimator=True, draw_thread=True)
         scaling[str(n)] = rs
     out["per_robot_step_ring"] = scaling
+    out["team_threads_full"] = team_thread_rows(rep)
 
     with tempfile.TemporaryDirectory() as d:
         exe = Path(sys.executable).parent / "coopmanip"
@@ -331,10 +371,22 @@ def report(out: dict) -> str:
             )
         if "full_over_floor" in rs:
             lines.append(
-                f"| per robot-step, ring, n = {n}: full pipeline (estimator Step 1) | "
+                f"| per robot-step, ring, n = {n}: full pipeline (estimator Step 1), robots on "
+                f"{rs['full_team_threads']} thread(s) | "
                 f"{rs['ns_per_robot_step_full']:.1f} ns | {rs['full_over_floor']:.2f}x | "
                 f"{_mark(rs['full_over_floor'], 10)} |"
             )
+            lines.append(
+                f"| per robot-step, ring, n = {n}: full pipeline on one CPU | "
+                f"{rs['ns_per_robot_step_full_1cpu']:.1f} ns | "
+                f"{rs['full_1cpu_over_floor']:.2f}x | - |"
+            )
+    for n, row in out.get("team_threads_full", {}).items():
+        lines.append(
+            f"| full pipeline, ring, n = {n}, 0.2 s: robots on {row['threads']} thread(s) / "
+            f"on one | {row['median_s_threads'] * 1e3:.0f} / "
+            f"{row['median_s_one_thread'] * 1e3:.0f} ms | {row['ratio']:.2f}x of one | - |"
+        )
     c = out["cli_cold_start_cache_warm"]
     lines.append(
         f"| `coopmanip run paper-n10` cold start, cache warm | {c['median_s_with_plots']:.2f} s"

@@ -11,27 +11,34 @@ Per control step ``k`` (time ``t_k = t0 + k dt``) of Fig. 2, for every robot:
 
 :func:`control_step` is the three in order. The engine's compiled loop
 (``sim.engine._run_steps``) inlines it and integrates the load after it; physics backends
-other than the built-in one call it once per step (``EngineRun.control``). The networked
-runtime (``coopmanip.runtime``) runs the same parts, with step 2 split across the robot
+other than the built-in one call it once per step (``EngineRun.control``); a team split
+over threads (``sim.team_threads``) calls :func:`task_step` and then, on each thread,
+:func:`sensed_robots_step` for its range of robots. The networked runtime
+(``coopmanip.runtime``) runs the same parts, with step 2 split across the robot
 processes.
 
 Step 2 is a loop over the robots with no order between them: robot ``i`` reads only row
 ``i`` of the team's arrays (its inbox, records and outbox) and the outboxes of a past
 round, which no robot writes in this one (``network.rounds.history_depth``). So robot
-``i``'s delivery can come right before its step (its inbox is then still in cache).
+``i``'s delivery can come right before its step (its inbox is then still in cache), and
+ranges of robots can run at once.
 """
 
 from __future__ import annotations
 
-from coopmanip._jit import njit_inline
-from coopmanip.model.load import NQ
+from coopmanip._jit import njit, njit_inline
+from coopmanip.model.geometry import anchored_cos_sin
+from coopmanip.model.load import NQ, TH
 from coopmanip.network.rounds import deliver_to
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import robot_step
 from coopmanip.sim.reference import eval_reference
-from coopmanip.sim.sensors import sense
+from coopmanip.sim.sensors import sense, sense_robots
 
-__all__ = ["cheap_mod", "control_step", "log_step", "robots_step", "sense_step"]
+__all__ = [
+    "cheap_mod", "control_step", "log_step", "robots_step", "sense_step", "task_step",
+    "sensed_robots_step",
+]  # fmt: skip
 
 
 @njit_inline
@@ -81,6 +88,30 @@ def robots_step(k, clock, team, net, ref, lossu, a, b):
             t, ref.task, tm.cfg[i], tm.state[i], tm.meas[i], tm.inbox[i], tm.n_in[i],
             tm.wrench[i], out[i],
         )  # fmt: skip
+
+
+@njit
+def task_step(k, clock, q, sensors, ref):
+    """Step 1's shared part at step ``k``, for a team whose robots sense and step in ranges
+    (:func:`sensed_robots_step`): the task record at ``t_k`` and the cosine and sine of the
+    attitude ``q[2]`` (returned), as :func:`sense_step` computes them."""
+    c, s = anchored_cos_sin(sensors.anchors, 0, q[TH])
+    eval_reference(
+        ref.terms, ref.table_t, ref.table_x, clock.t0 + k * clock.dt, ref.task, ref.anchors
+    )
+    return c, s
+
+
+@njit_inline
+def sensed_robots_step(k, clock, q, c, s, sensors, team, net, ref, noise, lossu, a, b):
+    """Steps 1-2 at step ``k`` for robots ``a .. b-1`` after :func:`task_step` (``(c, s)``
+    its result): their measurement records, then :func:`robots_step`."""
+    fresh = cheap_mod(k, sensors.sensor_period) == 0
+    sense_robots(
+        q, c, s, sensors.contacts_body, team.meas, fresh, sensors.sigma, noise,
+        sensors.oracle, a, b,
+    )  # fmt: skip
+    robots_step(k, clock, team, net, ref, lossu, a, b)
 
 
 @njit_inline

@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
-__all__ = ["Prefetch", "no_thread", "thread_wanted"]
+__all__ = ["Prefetch", "no_thread", "no_thread_open", "thread_wanted"]
 
 #: how many :func:`no_thread` blocks are open (in any thread of this process)
 _OFF = 0
@@ -46,10 +46,15 @@ def no_thread() -> Iterator[None]:
             _OFF -= 1
 
 
+def no_thread_open() -> bool:
+    """Whether a :func:`no_thread` block is open (in any thread of this process)."""
+    return _OFF > 0
+
+
 def thread_wanted() -> bool:
     """Whether a new run should draw its next block on a thread: 2+ CPUs available to this
     process, not inside :func:`no_thread`, and ``COOPMANIP_DRAW_THREAD`` not ``0``."""
-    if _OFF > 0 or os.environ.get("COOPMANIP_DRAW_THREAD", "1").strip() == "0":
+    if no_thread_open() or os.environ.get("COOPMANIP_DRAW_THREAD", "1").strip() == "0":
         return False
     try:
         cpus = len(os.sched_getaffinity(0))

@@ -3,7 +3,8 @@
 Per control step ``k`` (time ``t_k = t0 + k dt``): the control step of
 ``sim.control_step`` (every robot's measurement and the task, each robot's messages and
 ``robot_step``, the logs), then the load: eq. (1) integrated over ``[t_k, t_k+1)`` with the
-wrenches held (``model.load``).
+wrenches held (``model.load``). Large teams can run their robots' steps on several threads
+(``sim.team_threads``).
 
 The loop runs in chunks so that a progress bar can advance and an interrupt (Ctrl-C)
 returns everything computed so far. Deterministic for a seed: sensor noise and packet loss
@@ -27,16 +28,21 @@ import numpy as np
 from coopmanip._jit import FixedTypesCall, compiling_the_loop, is_cached, njit, njit_inline
 from coopmanip.model.geometry import new_anchors
 from coopmanip.model.load import load_step
+from coopmanip.robot import layout as L
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
 from coopmanip.sim.control_step import (
     cheap_mod,
     control_step,
+    log_step,
+    sensed_robots_step,
+    task_step,
 )
 from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
 from coopmanip.sim.draws import Prefetch, thread_wanted
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.spec import DIVERGED, Divergence, Progress, RunArrays, SimSpec
+from coopmanip.sim.team_threads import Crew, ranges, team_threads
 
 __all__ = [
     "DIVERGED",
@@ -87,6 +93,14 @@ def _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors):
     wrenches held (none after the last step)."""
     if k < clock.n_steps:
         load_step(q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps, anchors)
+
+
+@njit
+def _finish_step(k, clock, q, team, sensors, ref, logs, mass, inertia, substeps, anchors):
+    """The end of step ``k`` when the robots ran on threads (``EngineRun.advance``): the
+    logs, then the built-in physics, as in ``_run_steps``."""
+    log_step(k, clock, q, team, ref, logs)
+    _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors)
 
 
 @njit
@@ -146,12 +160,17 @@ class EngineRun:
         self.noise_buf = np.zeros((0, n, 2))
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
         self._step = FixedTypesCall(control_step)
+        self._task_step = FixedTypesCall(task_step)
+        self._finish_step = FixedTypesCall(_finish_step)
         # (a Generator argument's type is found in Python at every call: 70 us a block)
         self._fill_normal = FixedTypesCall(_fill_normal)
         self._fill_uniform = FixedTypesCall(_fill_uniform)
         # the next block drawn on a thread while the loop runs this one (sim.draws)
         random = spec.sigma > 0.0 or spec.loss > 0.0
         self._prefetch = Prefetch(self._fill) if random and thread_wanted() else None
+        #: threads the robots' steps run on in :meth:`advance` (``sim.team_threads``)
+        estimator = bool((self.cfg[:, L.C_ESTIMATOR] > 0.0).any())
+        self.team_threads = team_threads(n, estimator, self._prefetch is not None)
         self.k = 0  # next step to run
         self.divergence: Divergence | None = None
         self._checked = 0  # logged samples already checked for finiteness
@@ -250,6 +269,9 @@ class EngineRun:
         an interrupt raised inside numba's loading of it could leave the library's
         half-loaded code to be freed as the process exits. A compilation (a cold cache)
         stays interruptible."""
+        if self.team_threads > 1:
+            self._advance_on_threads(k1)
+            return
         s = self.spec
         while self.k < k1:
             self._draws(self.k)
@@ -263,6 +285,37 @@ class EngineRun:
                     self.load_anchors,
                 )  # fmt: skip
                 self.k = kend
+
+    def _advance_on_threads(self, k1: int) -> None:
+        """:meth:`advance` with each step's robots split into :attr:`team_threads` ranges,
+        run at once (``sim.team_threads``), each range sensing its own robots; the task,
+        the logs and the physics stay on this thread. The same compiled parts as the
+        loop, called once per step. SIGINT and
+        SIGTERM are held until ``k1`` (a chunk), so a run stops between whole steps."""
+        s = self.spec
+        args = (self.sensors, self.team, self.net, self.ref)
+
+        def part(a: int, b: int) -> Callable[[object], None]:
+            call = FixedTypesCall(sensed_robots_step)
+            return lambda x: call(*x[:5], *args, x[5], x[6], a, b)  # type: ignore[index]
+
+        calls = [part(a, b) for a, b in ranges(s.n, self.team_threads)]
+        task, finish = self._task_step, self._finish_step
+        phys = (float(s.load.mass), float(s.load.inertia), int(s.substeps), self.load_anchors)
+        with deferred(), Crew(calls[1:]) as crew:
+            while self.k < k1:
+                self._draws(self.k)
+                kend = min(k1, self.noise_k0 + self.noise_buf.shape[0])
+                nl = self.loss_buf.shape[0]
+                for k in range(self.k, kend):
+                    j = k - self.noise_k0
+                    c, sn = task(k, self.clock, self.q, self.sensors, self.ref)
+                    x = (k, self.clock, self.q, c, sn, self.noise_buf[j], self.loss_buf[j % nl])
+                    crew.step(x, calls[0])
+                    finish(
+                        k, self.clock, self.q, self.team, self.sensors, self.ref, self.logs, *phys
+                    )
+                    self.k = k + 1
 
     def control(self, k: int, q: np.ndarray) -> np.ndarray:
         """Sense, communicate, run every robot and log at step ``k`` for load state ``q``.

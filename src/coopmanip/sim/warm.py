@@ -3,7 +3,8 @@
 The built-in loop (``sim.engine._run_steps``) inlines the robot step, the sensors and the
 network rounds, so running a simulation compiles none of them as functions of their
 own. Everything else that Python calls directly is a compilation of its own: the
-per-step entry point other physics backends use (``EngineRun.control``), the networked
+per-step entry point other physics backends use (``EngineRun.control``), the parts a
+team stepped on threads calls once per step (``sim.team_threads``), the networked
 nodes' kernels, MuJoCo's wrench reduction, and the standalone team step, sensors and
 delivery that tools and tests call. :func:`warm_entry_points` calls each once on a
 scratch run, so that later processes load them from the on-disk cache.
@@ -104,7 +105,8 @@ def warm_entry_points(spec: SimSpec) -> None:
 
     First the estimator's kernels in reverse order, the per-step entry point (which
     compiles the estimator's and the robot's steps as kernels of their own) and what
-    calls them (the nodes' robot step, the standalone team step, MuJoCo), then
+    calls them (the nodes' robot step, the standalone team step, the threaded team's
+    parts, MuJoCo), then
     :func:`independent_entry_points` in order: beside the loop's compilation in another
     process that goes through those last first once its loop is compiled (``make
     test``), the two compile each kernel once."""
@@ -116,6 +118,10 @@ def warm_entry_points(spec: SimSpec) -> None:
     warm_kernels(spec)
     state, wrench, out = run.state.copy(), np.zeros_like(run.wrench), np.zeros_like(run.scratch)
     team_step(float(spec.t0), run.task, run.cfg, state, run.meas, run.inbox, run.n_in, wrench, out)
+    threaded = EngineRun(spec)  # the parts a team stepped on threads calls (sim.team_threads)
+    threaded.team_threads = 2
+    threaded.advance(2)
+    threaded.close_draws()
     if importlib.util.find_spec("mujoco") is not None:
         from coopmanip.sim.mujoco_backend import MujocoOptions, MujocoRun
 
