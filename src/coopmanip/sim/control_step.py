@@ -33,7 +33,7 @@ from coopmanip.network.rounds import deliver_to
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import robot_step
 from coopmanip.sim.reference import eval_reference
-from coopmanip.sim.sensors import sense, sense_robots
+from coopmanip.sim.sensors import sense_robots
 
 __all__ = [
     "cheap_mod", "control_step", "log_step", "robots_step", "sense_step", "task_step",
@@ -53,15 +53,32 @@ def cheap_mod(a: int, b: int) -> int:
 
 
 @njit_inline
+def _task_and_attitude(k, clock, q, sensors, ref):
+    """The task record (``ref.task``) at ``t_k``; returns the cosine and sine of the load's
+    attitude ``q[2]`` from the sensors' anchor (``model.geometry.anchored_cos_sin``)."""
+    eval_reference(
+        ref.terms, ref.table_t, ref.table_x, clock.t0 + k * clock.dt, ref.task, ref.anchors
+    )
+    return anchored_cos_sin(sensors.anchors, 0, q[TH])
+
+
+@njit_inline
+def _sense_range(k, q, c, s, sensors, team, noise, a, b):
+    """The measurement records of robots ``a .. b-1`` at step ``k`` (``sim.sensors``)."""
+    fresh = cheap_mod(k, sensors.sensor_period) == 0
+    sense_robots(
+        q, c, s, sensors.contacts_body, team.meas, fresh, sensors.sigma, noise,
+        sensors.oracle, a, b,
+    )  # fmt: skip
+
+
+@njit_inline
 def sense_step(k, clock, q, sensors, team, ref, noise):
     """Step 1 at step ``k`` for load state ``q`` (6,): every robot's sensor record
     (``team.meas``) from ``noise`` (n, 2) standard normals, and the task record
     (``ref.task``) at ``t_k``."""
-    t = clock.t0 + k * clock.dt
-    s = sensors
-    fresh = cheap_mod(k, s.sensor_period) == 0
-    sense(q, s.contacts_body, team.meas, fresh, s.sigma, noise, s.oracle, s.anchors)
-    eval_reference(ref.terms, ref.table_t, ref.table_x, t, ref.task, ref.anchors)
+    c, s = _task_and_attitude(k, clock, q, sensors, ref)
+    _sense_range(k, q, c, s, sensors, team, noise, 0, team.meas.shape[0])
 
 
 @njit_inline
@@ -93,24 +110,16 @@ def robots_step(k, clock, team, net, ref, lossu, a, b):
 @njit
 def task_step(k, clock, q, sensors, ref):
     """Step 1's shared part at step ``k``, for a team whose robots sense and step in ranges
-    (:func:`sensed_robots_step`): the task record at ``t_k`` and the cosine and sine of the
-    attitude ``q[2]`` (returned), as :func:`sense_step` computes them."""
-    c, s = anchored_cos_sin(sensors.anchors, 0, q[TH])
-    eval_reference(
-        ref.terms, ref.table_t, ref.table_x, clock.t0 + k * clock.dt, ref.task, ref.anchors
-    )
-    return c, s
+    (:func:`sensed_robots_step`): the task record at ``t_k``, and the cosine and sine of
+    the attitude ``q[2]`` (returned)."""
+    return _task_and_attitude(k, clock, q, sensors, ref)
 
 
 @njit_inline
 def sensed_robots_step(k, clock, q, c, s, sensors, team, net, ref, noise, lossu, a, b):
     """Steps 1-2 at step ``k`` for robots ``a .. b-1`` after :func:`task_step` (``(c, s)``
     its result): their measurement records, then :func:`robots_step`."""
-    fresh = cheap_mod(k, sensors.sensor_period) == 0
-    sense_robots(
-        q, c, s, sensors.contacts_body, team.meas, fresh, sensors.sigma, noise,
-        sensors.oracle, a, b,
-    )  # fmt: skip
+    _sense_range(k, q, c, s, sensors, team, noise, a, b)
     robots_step(k, clock, team, net, ref, lossu, a, b)
 
 
