@@ -109,7 +109,7 @@ NETWORK = ["network.loss=0.2", "network.latency=2", "log.every=7"]
     ids=["estimator", "partial"],
 )
 def test_the_per_step_entry_point_gives_the_built_in_loops_run_bit_for_bit(over):
-    # the compiled loop inlines the same _control_step that control() calls once per step:
+    # the compiled loop inlines the same control_step that control() calls once per step:
     # with noise, packet loss and latency, every array must be identical
     spec = preset_spec("paper-n4", [*NETWORK, *over])
     assert spec.sigma > 0 and spec.loss > 0 and spec.latency == 2

@@ -4,11 +4,12 @@ The world owns what the physical world owns: the load state, the sensors and the
 and the radio channel's packet-loss draws (the network model of ``network/rounds.py``,
 seeded as in the in-process engine). Per control step ``k`` it
 
-1. senses (the engine's ``sense_step``: the same sensor records and noise draws) and sends
-   robot i its own record, with the delivery flags of robot i's inbox slots for this step;
+1. senses (``sim.control_step.sense_step``: the same sensor records and noise draws) and
+   sends robot i its own record, with the delivery flags of robot i's inbox slots for this
+   step;
 2. collects every robot's wrench for step ``k`` (lock-step: waits for all, at most
    ``timeout``; real time: until the step's deadline, holding a late robot's last wrench);
-3. logs (the engine's ``log_step``) and integrates the load over ``[t_k, t_k+1)`` with
+3. logs (``sim.control_step.log_step``) and integrates the load over ``[t_k, t_k+1)`` with
    the built-in RK4 (``model.load``) or MuJoCo (``physics.engine = "mujoco"``, through
    ``MujocoRun`` exactly as ``coopmanip run`` does).
 
