@@ -236,7 +236,8 @@ def warm_up(
     test`` runs both at once, in two processes (the first without ``helper``: the second
     compiles the estimator's kernels in reverse order first, and with ``share``, which
     makes the first go on with ``sim.warm.independent_entry_points`` last first, the
-    second ends with them), so that the test workers and the ``coopmanip`` processes they
+    second ends with them; the first also takes ``sim.warm.warm_team_threads`` if the robot's
+    step is in the cache by then), so that the test workers and the ``coopmanip`` processes they
     start load every kernel from the cache.
 
     With ``strict``, raise ``RuntimeError`` if ``estimation.robot.step_kernels`` is out of
@@ -255,9 +256,9 @@ def warm_up(
             for over in (["controller.type=partial"], []):
                 run_scenario(load_scenario("paper-n4", [*over, *small]), None, plots=False)
         if share:
-            for call in reversed(
-                warm.independent_entry_points(build_spec(load_scenario("paper-n4", small)))
-            ):
+            spec = build_spec(load_scenario("paper-n4", small))
+            warm.warm_team_threads(spec, if_ready=True)
+            for call in reversed(warm.independent_entry_points(spec)):
                 call()
     stale = warm.stale_estimator_kernels() if strict else []
     if stale:

@@ -43,6 +43,7 @@ __all__ = [
     "independent_entry_points",
     "stale_estimator_kernels",
     "warm_entry_points",
+    "warm_team_threads",
 ]
 
 
@@ -105,11 +106,10 @@ def warm_entry_points(spec: SimSpec) -> None:
 
     First the estimator's kernels in reverse order, the per-step entry point (which
     compiles the estimator's and the robot's steps as kernels of their own) and what
-    calls them (the nodes' robot step, the standalone team step, the threaded team's
-    parts, MuJoCo), then
+    calls them (the nodes' robot step, the standalone team step, MuJoCo), then
     :func:`independent_entry_points` in order: beside the loop's compilation in another
     process that goes through those last first once its loop is compiled (``make
-    test``), the two compile each kernel once."""
+    test``), the two compile each kernel once. Last, :func:`warm_team_threads`."""
     from coopmanip.runtime.common import warm_kernels
 
     run = EngineRun(spec)
@@ -118,10 +118,6 @@ def warm_entry_points(spec: SimSpec) -> None:
     warm_kernels(spec)
     state, wrench, out = run.state.copy(), np.zeros_like(run.wrench), np.zeros_like(run.scratch)
     team_step(float(spec.t0), run.task, run.cfg, state, run.meas, run.inbox, run.n_in, wrench, out)
-    threaded = EngineRun(spec)  # the parts a team stepped on threads calls (sim.team_threads)
-    threaded.team_threads = 2
-    threaded.advance(2)
-    threaded.close_draws()
     if importlib.util.find_spec("mujoco") is not None:
         from coopmanip.sim.mujoco_backend import MujocoOptions, MujocoRun
 
@@ -133,6 +129,25 @@ def warm_entry_points(spec: SimSpec) -> None:
             MujocoRun(spec, opt).advance(2)
     for call in independent_entry_points(spec):
         call()
+    warm_team_threads(spec)
+
+
+def warm_team_threads(spec: SimSpec, *, if_ready: bool = False) -> None:
+    """Call once the parts a team stepped on threads calls (``sim.team_threads``), on a
+    scratch run of ``spec``. They call the robot's step as a kernel of its own: with
+    ``if_ready``, only when that is in the cache already and they are not. (``make
+    test``'s second process, whose loop inlines the robot's step, takes them this way
+    once its loop is compiled, if the first has not reached them by then.)"""
+    from coopmanip._jit import is_cached
+    from coopmanip.robot.step import robot_step
+    from coopmanip.sim.control_step import sensed_robots_step
+
+    if if_ready and (not is_cached(robot_step) or is_cached(sensed_robots_step)):
+        return
+    run = EngineRun(spec)
+    run.team_threads = 2
+    run.advance(2)
+    run.close_draws()
 
 
 def independent_entry_points(spec: SimSpec) -> list[Callable[[], None]]:
