@@ -262,7 +262,8 @@ class EngineRun:
             self._prefetch.close()
 
     def advance(self, k1: int) -> None:
-        """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled).
+        """Run steps ``self.k .. k1 - 1`` with the built-in physics (compiled; the robots'
+        steps on :attr:`team_threads` threads when there are more than one).
 
         The first call in a process that loads the loop's machine code from the numba
         cache holds SIGINT, SIGTERM and SIGHUP until that call returns (about a second):
@@ -290,8 +291,8 @@ class EngineRun:
         """:meth:`advance` with each step's robots split into :attr:`team_threads` ranges,
         run at once (``sim.team_threads``), each range sensing its own robots; the task,
         the logs and the physics stay on this thread. The same compiled parts as the
-        loop, called once per step. SIGINT and
-        SIGTERM are held until ``k1`` (a chunk), so a run stops between whole steps."""
+        loop, called once per step. SIGINT and SIGTERM are held until ``k1`` (a chunk),
+        so a run stops between whole steps."""
         s = self.spec
         args = (self.sensors, self.team, self.net, self.ref)
 
