@@ -99,15 +99,15 @@ def test_an_interrupt_stops_a_threaded_run_between_whole_steps(monkeypatch):
 
 
 def test_the_policy_and_its_environment_variable(monkeypatch):
-    monkeypatch.setattr(team_threads, "_cpus", lambda: 4)
+    monkeypatch.setattr(team_threads, "usable_cpus", lambda: 4)
     monkeypatch.delenv("COOPMANIP_TEAM_THREADS", raising=False)
     assert team_threads.team_threads(MIN_ROBOTS, estimator=True) == 4
     assert team_threads.team_threads(MIN_ROBOTS, estimator=True, draw_thread=True) == 3
     assert team_threads.team_threads(MIN_ROBOTS - 1, estimator=True) == 1
-    monkeypatch.setattr(team_threads, "_cpus", lambda: 2)  # one CPU left: no threads
+    monkeypatch.setattr(team_threads, "usable_cpus", lambda: 2)  # one CPU left: no threads
     assert team_threads.team_threads(MIN_ROBOTS, estimator=True, draw_thread=True) == 1
     assert team_threads.team_threads(MIN_ROBOTS, estimator=True) == 2
-    monkeypatch.setattr(team_threads, "_cpus", lambda: 4)
+    monkeypatch.setattr(team_threads, "usable_cpus", lambda: 4)
     assert team_threads.team_threads(10 * MIN_ROBOTS, estimator=False) == 1  # partial law
     with draws.no_thread():  # campaign workers
         assert team_threads.team_threads(MIN_ROBOTS, estimator=True) == 1

@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
-__all__ = ["Prefetch", "no_thread", "no_thread_open", "thread_wanted"]
+__all__ = ["Prefetch", "no_thread", "no_thread_open", "thread_wanted", "usable_cpus"]
 
 #: how many :func:`no_thread` blocks are open (in any thread of this process)
 _OFF = 0
@@ -51,16 +51,20 @@ def no_thread_open() -> bool:
     return _OFF > 0
 
 
+def usable_cpus() -> int:
+    """How many CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def thread_wanted() -> bool:
     """Whether a new run should draw its next block on a thread: 2+ CPUs available to this
     process, not inside :func:`no_thread`, and ``COOPMANIP_DRAW_THREAD`` not ``0``."""
     if no_thread_open() or os.environ.get("COOPMANIP_DRAW_THREAD", "1").strip() == "0":
         return False
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return cpus >= 2
+    return usable_cpus() >= 2
 
 
 class Prefetch:

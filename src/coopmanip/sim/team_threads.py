@@ -24,7 +24,7 @@ import threading
 from collections.abc import Callable
 from types import TracebackType
 
-from coopmanip.sim.draws import no_thread_open
+from coopmanip.sim.draws import no_thread_open, usable_cpus
 
 __all__ = ["Crew", "MAX_AUTO", "MIN_ROBOTS", "ranges", "team_threads"]
 
@@ -34,13 +34,6 @@ MIN_ROBOTS = 4096
 
 #: at most this many threads unless ``COOPMANIP_TEAM_THREADS`` says otherwise
 MAX_AUTO = 8
-
-
-def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def team_threads(n: int, estimator: bool, draw_thread: bool = False) -> int:
@@ -57,7 +50,7 @@ def team_threads(n: int, estimator: bool, draw_thread: bool = False) -> int:
     if raw in ("", "auto"):
         if not estimator or n < MIN_ROBOTS or no_thread_open():
             return 1
-        wanted = min(_cpus() - (1 if draw_thread else 0), MAX_AUTO)
+        wanted = min(usable_cpus() - (1 if draw_thread else 0), MAX_AUTO)
     else:
         try:
             wanted = int(raw)
