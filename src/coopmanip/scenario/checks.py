@@ -1,6 +1,7 @@
-"""Checks of a resolved scenario that need no simulation: before a run (memory, numerical
-stability), advice to print with a run (fields that change nothing, a control phase that
-never starts), and the likely cause when a run diverged anyway.
+"""Checks of a resolved scenario that need no simulation of the load: before a run (memory,
+numerical stability), advice to print with a run (fields that change nothing, a control
+phase that never starts, consensus windows too short for the graph), and the likely cause
+when a run diverged anyway.
 
 All take the typed :class:`~coopmanip.scenario.models.Scenario`. Errors are
 :class:`coopmanip.errors.ScenarioError` naming the field to change and a value that works.
@@ -11,14 +12,21 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from coopmanip.errors import ScenarioError
 from coopmanip.scenario.models import EdgesGraph, RandomGraph, Scenario
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from coopmanip.network.graph import CommGraph
 
 __all__ = [
     "RunSize",
     "run_size",
     "available_memory",
+    "consensus_advice",
     "check_resources",
     "check_stability",
     "loop_gains",
@@ -198,6 +206,40 @@ def check_stability(s: Scenario) -> None:
             )
 
 
+def consensus_advice(s: Scenario, graph: CommGraph, contacts: np.ndarray) -> str | None:
+    """One line when the estimator's consensus windows are too short for its graph
+    (``coopmanip.estimation.windows``): Step 2.1's centroid iteration and the averaging of
+    its window, run without noise or loss from the disagreement they meet (``contacts``
+    (n, 2), the contact points in any frame of the load), leave more than
+    ``MAX_RESIDUAL`` of it in ``estimator.window``; it names the window that would do.
+    None when they do not, or when the run ends before Step 2 (``duration <= t1``)."""
+    est = s.estimator
+    if not est.enabled or s.duration <= est.t1 or s.team.n < 2:
+        return None
+    from coopmanip.estimation.windows import MAX_RESIDUAL, consensus_residuals, rounds_needed
+
+    round_s = s.dt * s.network.period_steps
+    rounds = max(int(round(est.window / round_s)), 1)
+    res = consensus_residuals(graph, s.network.latency, rounds, contacts, stop_below=MAX_RESIDUAL)
+    if max(res) <= MAX_RESIDUAL:
+        return None
+    need, found = rounds_needed(graph, s.network.latency, contacts, MAX_RESIDUAL, start=2 * rounds)
+    fix = (
+        f"set estimator.window >= {need * round_s:.3g} s (moving t1..t4 so that each step "
+        "keeps its room)"
+        if found
+        else f"a window longer than {need * round_s:.3g} s is needed (a search stopped there)"
+    )
+    return (
+        f"estimator.window = {est.window:g} s ({rounds} rounds) is too short for consensus on "
+        f"this graph ({s.graph.kind}, n = {s.team.n}): Step 2.1's centroid iteration leaves "
+        f"{res.centroid:.1%} and its averaging {res.averaging:.1%} of the contact points' "
+        f"initial disagreement (more than {MAX_RESIDUAL:.0%}): expect the estimates of z_i, "
+        f"S, J, z_C and m to be off by as much; {fix}, or use a better-connected graph "
+        "(graph.kind)"
+    )
+
+
 def divergence_cause(s: Scenario) -> str:
     """The likely cause of a diverged run, one line."""
     gains = sorted(loop_gains(s), key=lambda x: -x[1])
@@ -216,11 +258,29 @@ def divergence_cause(s: Scenario) -> str:
     )
 
 
+def _fits(s: Scenario) -> bool:
+    """Whether ``s`` passes :func:`check_resources` (a run that does not is refused with
+    that error, and is not built for advice)."""
+    try:
+        check_resources(s)
+    except ScenarioError:
+        return False
+    return True
+
+
 def advisories(s: Scenario) -> list[str]:
     """Warnings for a run of ``s`` that would mislead without them (one line each): a
     control phase that never starts; sensor and network fields that have no effect because
-    the chosen controller (the partial law on the exact twist) never reads them."""
+    the chosen controller (the partial law on the exact twist) never reads them; consensus
+    windows too short for the graph (:func:`consensus_advice`)."""
     out: list[str] = []
+    if s.estimator.enabled and s.duration > s.estimator.t1 and _fits(s):
+        from coopmanip.scenario.build import build_graph_for, build_load
+
+        built = build_load(s)
+        line = consensus_advice(s, build_graph_for(s, built.contacts_shape), built.contacts_shape)
+        if line is not None:
+            out.append(line)
     c = s.controller
     tc = (
         float(c.start)
