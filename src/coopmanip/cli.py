@@ -4,8 +4,9 @@
 ``coopmanip presets``, ``coopmanip show SCENARIO``, ``coopmanip plot DIR``,
 ``coopmanip reproduce [--out DIR]``, ``coopmanip export-mjcf SCENARIO -o FILE``,
 ``coopmanip tune SCENARIO [--write FILE]`` (exit 1 when controller.rho is below the bound).
-``coopmanip run`` exits with status 3 when the estimation failed (a step ended without
-enough signal, or the run ended before the schedule did): control never started.
+``coopmanip run`` exits with status 3 when the estimation failed: a step ended without
+enough signal, or the run ended before the schedule did (control never started), or the
+consensus windows are too short for the graph (the controller ran on those estimates).
 
 User errors (:class:`coopmanip.errors.CoopmanipError`: a bad scenario, a missing run
 directory, ...) print one line ``coopmanip: error: ...`` on stderr and exit with status 2;

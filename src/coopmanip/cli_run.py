@@ -107,8 +107,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"interrupted: partial results written to {out}", file=sys.stderr)
         raise
     close()
-    warn(advisories(scenario))
     m = run.metrics or {}
+    est = m.get("estimation") or {}
+    warn([w for w in advisories(scenario) if w != est.get("reason")])  # (said below)
     if args.format:
         from coopmanip.io.cli import export_run_dir
 
@@ -120,14 +121,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_DIVERGED
-    est = m.get("estimation") or {}
     if est and est.get("ok") is False:
-        # no reaching time, no convergence figures: control never ran on these estimates
         print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
-        print(
-            f"coopmanip: control never started (the robots held zero force); results in {out}",
-            file=sys.stderr,
-        )
+        if est.get("control_ran"):  # the robots could not tell (runner._consensus_verdict)
+            what = "the controller ran on these estimates"
+        else:  # no reaching time, no convergence figures: control never ran on them
+            what = "control never started (the robots held zero force)"
+        print(f"coopmanip: {what}; results in {out}", file=sys.stderr)
         return EXIT_ESTIMATION_FAILED
     for problem in est.get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)

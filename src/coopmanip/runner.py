@@ -33,7 +33,7 @@ from coopmanip.metrics import compute_metrics
 from coopmanip.provenance import provenance
 from coopmanip.results import RunResult, save_run
 from coopmanip.scenario.build import build_spec
-from coopmanip.scenario.checks import divergence_cause, preflight
+from coopmanip.scenario.checks import consensus_failure, divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
 from coopmanip.scenario.models import Scenario
 from coopmanip.sim.engine import SimSpec, simulate
@@ -217,6 +217,7 @@ def finish_run(
 
         run.G_hat = g_hat_from_run(run)
     metrics = compute_metrics(run)
+    _consensus_verdict(scenario, metrics)
     if divergence is not None:
         status = STATUS_DIVERGED
         reason = f"{divergence.describe()}; {divergence_cause(scenario)}"
@@ -239,6 +240,25 @@ def finish_run(
     if out_dir is not None:
         _write_run(scenario, run, Path(out_dir), plots, figures)
     return run
+
+
+def _consensus_verdict(scenario: Scenario, metrics: dict[str, Any]) -> None:
+    """A run whose consensus windows are too short for its graph
+    (:func:`~coopmanip.scenario.checks.consensus_failure`) did not obtain its estimates,
+    although its robots finished the schedule and flagged nothing: its ``estimation`` is
+    marked failed (``ok`` False, the reason, and ``control_ran``: whether the controller
+    acted on those estimates)."""
+    est = metrics.get("estimation")
+    if not isinstance(est, dict) or est.get("ok") is False:
+        return
+    why = consensus_failure(scenario)
+    if why is None:
+        return
+    from coopmanip.scenario.build import control_start
+
+    est["ok"] = False
+    est["reason"] = why
+    est["control_ran"] = scenario.duration > control_start(scenario)
 
 
 def _write_run(

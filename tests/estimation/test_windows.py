@@ -110,3 +110,36 @@ def test_what_reaches_no_consensus_window_and_the_presets_are_not_warned_of():
         assert not [w for w in advisories(load_scenario(name, [])) if "consensus" in w]
     assert _window_advice(["team.n=50"]) == []  # 1.1 %: as accurate as n = 10
     assert _window_advice(["team.n=70"])  # 8 %: z_i nine times worse
+
+
+SHORT = ["estimator.enabled=true", 'controller.type="robust"', "dt=0.01", "duration=2.2",
+         "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5", "estimator.t3=1.8",
+         "estimator.t4=2.05", "network.latency=2", "sensors.sigma=0"]  # fmt: skip
+
+
+def test_a_run_on_windows_too_short_fails_loudly_and_keeps_its_results(tmp_path, capsys):
+    """10 rounds of latency 2 on paper-n4's line, no sensor noise: the robots finish the
+    schedule and flag nothing, but the run's estimation is failed (exit 3), saying why and
+    that the controller acted on those estimates; everything is saved."""
+    import json
+
+    from coopmanip.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "paper-n4", "--out", str(out), "-q", "--no-plots",
+                 *(f"--set={o}" for o in SHORT)]) == 3  # fmt: skip
+    err = capsys.readouterr().err
+    assert "estimation failed: estimator.window = 0.1 s (10 rounds) is too short" in err
+    assert "the controller ran on these estimates" in err
+    assert err.count("too short for consensus") == 1  # not also as a warning
+    est = json.loads((out / "metrics.json").read_text())["estimation"]
+    assert est["ok"] is False and est["control_ran"] is True
+    assert "estimator.window >=" in est["reason"]
+    assert (out / "trajectory.npz").is_file()
+    # the same run on a complete graph of 4, latency 1, agrees within the window
+    out2 = tmp_path / "run2"
+    code = main(["run", "paper-n4", "--out", str(out2), "-q", "--no-plots",
+                 *(f"--set={o}" for o in SHORT), '--set=graph.kind="complete"',
+                 "--set=network.latency=1"])  # fmt: skip
+    est2 = json.loads((out2 / "metrics.json").read_text())["estimation"]
+    assert code == 0 and est2["ok"] is True and "control_ran" not in est2

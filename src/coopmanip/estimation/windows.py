@@ -15,9 +15,10 @@ schedule and nothing was flagged.
 :func:`consensus_residuals` runs both iterations, without noise or packet loss, on the
 team's graph for a window's rounds, from the disagreement they meet in the estimator
 (the contact points), and returns the fraction of it each leaves. Packet loss only slows
-them further, so a window this finds too short is too short under any loss.
-``coopmanip.scenario.checks.check_consensus`` refuses such a scenario before it runs
-(:data:`MAX_RESIDUAL`).
+them further, so a window this finds too short is too short under any loss. For such a
+scenario (:data:`MAX_RESIDUAL`) ``coopmanip.scenario.checks.consensus_failure`` gives the
+line that ``coopmanip run`` prints as a warning, and the run's ``estimation`` is marked
+failed (``coopmanip.runner``; ``coopmanip run`` exits with status 3).
 """
 
 from __future__ import annotations

@@ -27,6 +27,7 @@ __all__ = [
     "run_size",
     "available_memory",
     "consensus_advice",
+    "consensus_failure",
     "check_resources",
     "check_stability",
     "loop_gains",
@@ -258,6 +259,18 @@ def divergence_cause(s: Scenario) -> str:
     )
 
 
+def consensus_failure(s: Scenario) -> str | None:
+    """:func:`consensus_advice` for the graph and contact points ``s`` builds (None without
+    the estimator, before Step 2, or for a run too large to build, which
+    :func:`check_resources` refuses)."""
+    if not (s.estimator.enabled and s.duration > s.estimator.t1 and _fits(s)):
+        return None
+    from coopmanip.scenario.build import build_graph_for, build_load
+
+    built = build_load(s)
+    return consensus_advice(s, build_graph_for(s, built.contacts_shape), built.contacts_shape)
+
+
 def _fits(s: Scenario) -> bool:
     """Whether ``s`` passes :func:`check_resources` (a run that does not is refused with
     that error, and is not built for advice)."""
@@ -274,13 +287,9 @@ def advisories(s: Scenario) -> list[str]:
     the chosen controller (the partial law on the exact twist) never reads them; consensus
     windows too short for the graph (:func:`consensus_advice`)."""
     out: list[str] = []
-    if s.estimator.enabled and s.duration > s.estimator.t1 and _fits(s):
-        from coopmanip.scenario.build import build_graph_for, build_load
-
-        built = build_load(s)
-        line = consensus_advice(s, build_graph_for(s, built.contacts_shape), built.contacts_shape)
-        if line is not None:
-            out.append(line)
+    line = consensus_failure(s)
+    if line is not None:
+        out.append(line)
     c = s.controller
     tc = (
         float(c.start)
