@@ -154,7 +154,7 @@ def independent_entry_points(spec: SimSpec) -> list[Callable[[], None]]:
     """The entry points of :func:`warm_entry_points` that need neither the robot's nor the
     estimator's step, each a call on scratch arrays of a run of ``spec``: the world
     node's kernels (sensing, logging, the load step, the reference), the sensors, the
-    delivery, the scenario check of the consensus windows."""
+    delivery."""
     from coopmanip.runtime.common import warm_kernels
 
     run = EngineRun(spec)
@@ -168,12 +168,4 @@ def independent_entry_points(spec: SimSpec) -> list[Callable[[], None]]:
         inbox = run.inbox.copy()
         deliver(1, run.hist.copy(), int(spec.latency), run.indptr, run.indices, inbox, 0.0, u)
 
-    def windows() -> None:  # the scenario check of the consensus windows (large graphs)
-        from coopmanip.estimation.windows import DENSE_MAX, consensus_residuals
-        from coopmanip.network.graph import CommGraph
-
-        n = DENSE_MAX // 2 + 1
-        a = 2 * np.pi * np.arange(n) / n
-        consensus_residuals(CommGraph.ring(n), 1, 2, np.column_stack([np.cos(a), np.sin(a)]))
-
-    return [lambda: warm_kernels(spec, robot=False), sensors, delivery, windows]
+    return [lambda: warm_kernels(spec, robot=False), sensors, delivery]
