@@ -23,6 +23,8 @@ failed (``coopmanip.runner``; ``coopmanip run`` exits with status 3).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from coopmanip._jit import njit
@@ -35,24 +37,12 @@ __all__ = ["MAX_RESIDUAL", "ConsensusResiduals", "consensus_residuals", "rounds_
 MAX_RESIDUAL = 0.02
 
 
-class ConsensusResiduals(tuple):
-    """``(centroid, averaging)``: the fraction of the initial disagreement (2-norm about
-    the team mean) that each iteration leaves after the rounds asked for."""
+class ConsensusResiduals(NamedTuple):
+    """The fraction of the initial disagreement (2-norm about the team mean) that each
+    iteration leaves after the rounds asked for."""
 
-    __slots__ = ()
-
-    def __new__(cls, centroid: float, averaging: float) -> ConsensusResiduals:
-        return super().__new__(cls, (float(centroid), float(averaging)))
-
-    @property
-    def centroid(self) -> float:
-        """Step 2.1's centroid iteration."""
-        return float(self[0])
-
-    @property
-    def averaging(self) -> float:
-        """The ratio consensus of the averaging windows."""
-        return float(self[1])
+    centroid: float  #: Step 2.1's centroid iteration
+    averaging: float  #: the ratio consensus of the averaging windows
 
 
 @njit
@@ -71,9 +61,8 @@ def _centroid(indptr, indices, deg, hist, nxt, zero, rounds, stop_below):
     Laplacian of Metropolis weights, ``g = 1 / (2L - 1)``; a message carries the value
     after its round's update, the inbox holds the messages of ``L`` rounds ago).
     ``hist`` (L, n, k): every slot the zero-mean initial error; ``nxt`` (n, k) scratch;
-    ``zero`` (k,) zeros.
-    Returns the error's 2-norm after ``rounds`` rounds (or once below ``stop_below``
-    times the initial one)."""
+    ``zero`` (k,) zeros. Returns the error's 2-norm after ``rounds`` rounds (or once below
+    ``stop_below`` times the initial one)."""
     lat, n, kk = hist.shape
     g = 1.0 / (2.0 * lat - 1.0)
     s0 = _spread(hist[0], zero)
@@ -103,8 +92,8 @@ def _averaging(indptr, indices, deg, y, z, ny, nz, sent_y, sent_z, mean, rounds,
     (``s_i = 1 / (d_i + 1)``). ``y`` (n, k): the initial values; ``z`` (n,): ones;
     ``sent_y`` (L, n, k), ``sent_z`` (L, n): zeros (nothing in flight at the start);
     ``ny``, ``nz``: scratch; ``mean`` (k,) the mean of ``y``. Returns the 2-norm of
-    ``y / z`` about it after
-    ``rounds`` rounds (or once below ``stop_below`` times the initial spread)."""
+    ``y / z`` about it after ``rounds`` rounds (or once below ``stop_below`` times the
+    initial spread)."""
     lat = sent_z.shape[0]
     n, kk = y.shape
     s0 = _spread(y, mean)
@@ -210,7 +199,7 @@ def consensus_residuals(
     if (lat + 1) * n <= DENSE_MAX:
         c_norm, a_norms = _dense(indptr, indices, deg, e0, cols, lat, rounds)
         averaging = float(np.max(a_norms[live] / s_cols[live]))
-        return ConsensusResiduals(c_norm / s0, averaging)
+        return ConsensusResiduals(float(c_norm / s0), averaging)
     hist = np.repeat(e0[None], lat, axis=0)
     centroid = _centroid(indptr, indices, deg, hist, np.empty_like(e0), np.zeros(2), rounds, stop)
     averaging = 0.0
@@ -221,7 +210,7 @@ def consensus_residuals(
             np.zeros((lat, n, 1)), np.zeros((lat, n)), col.mean(axis=0), rounds, stop,
         )  # fmt: skip
         averaging = max(averaging, res / float(s_cols[c]))
-    return ConsensusResiduals(centroid / s0, averaging)
+    return ConsensusResiduals(float(centroid / s0), float(averaging))
 
 
 def rounds_needed(

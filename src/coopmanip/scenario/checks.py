@@ -9,6 +9,7 @@ All take the typed :class:`~coopmanip.scenario.models.Scenario`. Errors are
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -259,10 +260,12 @@ def divergence_cause(s: Scenario) -> str:
     )
 
 
+@functools.lru_cache(maxsize=8)
 def consensus_failure(s: Scenario) -> str | None:
     """:func:`consensus_advice` for the graph and contact points ``s`` builds (None without
     the estimator, before Step 2, or for a run too large to build, which
-    :func:`check_resources` refuses)."""
+    :func:`check_resources` refuses). Kept for the last few scenarios: a run asks before
+    (its warnings) and after (its verdict, ``coopmanip.runner``)."""
     if not (s.estimator.enabled and s.duration > s.estimator.t1 and _fits(s)):
         return None
     from coopmanip.scenario.build import build_graph_for, build_load
