@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from _util import save  # noqa: I001
-from coopmanip.errors import CoopmanipError
+from coopmanip.errors import EXIT_ESTIMATION_FAILED, CoopmanipError
 from coopmanip.runtime import spawn, wire
 from coopmanip.runtime.common import warm_kernels
 from coopmanip.runtime.launcher import free_port, launch
@@ -212,7 +212,9 @@ def run_launch(
                       mode=mode, rate=100.0, quiet=True, plots=False,
                       connect_timeout=300.0, fork=fork, rt_priority=rt_priority)  # fmt: skip
         wall = time.perf_counter() - t0
-        if code != 0:
+        # (status 3: the estimation failed, as on the compressed schedule of main(); what
+        # is measured here is the run's pace, which it does not change)
+        if code not in (0, EXIT_ESTIMATION_FAILED):
             raise RuntimeError(f"launch {preset} exited with {code}")
         rt = json.loads(Path(f"{d}/run/metrics.json").read_text())["runtime"]
     rt["launch_wall_s"] = wall

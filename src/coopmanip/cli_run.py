@@ -121,13 +121,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_DIVERGED
-    if est and est.get("ok") is False:
-        print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
-        if est.get("control_ran"):  # the robots could not tell (runner._consensus_verdict)
-            what = "the controller ran on these estimates"
-        else:  # no reaching time, no convergence figures: control never ran on them
-            what = "control never started (the robots held zero force)"
-        print(f"coopmanip: {what}; results in {out}", file=sys.stderr)
+    if estimation_failed(m, out):
         return EXIT_ESTIMATION_FAILED
     for problem in est.get("diagnosis", []):
         print(f"warning: estimation: {problem}", file=sys.stderr)
@@ -135,3 +129,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         for line in run_summary(run, Path(args.out), not args.no_plots):
             print(line)
     return 0
+
+
+def estimation_failed(metrics: dict, out: Path | str) -> bool:
+    """Whether a run's estimation failed (``metrics["estimation"]["ok"]`` False); if so,
+    say why on stderr, and whether the controller acted on the estimates, in two lines
+    (``coopmanip run`` and ``coopmanip world`` then exit with status 3)."""
+    est = metrics.get("estimation") or {}
+    if not (est and est.get("ok") is False):
+        return False
+    print(f"coopmanip: estimation failed: {est.get('reason')}", file=sys.stderr)
+    if est.get("control_ran"):  # the robots could not tell (runner._consensus_verdict)
+        what = "the controller ran on these estimates"
+    else:  # no reaching time, no convergence figures: control never ran on them
+        what = "control never started (the robots held zero force)"
+    print(f"coopmanip: {what}; results in {out}", file=sys.stderr)
+    return True

@@ -17,6 +17,7 @@ pytest.importorskip("zenoh")
 pytestmark = pytest.mark.slow(40)  # each test starts 5 processes (about 3-6 s, forked)
 
 from builders import preset_spec, simulate_preset  # noqa: E402
+from coopmanip.errors import EXIT_ESTIMATION_FAILED  # noqa: E402
 from coopmanip.results import load_run  # noqa: E402
 from coopmanip.runtime.common import warm_kernels  # noqa: E402
 from coopmanip.runtime.launcher import Launch, launch  # noqa: E402
@@ -64,9 +65,13 @@ def _launch(over, out, watch=None, **kw):
 
 def test_lockstep_processes_equal_the_in_process_engine_with_the_estimator(tmp_path):
     code = _launch(ESTIMATOR, tmp_path / "run", formats=["mcap"])
-    assert code == 0
+    # so short a schedule fails Step 1 in the processes as in this one: launch says so
+    # with the status of coopmanip run (3), and everything is written
+    assert code == EXIT_ESTIMATION_FAILED
     run = load_run(tmp_path / "run")
     assert run.metrics["completed"] is True
+    assert run.metrics["estimation"]["ok"] is False
+    assert "Step 1" in run.metrics["estimation"]["reason"]
     assert (tmp_path / "run" / "run.mcap").stat().st_size > 0  # launch --format mcap
     ref, _ = simulate_preset("paper-n4", ESTIMATOR)
     got = np.load(tmp_path / "run" / "trajectory.npz")

@@ -142,6 +142,8 @@ def _cmd_robot(args: argparse.Namespace) -> int:
 
 def _cmd_world(args: argparse.Namespace) -> int:
     from coopmanip.cli import progress_bar
+    from coopmanip.cli_run import estimation_failed
+    from coopmanip.errors import EXIT_ESTIMATION_FAILED
     from coopmanip.runtime.transport import Transport, check_endpoint
     from coopmanip.runtime.world_node import run_world
     from coopmanip.scenario.loader import load_scenario
@@ -192,6 +194,8 @@ def _cmd_world(args: argparse.Namespace) -> int:
                     print(line)
         if not args.quiet or res.status:
             print(summary(res.stats), flush=True)
+        if not res.status and estimation_failed(res.run.metrics or {}, args.out):
+            return _exit(args, EXIT_ESTIMATION_FAILED)  # (as coopmanip run)
     return _exit(args, res.status)
 
 

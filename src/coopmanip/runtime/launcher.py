@@ -187,7 +187,8 @@ def launch(
 ) -> int:
     """Run ``scenario`` (file or preset, with ``--set`` overrides) as a world and ``n``
     robot processes on loopback; write the run directory ``out``; return the exit status
-    (the world's: 0 done, 5 robot fault, 130 interrupted; 2 if a robot failed to start).
+    (the world's: 0 done, 3 done but the estimation failed, 5 robot fault, 130
+    interrupted; 2 if a robot failed to start).
 
     ``overwrite`` and ``formats`` are the world's ``--overwrite`` and ``--format``.
     ``on_start(launch)`` is called once every process is started (tests use it to find
