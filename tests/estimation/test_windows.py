@@ -89,7 +89,7 @@ def _window_advice(over: list[str]) -> list[str]:
 def test_a_long_line_is_warned_of_naming_the_window_and_a_window_that_works():
     (msg,) = _window_advice(["team.n=120"])
     assert "too short for consensus" in msg and "line, n = 120" in msg and "graph.kind" in msg
-    need = float(msg.split("estimator.window >= ")[1].split(" s")[0])
+    need = float(msg.split("estimator.window >= about ")[1].split(" s")[0])
     assert need > 5.0
     # the suggested window, with the schedule moved to make room, is not warned of
     w = need

@@ -30,7 +30,9 @@ import numpy as np
 from coopmanip._jit import njit
 from coopmanip.network.graph import CommGraph
 
-__all__ = ["MAX_RESIDUAL", "ConsensusResiduals", "consensus_residuals", "rounds_needed"]
+__all__ = [
+    "MAX_RESIDUAL", "NEED_MARGIN", "ConsensusResiduals", "consensus_residuals", "rounds_needed",
+]  # fmt: skip
 
 #: the largest fraction of the initial disagreement a window may leave (see above: 1.1 %
 #: gave the accuracy of a small team, 8 % did not)
@@ -213,34 +215,23 @@ def consensus_residuals(
     return ConsensusResiduals(float(centroid / s0), float(averaging))
 
 
+#: the margin on an extrapolated number of rounds (:func:`rounds_needed`)
+NEED_MARGIN = 1.2
+
+
 def rounds_needed(
-    graph: CommGraph,
-    latency: int,
-    points: np.ndarray,
-    target: float,
-    *,
-    start: int = 1,
-    budget: float = 2e9,
-) -> tuple[int, bool]:
-    """The fewest rounds (within 10 %) after which both iterations of
-    :func:`consensus_residuals` leave at most ``target``: doubling from ``start`` rounds,
-    then halving the interval. The work is bounded by ``budget`` robot-rounds of the
-    round-by-round path; returns ``(rounds, True)``, or ``(the rounds reached, False)``
-    when the budget ran out first (more are needed)."""
-    n = max(graph.n, 1)
-    spent = 0.0
-
-    def ok(r: int) -> bool:
-        nonlocal spent
-        spent += float(n) * r
-        return max(consensus_residuals(graph, latency, r, points, stop_below=target)) <= target
-
-    lo, hi = 0, max(int(start), 1)
-    while not ok(hi):
-        lo, hi = hi, 2 * hi
-        if spent + float(n) * hi > budget:
-            return lo, False
-    while hi - lo > max(hi // 10, 1) and spent + float(n) * hi <= budget:
-        mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
-    return hi, True
+    graph: CommGraph, latency: int, points: np.ndarray, target: float, rounds: int, left: float
+) -> int | None:
+    """About how many rounds the iterations of :func:`consensus_residuals` need to leave at
+    most ``target``, for a window of ``rounds`` rounds that left ``left`` (> ``target``):
+    they run once more for ``2 rounds``, the decay per round between the two is taken as
+    the slowest mode's (the one that is left by then), extrapolated, and given a margin of
+    :data:`NEED_MARGIN`. None when the second run shows no decay."""
+    r2 = 2 * max(int(rounds), 1)
+    left2 = max(consensus_residuals(graph, latency, r2, points))
+    if left2 <= target:
+        return r2
+    if not 0.0 < left2 < left:
+        return None
+    per_round = np.log(left2 / left) / (r2 - rounds)  # < 0
+    return int(np.ceil(NEED_MARGIN * (r2 + np.log(target / left2) / per_round)))

@@ -225,12 +225,12 @@ def consensus_advice(s: Scenario, graph: CommGraph, contacts: np.ndarray) -> str
     res = consensus_residuals(graph, s.network.latency, rounds, contacts, stop_below=MAX_RESIDUAL)
     if max(res) <= MAX_RESIDUAL:
         return None
-    need, found = rounds_needed(graph, s.network.latency, contacts, MAX_RESIDUAL, start=2 * rounds)
+    need = rounds_needed(graph, s.network.latency, contacts, MAX_RESIDUAL, rounds, max(res))
     fix = (
-        f"set estimator.window >= {need * round_s:.3g} s (moving t1..t4 so that each step "
-        "keeps its room)"
-        if found
-        else f"a window longer than {need * round_s:.3g} s is needed (a search stopped there)"
+        f"set estimator.window >= about {need * round_s:.3g} s (moving t1..t4 so that each "
+        "step keeps its room)"
+        if need is not None
+        else f"a window much longer than {2 * rounds * round_s:.3g} s is needed"
     )
     return (
         f"estimator.window = {est.window:g} s ({rounds} rounds) is too short for consensus on "
