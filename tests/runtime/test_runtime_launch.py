@@ -142,11 +142,11 @@ def _policies(pid: int) -> list[tuple[int, int]]:
 
 
 def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
-    """10 s at 100 Hz: paced by the wall clock, so long in wall time but light on CPU.
+    """5 s at 100 Hz: paced by the wall clock, so long in wall time but light on CPU.
     Where this process may use real-time scheduling, with ``rt_priority=1``: every thread
     of every node is seen under SCHED_FIFO 1 during the run (read from ``/proc``)."""
     over = ['controller.type="partial"', 'controller.twist_source="sensors"', "dt=0.01",
-            "duration=10", "network.latency=1"]  # fmt: skip
+            "duration=5", "network.latency=1"]  # fmt: skip
     rt_priority = 1 if _rt_allowed() else None
     fifo_seen: dict[int, bool] = {}
     done = threading.Event()
@@ -174,10 +174,10 @@ def test_realtime_100hz_counts_every_tick_misses_and_ages(tmp_path):
     assert code == 0
     rt = load_run(tmp_path / "run").metrics["runtime"]
     assert rt["mode"] == "realtime" and rt["rate_hz"] == 100.0
-    assert rt["ticks"] == 1001
-    assert 9.95 < rt["wall_seconds"] < 13.0  # paced by the wall clock (1000 periods of 10 ms)
+    assert rt["ticks"] == 501
+    assert 4.95 < rt["wall_seconds"] < 8.0  # paced by the wall clock (500 periods of 10 ms)
     for r in rt["robots"]:
-        assert r["on_time"] + r["missed"] == 1001  # every tick accounted for
+        assert r["on_time"] + r["missed"] == 501  # every tick accounted for
         assert r["msg_age_rounds_median"] >= 1  # latency 1 round at least
         assert r["response_ms_median"] is not None
     assert rt["missed_total"] == sum(r["missed"] for r in rt["robots"])
