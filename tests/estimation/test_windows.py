@@ -1,4 +1,4 @@
-"""The consensus windows against the graph (``estimation.windows``, ``check_consensus``)."""
+"""The consensus windows against the graph (``estimation.windows``, ``consensus_failure``)."""
 
 from __future__ import annotations
 
