@@ -15,12 +15,13 @@ schedule and nothing was flagged.
 :func:`consensus_residuals` runs both iterations, without noise or packet loss, on the
 team's graph for a window's rounds, from the disagreement they meet in the estimator
 (the contact points), and returns the fraction of it each leaves. Packet loss only slows
-them further, so a window this finds too short is too short under any loss; one it finds
-long enough may not be (paper-n10 with 50 robots, long enough without loss, got z_i
-within 0.37 m with ``network.loss = 0.3``). For a window too short
-(:data:`MAX_RESIDUAL`), ``coopmanip.scenario.checks.consensus_failure`` gives the line
-that ``coopmanip run`` prints as a warning, and the run's ``estimation`` is marked failed
-(``coopmanip.runner``; ``coopmanip run`` exits with status 3).
+them further, so a window this finds too short is too short under any loss; with loss,
+other parts of the estimator degrade too, which this does not see (paper-n10 with
+``network.loss = 0.3``: z_i within 0.21 m for 30 robots, 0.028 m without loss, although
+the centroid iteration, noise-free, ends within 2e-4 of its loss-free values). For a
+window too short (:data:`MAX_RESIDUAL`), ``coopmanip.scenario.checks.consensus_failure``
+gives the line that ``coopmanip run`` prints as a warning, and the run's ``estimation``
+is marked failed (``coopmanip.runner``; ``coopmanip run`` exits with status 3).
 """
 
 from __future__ import annotations
