@@ -32,7 +32,7 @@ from coopmanip.errors import DivergedError, OutputError
 from coopmanip.metrics import compute_metrics
 from coopmanip.provenance import provenance
 from coopmanip.results import RunResult, save_run
-from coopmanip.scenario.build import build_spec
+from coopmanip.scenario.build import build_spec, control_start
 from coopmanip.scenario.checks import consensus_failure, divergence_cause, preflight
 from coopmanip.scenario.loader import dumps
 from coopmanip.scenario.models import Scenario
@@ -254,8 +254,6 @@ def _consensus_verdict(scenario: Scenario, metrics: dict[str, Any]) -> None:
     why = consensus_failure(scenario)
     if why is None:
         return
-    from coopmanip.scenario.build import control_start
-
     est["ok"] = False
     est["reason"] = why
     est["control_ran"] = scenario.duration > control_start(scenario)
@@ -374,7 +372,6 @@ def tune_problem(s: Scenario) -> TuneProblem:
         build_load,
         build_reference,
         build_robot_cfg,
-        control_start,
     )
 
     built = build_load(s)

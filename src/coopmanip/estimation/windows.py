@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coopmanip._jit import njit
+from coopmanip.estimation.common import metropolis
 from coopmanip.network.graph import CommGraph
 
 __all__ = [
@@ -80,7 +81,7 @@ def _centroid(indptr, indices, deg, hist, nxt, zero, rounds, stop_below):
                 acc = 0.0
                 for p in range(indptr[i], indptr[i + 1]):
                     j = indices[p]
-                    acc += (old[i, c] - old[j, c]) / (1.0 + max(deg[i], deg[j]))
+                    acc += metropolis(deg[i], deg[j]) * (old[i, c] - old[j, c])
                 nxt[i, c] = now[i, c] - g * acc
         cur = (cur + 1) % lat
         for i in range(n):
