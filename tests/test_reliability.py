@@ -155,6 +155,67 @@ def test_5_signal_inside_a_deferred_section_arrives_after_it():
         helper.join()
 
 
+def test_5_a_signal_during_an_import_arrives_after_it(tmp_path, monkeypatch, capsys):
+    """SIGTERM and SIGINT that land while a module is being imported are held until the
+    import has finished (raised inside it, the interrupt would leave the module half
+    initialised, and numba's compiled modules print it as a traceback), then delivered."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for k, (sig, exc) in enumerate(
+        [(signal.SIGTERM, signals.Terminated), (signal.SIGINT, KeyboardInterrupt)]
+    ):
+        name = f"_coopmanip_slow_import_{k}"
+        (tmp_path / f"{name}.py").write_text(
+            "import os, time\n"
+            f"os.kill(os.getpid(), {int(sig)})\n"
+            "for _ in range(300):  # the handler runs in here\n"
+            "    time.sleep(0.001)\n"
+            "FINISHED = True\n"
+        )
+        with signals.interrupts_from_signals():
+            with pytest.raises(exc):
+                __import__(name)
+                for _ in range(5000):  # delivered within _IMPORT_POLL of the import's end
+                    time.sleep(0.001)
+            assert sys.modules[name].FINISHED and signals.last_signal() == sig
+        del sys.modules[name]
+    assert "Traceback" not in capsys.readouterr().err
+
+
+#: SIGTERM sent while numba's compiled ``_dispatcher`` imports ``_devicearray`` (a finder
+#: on ``sys.meta_path`` sends it), in a process that had not imported numba yet
+_SIGTERM_IN_NUMBA_IMPORT = """
+import os, signal, sys, time
+from coopmanip import signals
+assert "numba" not in sys.modules
+class Kill:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numba._devicearray":
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(100):
+                time.sleep(0.001)
+        return None
+sys.meta_path.insert(0, Kill())
+try:
+    with signals.interrupts_from_signals():
+        import numba
+        for _ in range(5000):
+            time.sleep(0.001)
+except signals.Terminated:
+    print("numba" in sys.modules and hasattr(numba, "njit"))
+"""
+
+
+def test_5_sigterm_while_numba_imports_its_compiled_parts_prints_no_traceback():
+    """The failure this guards against: numba's compiled module printed the interrupt,
+    raised inside its import of another compiled module, as a traceback."""
+    p = subprocess.run(
+        [sys.executable, "-c", _SIGTERM_IN_NUMBA_IMPORT], capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 0 and p.stdout.strip() == "True", p.stdout + p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+
+
 #: a storm of SIGTERM at the engine's noise draws (run in its own process: the fault it
 #: guards against kills the interpreter). The product's handler runs only while the block
 #: is being drawn (``inside``), and then once: a signal that lands in this script's own

@@ -9,16 +9,22 @@ SIGTERM).
 An interrupt raised while Python runs a finalizer or a C callback (numba compiles through
 such callbacks) cannot propagate and would be lost; while the handlers are active such a
 lost interrupt is delivered again instead of printing a traceback, and :func:`pending`
-stays true so long loops stop at their next check. :func:`deferred` holds the signals back
-over a section that must not be cut in half (moving a run directory into place).
+stays true so long loops stop at their next check. An interrupt that arrives while a module
+is being imported is held until the import has finished: raised inside it, it would leave
+the module half initialised, and a compiled module that imports another (numba's do)
+prints the interrupt as a traceback before turning it into an ``ImportError``.
+:func:`deferred` holds the signals back over a section that must not be cut in half
+(moving a run directory into place).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -48,10 +54,49 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
-def _handler(signum: int, _frame) -> None:
+#: how often the main thread is looked at while an interrupt waits for an import, in s
+_IMPORT_POLL = 0.02
+
+
+def _importing(frame) -> bool:
+    """Whether ``frame`` (a thread's innermost Python frame) runs inside an import."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib._bootstrap"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _after_import(signum: int) -> None:
+    """Deliver ``signum`` again once the main thread has left every import (while the
+    handlers are active)."""
+    main = threading.main_thread().ident or 0
+    while _active.is_set():
+        time.sleep(_IMPORT_POLL)
+        if not _importing(sys._current_frames().get(main)):
+            if _active.is_set():
+                os.kill(os.getpid(), signum)
+            return
+
+
+def _held_for_import(signum: int, frame) -> bool:
+    """If ``frame`` is inside an import, have ``signum`` delivered again after it and
+    return True (the handler then returns without raising)."""
+    if not _importing(frame):
+        return False
+    try:
+        threading.Thread(target=_after_import, args=(signum,), daemon=True).start()
+    except RuntimeError:  # no thread to be had (the interpreter is shutting down): raise now
+        return False
+    return True
+
+
+def _handler(signum: int, frame) -> None:
     global _last, _pending
     _last = signum
     _pending = True
+    if _held_for_import(signum, frame):
+        return
     raise Terminated(signum)
 
 
@@ -59,6 +104,8 @@ def _sigint(signum: int, frame) -> None:
     global _last, _pending
     _last = signum
     _pending = True
+    if _held_for_import(signum, frame):
+        return
     signal.default_int_handler(signum, frame)
 
 
@@ -84,9 +131,6 @@ _active = threading.Event()
 
 
 def _redeliver(signum: int, hook_left: threading.Event) -> None:
-    import os
-    import time
-
     # after the hook has returned (an interrupt raised inside it would be lost again), and a
     # moment later, so that the main thread is back in the code it interrupts
     hook_left.wait(1.0)
@@ -196,6 +240,7 @@ def interrupts_from_signals() -> Iterator[None]:
     if hasattr(signal, "SIGHUP"):
         wanted[signal.SIGHUP] = _handler
     old: dict[signal.Signals, Any] = {}
+    _active.set()  # before the handlers: one that holds a signal for an import checks it
     for sig, fn in wanted.items():
         old[sig] = signal.getsignal(sig)
         if sig == signal.SIGINT and old[sig] is signal.SIG_IGN:
@@ -203,7 +248,6 @@ def interrupts_from_signals() -> Iterator[None]:
         signal.signal(sig, fn)
     old_hook = sys.unraisablehook
     sys.unraisablehook = _unraisable(old_hook)
-    _active.set()
     try:
         yield
     finally:
@@ -218,8 +262,6 @@ def die_with_parent(parent: int) -> bool:
     """In a child process of ``parent``: have the kernel SIGKILL it when its parent dies
     (Linux ``PR_SET_PDEATHSIG``), and leave at once if the parent died before that was
     armed. Returns whether it is armed (False where the platform has no such signal)."""
-    import os
-
     try:
         import ctypes
 
