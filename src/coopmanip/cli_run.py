@@ -142,6 +142,6 @@ def estimation_failed(metrics: dict, out: Path | str) -> bool:
     if est.get("control_ran"):  # the robots could not tell (runner._consensus_verdict)
         what = "the controller ran on these estimates"
     else:  # no reaching time, no convergence figures: control never ran on them
-        what = "control never started (the robots held zero force)"
+        what = "control never started (from the failed step on, the robots held zero force)"
     print(f"coopmanip: {what}; results in {out}", file=sys.stderr)
     return True

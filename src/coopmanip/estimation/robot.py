@@ -323,7 +323,8 @@ def estimator_step(
     """One control step of this robot's estimator (same arguments as ``robot_step``).
 
     Writes the excitation of the current step into ``wrench`` (world frame, N, N m; zero
-    once estimation is done), the estimates into ``state`` and its fields of ``msg``.
+    once estimation is done, and from the step at which the robot learns that a step of
+    the team's failed), the estimates into ``state`` and its fields of ``msg``.
     """
     dt = cfg[L.C_DT]
     k = int(np.round(t / dt))
@@ -375,6 +376,13 @@ def estimator_step(
         _zc_fit_work(t, cfg, state, stamp, ts, in_stage, psi, c, s, wrench)
     elif stage == E.STAGE_M_FIT:
         _m_fit_work(t, k, cfg, state, inbox, n_in, stamp, c, s, wrench)
+    if state[E.S_DIAGT] != 0.0:
+        # a step failed (this robot's flag or one flooded from the team): the schedule's
+        # excitation stops and the robot holds zero wrench; no estimate is published, so
+        # no controller starts either
+        wrench[0] = 0.0
+        wrench[1] = 0.0
+        wrench[2] = 0.0
     _publish(state, stage, c, s)
     _write_message(cfg, state, n_in, k, stage, msg)
 
