@@ -248,6 +248,31 @@ def _team_flags(run: RunResult) -> int:
     return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
 
 
+#: a load that turns more than this per control step in Step 1 spins too fast for the
+#: edges' fit (their sampled relative velocities turn as fast), rad
+STEP1_TURN_PER_STEP = 0.02
+
+
+def _step1_spin(run: RunResult) -> str:
+    """For a failed Step 1: what the simulated load's true rotation rate says, when the
+    excitation spun it too fast for the fit (empty otherwise). The robots cannot tell this
+    (too fast and too weak look alike to the edges' fit); the simulation's truth can."""
+    if run.phase is None or run.omega is None or run.dt is None:
+        return ""
+    in_step1 = np.asarray(run.phase).min(axis=1) == 0
+    omega = np.abs(np.asarray(run.omega, dtype=float)[in_step1])
+    if not omega.size or not np.isfinite(omega).all():
+        return ""
+    peak = float(omega.max())
+    if peak * run.dt <= STEP1_TURN_PER_STEP:
+        return ""
+    return (
+        f"; the simulated load did turn, at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad "
+        "per control step): too fast for the fit, so Step 1's excitation is too strong for "
+        "this team (lower estimator.torque, which acts per robot, or estimator.gain_max)"
+    )
+
+
 def estimation_status(run: RunResult) -> tuple[bool | None, str]:
     """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
 
@@ -274,7 +299,14 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
             u = f" {unit}" if unit else ""
             if np.any(~np.isnan(sig)):
                 value = np.nanmax(sig) if team == "max" else np.nanmin(sig)
-                text += f" ({what}: {value:.3g}{u}, needed {test} {np.nanmax(need):.3g}{u})"
+                need_text = f"needed {test} {np.nanmax(need):.3g}{u}"
+                if np.isfinite(value):
+                    text += f" ({what}: {value:.3g}{u}, {need_text})"
+                else:  # Step 1: a robot with an edge whose fit gave no length
+                    bad = int(np.sum(~np.isfinite(sig)))
+                    text += f" ({what}: not obtained by {bad} of {sig.size} robots; {need_text})"
+        if step == 1:
+            text += _step1_spin(run)
         return False, text
     if run.phase is not None:
         last = np.asarray(run.phase)[-1]

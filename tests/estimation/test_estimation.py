@@ -222,6 +222,8 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     assert code == 3  # EXIT_ESTIMATION_FAILED
     cap = capsys.readouterr()
     assert "Step 1 (edge vectors z_ij) ended without enough signal" in cap.err
+    # no edge was fitted: no predicted error is printed as if there were one
+    assert "length: not obtained by 4 of 4 robots; needed <= 0.1)" in cap.err
     assert "coincide" not in cap.err  # the cause is named, not another one
     assert "reaching time" not in cap.out + cap.err
     import json
@@ -234,7 +236,21 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
 
     run = load_run(out)
     assert np.all(np.isfinite(run.forces))  # the controller never started on garbage
-    assert np.all(run.forces[run.t > 59] == 0.0)
+    # from the failed step (Step 1 is checked at t1 = 20 s) the schedule's excitation
+    # stops: Steps 2-4 would spin and push the load from t = 22 s
+    after = run.t > 20.1
+    assert np.all(run.forces[after] == 0.0) and np.all(run.torques[after] == 0.0)
+    assert np.all(np.abs(run.omega[after]) < 1e-12)  # nothing turned the load
+    # the robots cannot tell too weak from too fast a spin; the simulation's truth can, and
+    # the reason says so when the load turned more than 0.02 rad per control step
+    from dataclasses import replace
+
+    from coopmanip.metrics import estimation_status
+
+    assert "too fast for the fit" not in estimation_status(run)[1]
+    fast = np.where(run.t < 20.0, 25.0, 0.0)  # rad/s: 0.025 rad per step at dt = 1 ms
+    ok, reason = estimation_status(replace(run, omega=fast))
+    assert ok is False and "at up to 25 rad/s (0.025 rad per control step)" in reason
 
 
 def test_coincident_contacts_are_diagnosed(tmp_path, capsys):

@@ -347,7 +347,7 @@ def _fit_edge(
 ) -> float:
     """At ``t_b``: the edge's length ``E_D`` and ``z_ij^B`` (``E_ZB``) from its fit, if its
     rotation was seen (mean ``|w_f|^2`` above ``needed``). Returns the predicted relative
-    error of its length (inf when not resolved)."""
+    error of its length (inf when the fit gave no positive length)."""
     fx = state[b + E.E_WF]
     fy = state[b + E.E_WF + 1]
     nf = np.sqrt(fx * fx + fy * fy)
@@ -365,7 +365,7 @@ def _fit_edge(
         eps = np.sqrt(2.0 * cfg[E.C_SIG] ** 2 / (nn * power) / min(var_a, 1.0))
     # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
     if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0 or not power > needed:
-        return eps
+        return np.inf
     sxx = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
     sxy = (
         state[b + E.E_SXY]
@@ -373,9 +373,11 @@ def _fit_edge(
         / sw
     )
     if not sxx > 1e-12 * sw:
-        return eps
+        return np.inf
     d = fit_length(state, b, sxy / sxx, tau, noise)
     state[b + E.E_D] = d
+    if not d > 0.0:
+        return np.inf  # no length: Step 2.1 flags the edge as not fitted
     # the LS intercept is c = -z_ij(t_s) (a constant, so it passes the filter unlagged)
     # plus the window mean of the integrated noise. Frame B = the load at t_m:
     # z_ij(t_m) = I(t_m) - c, the raw integral at t_m less the intercept, whose noise is
