@@ -79,13 +79,16 @@ def test_g_hat_is_identity_for_exact_estimates(n, seed, m, J):
         return
     S = float(np.sum(z_i**2))
     I3 = np.eye(3)
-    np.testing.assert_allclose(T.g_hat(m, J, z_i, z_C, m, J, S, z_i, z_C), I3, atol=1e-11)
+    # round-off grows with the ratio of m to J (the rows mix force / m and torque / J):
+    # over 20,000 random cases the largest error was 0.95e-13 max(1, m/J, J/m)
+    tol = 1e-12 * max(10.0, m / J, J / m)
+    np.testing.assert_allclose(T.g_hat(m, J, z_i, z_C, m, J, S, z_i, z_C), I3, atol=tol)
     # per-robot arrays (every robot holding the exact values), and S_hat = None
     per = T.g_hat(m, J, z_i, z_C, np.full(n, m), np.full(n, J), None, z_i, np.tile(z_C, (n, 1)))
-    np.testing.assert_allclose(per, I3, atol=1e-11)
+    np.testing.assert_allclose(per, I3, atol=tol)
     for printed in (False, True):
         G11 = T.g_hat_eq11(m, J, z_i, z_C, m, J, S, z_i, z_C, printed=printed)
-        np.testing.assert_allclose(G11, I3, atol=1e-11)
+        np.testing.assert_allclose(G11, I3, atol=tol)
 
 
 @settings(max_examples=150, deadline=None)
