@@ -490,6 +490,7 @@ def test_5_sigterm_saves_partial_results_and_exits_143(tmp_path):
         [sys.executable, "-m", "coopmanip.cli", "run", "paper-n4", "--out", str(out),
          "--no-plots", "--set", "duration=3000"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        env={**os.environ, "COOPMANIP_PROGRESS_EVERY": "0.2"},  # a line soon, in a pipe
     )  # fmt: skip
     chunks: list[bytes] = []
     reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: p.stderr.read1(), b"")))

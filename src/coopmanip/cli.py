@@ -152,16 +152,9 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         nonlocal bar
         if not args.quiet:
             print(f"format: {info.format.upper()}: {info.reason}", flush=True)
-            from tqdm import tqdm
+            from coopmanip.progress import bar as progress_bar
 
-            bar = tqdm(
-                total=info.n_frames,
-                desc="rendering",
-                unit="frame",
-                file=sys.stderr,
-                leave=False,
-                dynamic_ncols=True,
-            )
+            bar = progress_bar("rendering", "frame", total=info.n_frames)
 
     def progress(done: int, total: int) -> None:
         if bar is not None:

@@ -12,21 +12,13 @@ __all__ = ["cmd_run", "fmt_s", "progress_bar", "run_summary", "warn"]
 
 
 def progress_bar(desc: str, quiet: bool):
-    """A tqdm progress callback that only appears for runs longer than one second."""
+    """A progress callback (:func:`coopmanip.progress.bar`) that only appears for runs
+    longer than one second, and the function that ends it."""
     if quiet:
         return None, lambda: None
-    from tqdm import tqdm
+    from coopmanip.progress import bar as progress
 
-    bar = tqdm(
-        total=None,
-        desc=desc,
-        unit="step",
-        unit_scale=True,
-        delay=1.0,
-        file=sys.stderr,
-        leave=False,
-        dynamic_ncols=True,
-    )
+    bar = progress(desc, "step", total=None, unit_scale=True, delay=1.0)
 
     def update(done: int, total: int) -> None:
         if bar.total != total:

@@ -315,12 +315,9 @@ COMPACT_SHARE = 20.0
 
 
 def _bar(name: str, total: int, initial: int):
-    from tqdm import tqdm
+    from coopmanip.progress import bar
 
-    return tqdm(
-        total=total, initial=initial, desc=name, unit="trial", file=sys.stderr,
-        dynamic_ncols=True, leave=False, smoothing=0.1,
-    )  # fmt: skip
+    return bar(name, "trial", total=total, initial=initial, smoothing=0.1)
 
 
 def _tick(bar, counts: Counter, total: int) -> None:

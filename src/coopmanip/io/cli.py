@@ -9,7 +9,6 @@ match the format is an error (nothing is written under another name).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from coopmanip.errors import CoopmanipError
@@ -72,9 +71,9 @@ def export_run_dir(
 def _bar(desc: str, quiet: bool):
     if quiet:
         return None, lambda: None
-    from tqdm import tqdm
+    from coopmanip.progress import bar as progress
 
-    bar = tqdm(total=None, desc=desc, unit="sample", delay=1.0, file=sys.stderr, leave=False)
+    bar = progress(desc, "sample", total=None, delay=1.0)
 
     def update(done: int, total: int) -> None:
         if bar.total != total:
