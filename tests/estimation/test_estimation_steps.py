@@ -31,6 +31,7 @@ from coopmanip.estimation.inertia import (
     whole_periods,
 )
 from coopmanip.estimation.mass import mass_sample, reg_mass_slope, reg_mass_speed
+from coopmanip.estimation.probe import PROBE_TURN_BIG, probe_own, probe_turn
 from coopmanip.estimation.robot import _write_message, init_state
 from coopmanip.robot import layout as L
 
@@ -111,6 +112,115 @@ def test_step1_fits_edge_lengths_frame_b_and_attitude(tau):
     assert state[E.S_PSI] == pytest.approx(theta(t_b) - theta(t_m), abs=3 * tol)
     assert state[E.S_WPAIR] == pytest.approx(omega(t_b - tau), rel=3 * tol)  # filter lag
     assert state[E.S_INFO + 1] == E.STEP1_REL_NEEDED
+
+
+def _profile(amp: float, t1: float):
+    """The Step 1 profile's rotation angle theta(t) and rate omega(t) (rad, rad/s), peak
+    rate 2 amp."""
+
+    def theta(t):
+        return amp * (t - t1 / (2 * np.pi) * np.sin(2 * np.pi * t / t1))
+
+    def omega(t):
+        return amp * (1.0 - np.cos(2 * np.pi * t / t1))
+
+    return theta, omega
+
+
+@pytest.mark.parametrize("sig", [0.0, 0.2])
+def test_probe_turn_is_the_angle_the_load_turned_through_several_turns(sig):
+    """The probe's turn: the angle the own contact velocity turned since the profile's
+    start, unwrapped through 9 rad; exact without noise, within the filter's lag and the
+    noise of two directions with it. A restart counts afresh, and a brake is skipped."""
+    t1, dt, amp = 40.0, 0.002, 2.5
+    cfg, state = _records(sig=sig, dt=dt)
+    cfg[E.C_T1] = t1
+    cfg[E.C_FTAU] = 0.25 if sig else 0.0
+    theta, omega = _profile(amp, t1)
+    r = np.array([1.3, -0.6])  # contact point from the CoM, body frame (m)
+    rng = np.random.default_rng(3)
+    t_end = 10.0  # theta = 9.1 rad
+    first = None
+    for k in range(int(round(t_end / dt)) + 1):
+        t = k * dt
+        v = omega(t) * _perp(_rot(theta(t)) @ r) + sig * rng.standard_normal(2)
+        probe_turn(cfg, state, v[0], v[1], t)
+        if first is None and not np.isnan(state[E.S_PROBE_VLAST]):
+            first = t
+    assert theta(t_end) > 9.0
+    if sig == 0.0:
+        assert state[E.S_PROBE_TURN] == pytest.approx(theta(t_end) - theta(first), abs=1e-9)
+    else:  # lag atan(omega tau) at the end (0.6 rad) less that at the first sample counted
+        lag = np.arctan(omega(t_end) * 0.25) - np.arctan(omega(first) * 0.25)
+        want = theta(t_end) - theta(first) - lag
+        assert abs(state[E.S_PROBE_TURN] - want) < 0.15, (state[E.S_PROBE_TURN], want)
+    # before the current profile's start (a brake) nothing is counted
+    state[E.S_G1START] = t_end + 5.0
+    turn = state[E.S_PROBE_TURN]
+    probe_turn(cfg, state, 0.0, 3.0, t_end + 1.0)
+    assert state[E.S_PROBE_TURN] == turn
+
+
+@pytest.mark.parametrize("sig", [0.0, 0.2])
+def test_probe_reads_edge_speeds_once_the_load_turned_too_far_for_its_integrals(sig):
+    """At the probe time a load that has turned 5 rad leaves each edge's integral at the
+    chord, 2 |z| sin(theta / 2), not the arc |z| theta: read as before it says about 17x
+    too little power. With the turn, the probe reads the edge's filtered speed, with the
+    filter's lag taken out: u^2 = (omega_pk |z_ij|)^2 of the nominal profile."""
+    t1, dt = 40.0, 0.001
+    tau = 0.25 if sig else 0.0
+    cfg, state = _records(sig=sig, dt=dt)
+    cfg[E.C_T1] = t1
+    cfg[E.C_FTAU] = tau
+    t = 0.175 * t1  # the probe time
+    amp = 5.0 / _profile(1.0, t1)[0](t)  # theta(t) = 5 rad
+    theta, omega = _profile(amp, t1)
+    w_pk = 2 * amp
+    zb = np.array([0.03, 0.025])  # a short edge of a large team, body frame (m)
+    z0, zt = zb, _rot(theta(t)) @ zb
+    b = E.S_EDGE
+    state[b + E.E_IR : b + E.E_IR + 2] = zt - z0  # the integral of w since the start
+    w = omega(t) * _perp(zt)
+    alpha = dt / (tau + dt)
+    noise_f = 4.0 * sig**2 * alpha / (2.0 - alpha)
+    # the filtered pair of a vector turning at omega: |w| / sqrt(1 + (omega tau)^2), and the
+    # filtered noise's power on top
+    wf = w / np.sqrt(1.0 + (omega(t) * tau) ** 2)
+    state[b + E.E_WF : b + E.E_WF + 2] = wf * np.sqrt(1.0 + noise_f / (wf @ wf))
+    u2 = (w_pk * np.hypot(*zb)) ** 2
+    state[E.S_PROBE_TURN] = 0.0  # (no turn counted: the edges' integrals are read)
+    chord = probe_own(cfg, state, 1, t)
+    state[E.S_PROBE_TURN] = theta(t)
+    speed = probe_own(cfg, state, 1, t)
+    assert theta(t) > PROBE_TURN_BIG
+    assert speed == pytest.approx(u2, rel=1e-9)
+    if sig == 0.0:
+        assert chord == pytest.approx(u2 * (np.sin(2.5) / 2.5) ** 2, rel=1e-9)
+    assert chord < u2 / 15  # 0 with the noise: not resolved at all
+
+
+def test_a_large_team_probe_does_not_mistake_a_fast_spin_for_a_weak_one():
+    """300 robots on paper-n10's ring spin the load 5.8 rad by the probe time: read from
+    the edges' integrals, the weakest edge was not even resolved and the gain was raised
+    tenfold, twice (the load then spun at 566 rad/s and Step 1 failed). Read from their
+    speeds, the weakest edge is weak for the noise, and the gain rises by what it needs."""
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.engine import EngineRun, run_in_chunks
+
+    spec = build_spec(
+        load_scenario(
+            "paper-n10", ["team.n=300", 'graph.kind="ring"', "duration=8.1", "log.every=100"]
+        )
+    )
+    run = EngineRun(spec)
+    try:
+        run_in_chunks(run, spec.n_steps + 1, run.advance, None, 0.1)
+    finally:
+        run.close_draws()
+    gain = run.state[:, E.S_GAIN]
+    assert np.all(gain == gain[0]) and np.all(run.state[:, E.S_G1START] == 8.0)
+    assert 1.5 < gain[0] < 5.0, gain[0]  # restarted stronger at the decision (t = 8 s)
 
 
 def test_step1_without_rotation_fits_nothing():

@@ -1,7 +1,8 @@
 """Step 1 of Sec. IV-A: the relative position ``z_ij`` of every graph edge.
 
-Excitation: every robot applies the same local torque ``tau_i = tau_0 sin(2 pi t / T1)``
-and no force, so the load spins in place (``F = 0``) with
+Excitation (``estimation/probe.py``, which also adapts it): every robot applies the same
+local torque ``tau_i = tau_0 sin(2 pi t / T1)`` and no force, so the load spins in place
+(``F = 0``) with
 ``omega(t) = (n tau_0 T1 / (2 pi J)) (1 - cos(2 pi t / T1)) >= 0`` starting from rest:
 the rotation rate never changes sign and returns to zero at ``T1``.
 
@@ -30,23 +31,7 @@ to about 2.4 cm). It is scaled to the fitted length ``d_ij``. ``psi_hat(t_b)`` i
 circular mean over the robot's edges of
 the angle from ``z_ij^B`` to the filtered axis, plus the filter's lag ``atan(omega tau)``.
 
-Adaptive excitation (the robots know neither m nor J): at ``t_0 + PROBE_AT T1`` every
-robot predicts, from its edges' raw integrals ``|int w_ij| ~ |z_ij| theta``, the peak edge
-speed of the nominal profile on its weakest edge; the team agrees on the minimum by
-min-flooding it through the messages until ``t_0 + PROBE_END T1`` (the decision is taken
-by the clock, so every robot takes the same one at the same step). If the fit window will
-see at least ``PROBE_LO`` times the needed relative-velocity power and the peak edge speed
-is within ``[PROBE_U_LO, PROBE_U_HI]`` (m/s) the profile is kept (the presets: nothing
-changes). Too weak for the noise or too slow for the fit's arc: the profile restarts now
-with the gain aiming at ``PROBE_AIM`` times the needed power and at least ``PROBE_U_AIM``;
-not resolved at all: the gain steps up by ``PROBE_STEP`` and the probe runs once more.
-Too fast (a light load spins fast, which degrades the fit and the later steps; a quiet
-sensor is no reason to weaken the excitation, since the later steps' accuracy is not set
-by Step 1's noise alone): the team first brakes with the time
-mirror of the torque so far, which returns the rotation rate to its initial value whatever
-J is, then restarts gently. Gains stay within ``[1 / C_GMAX, C_GMAX]``; Steps 2-4 scale
-their excitation by ``g D / T1`` of the final profile (``D`` its duration). At ``t_b`` the
-step reports the predicted relative error of its weakest edge length,
+At ``t_b`` the step reports the predicted relative error of its weakest edge length,
 ``sqrt(2 sigma^2 / (N P var(a)))`` (``N`` samples of power ``P``, ``var(a)`` the spread
 of the edge's axis over the window), against ``STEP1_REL_NEEDED``.
 
@@ -61,181 +46,18 @@ import numpy as np
 
 from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
-from coopmanip.estimation.common import min_flood
-from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.robot import layout as L
 
-__all__ = ["fit_length", "probe_step", "step1_agree", "step1_excitation", "step1_update"]
+__all__ = ["FIT_POWER", "fit_length", "step1_agree", "step1_update"]
 
 FIT_START = 0.3  #: t_a as a fraction of the excitation profile [t_0, T1]
 FIT_END = 0.8  #: t_b alike
 #: frame B's instant t_m alike: the weighted median of the fit's weights (1 - cos)^2 over
 #: [FIT_START, FIT_END], where the edge's position is best known from the window
 FIT_MID = 0.51
-PROBE_AT = 0.175  #: probe time after the profile's start, / T1: own value from the edges
-PROBE_END = 0.2  #: decision time after the profile's start, / T1 (after a min-flood)
 #: mean over [FIT_START, FIT_END] of the squared normalised rate ((1 - cos)/2)^2
 FIT_POWER = 0.6777
-PROBE_LO = 1.6  #: keep the profile if the predicted fit power is >= this x the needed one
-#: ... and the weakest edge's peak relative speed omega_pk |z_ij| (m/s) is in
-#: [PROBE_U_LO, PROBE_U_HI]: below, the fit's arc is too short whatever the noise; above,
-#: the spin is too fast for the later steps. Both are physical limits, independent of sigma
-#: (an SNR far above the need is no reason to weaken the excitation).
-PROBE_U_LO = 0.12
-PROBE_U_HI = 0.7
-PROBE_U_AIM = 0.3  #: when adapting, aim at least at this peak relative speed, m/s
-PROBE_AIM = 4.0  #: when adapting up, aim at least at this x the needed power
-PROBE_AIM_STRONG = 10.0  #: when adapting down, at least this x (keep the arc the fit needs)
-PROBE_STEP = 10.0  #: gain step when the probe could not resolve the rotation
-PROBE_ROUNDS = 2  #: at most this many probe decisions
 SETTLE = 6.0  #: the fit's filtered integral starts this many time constants before t_a
-
-
-@njit
-def step1_excitation(t: float, cfg: np.ndarray, state: np.ndarray, wrench: np.ndarray) -> None:
-    """Step 1 wrench: no force, local torque ``g tau_0 sin(2 pi (t - t_0) / (T1 - t_0))``
-    (N m), ``g = 1``, ``t_0 = 0`` unless the probe adapted it; while braking, the mirror
-    image (in time, negated) of the profile being left, which returns the load's rotation
-    rate to its value at that profile's start whatever J is. The profile's sine comes
-    from the anchor ``S_EXC_CS`` of ``state``."""
-    t0 = state[E.S_G1START]
-    t1 = cfg[E.C_T1]
-    if t < t0 and not np.isnan(state[E.S_BRAKE0]):
-        b0 = state[E.S_BRAKE0]
-        tm = 2.0 * state[E.S_BRAKE_T] - t  # mirror time
-        wrench[2] = (
-            -state[E.S_BRAKE_G] * cfg[E.C_TAU0] * np.sin(2.0 * np.pi * (tm - b0) / (t1 - b0))
-        )
-        return
-    _c, sp = anchored_cos_sin(state, E.S_EXC_CS, 2.0 * np.pi * (t - t0) / (t1 - t0))
-    wrench[2] = state[E.S_GAIN] * cfg[E.C_TAU0] * sp
-
-
-@njit
-def _theta_unit(a: float) -> float:
-    """Angle turned at fraction ``a`` of a profile, per unit peak rate and duration."""
-    return 0.5 * (a - np.sin(2.0 * np.pi * a) / (2.0 * np.pi))
-
-
-@njit
-def probe_own(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> float:
-    """This robot's estimate of the nominal peak speed^2 ``u^2`` of its weakest edge
-    (m^2/s^2): ``u = omega_pk |z_ij|`` with ``omega_pk = n tau_0 T1 / (pi J)`` the peak
-    rate of the nominal profile; 0 when the edge's signal is not above its noise.
-
-    The current profile (gain ``g``, start ``t_0``, duration ``D = T1 - t_0``) has turned
-    the load by ``theta = g u (D / T1) D theta_unit(a) / |z_ij|`` at ``t = t_0 + a D``, so
-    the raw integral since ``t_0``, ``|int w_ij| ~ |z_ij| theta``, gives ``u`` once the
-    integrated noise power ``4 sigma^2 dt (t - t_0)`` is subtracted. The integral is a
-    matched filter for this slow signal, far more sensitive than the power of ``w_ij``.
-    """
-    t1 = cfg[E.C_T1]
-    t0 = state[E.S_G1START]
-    D = t1 - t0
-    noise = 4.0 * cfg[E.C_SIG] ** 2 * cfg[L.C_DT] * (t - t0)
-    scale = state[E.S_GAIN] * (D / t1) * D * _theta_unit((t - t0) / D)
-    best = np.inf
-    for sl in range(n_in):
-        b = E.S_EDGE + sl * E.EW
-        d2 = state[b + E.E_IR] ** 2 + state[b + E.E_IR + 1] ** 2 - noise
-        # below 4x the noise power the signal is not resolved: report it as none
-        v2 = d2 / (scale * scale) if d2 > 3.0 * noise + 1e-30 else 0.0
-        if v2 < best:
-            best = v2
-    return best
-
-
-@njit
-def _restart(state: np.ndarray, n_in: int, t0: float, g: float) -> None:
-    state[E.S_G1START] = t0
-    state[E.S_GAIN] = g
-    for sl in range(n_in):
-        b = E.S_EDGE + sl * E.EW
-        state[b + E.E_IR] = 0.0
-        state[b + E.E_IR + 1] = 0.0
-
-
-@njit
-def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> None:
-    """Decide Step 1's excitation from the team's weakest edge (``S_PROBE``, min-flooded,
-    so every robot decides the same): keep the current profile if the fit window will see
-    at least ``PROBE_LO`` times the needed power at a peak edge speed within
-    ``[PROBE_U_LO, PROBE_U_HI]``; if the signal was not resolved, restart now with
-    ``PROBE_STEP`` times the gain and probe again (once); if it was, restart now (too weak
-    or too slow) or after braking (too fast) with the gain that aims at ``PROBE_AIM``
-    (``PROBE_AIM_STRONG`` when braking) times the needed power and at least ``PROBE_U_AIM``,
-    within ``[1 / C_GMAX, C_GMAX]``.
-    """
-    gmax = cfg[E.C_GMAX]
-    state[E.S_PROBE_ROUND] += 1.0
-    state[E.S_PROBE_DONE] = 2.0
-    if not gmax > 1.0:
-        return
-    t1 = cfg[E.C_T1]
-    tau = cfg[E.C_FTAU]
-    dt = cfg[L.C_DT]
-    alpha = dt / (tau + dt)
-    noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
-    need = E.STEP1_SNR_NEEDED * noise
-    u2 = state[E.S_PROBE]
-    if not np.isfinite(u2):
-        return  # no edge seen at all (no neighbour): nothing to base a decision on
-    g = state[E.S_GAIN]
-    t0 = state[E.S_G1START]
-    D = t1 - t0
-
-    if noise <= 0.0:
-        if u2 > 0.0:
-            return  # noise-free: any resolved rotation is enough
-        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
-            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
-            state[E.S_PROBE_DONE] = 0.0
-        else:
-            _restart(state, n_in, t, gmax)
-        return
-    sp2 = u2 * (g * D / t1) ** 2  # the weakest edge's peak relative speed^2, m^2/s^2
-    p = FIT_POWER * sp2
-    if u2 <= 0.0:  # not resolved: step the gain up and look again
-        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
-            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
-            state[E.S_PROBE_DONE] = 0.0
-        else:
-            _restart(state, n_in, t, gmax)
-        return
-    if p < PROBE_LO * need or sp2 < PROBE_U_LO**2:
-        # too weak for the noise, or too slow for the fit's arc: restart now, stronger
-        aim = max(PROBE_AIM * need / FIT_POWER, PROBE_U_AIM**2)
-        Df = t1 - t
-        gn = np.sqrt(aim / u2) * t1 / Df
-        _restart(state, n_in, t, min(max(gn, g), gmax))
-        return
-    if sp2 <= PROBE_U_HI**2:
-        return
-    # too fast: brake by the mirror image of the profile so far, then restart gently
-    aim = max(PROBE_AIM_STRONG * need / FIT_POWER, PROBE_U_AIM**2)
-    tb = t + (t - t0)
-    Df = t1 - tb
-    gn = np.sqrt(aim / u2) * t1 / Df
-    state[E.S_BRAKE0] = t0
-    state[E.S_BRAKE_T] = t
-    state[E.S_BRAKE_G] = g
-    _restart(state, n_in, tb, min(max(gn, 1.0 / gmax), g))
-
-
-@njit
-def probe_step(cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, t: float):
-    """The probe's work in one Step 1 control step (clock-driven, so the team is in step)."""
-    if state[E.S_PROBE_DONE] == 2.0:
-        return
-    t1 = cfg[E.C_T1]
-    t0 = state[E.S_G1START]
-    if state[E.S_PROBE_DONE] == 0.0 and t >= t0 + PROBE_AT * t1:
-        state[E.S_PROBE] = probe_own(cfg, state, n_in, t)
-        state[E.S_PROBE_DONE] = 1.0
-    if state[E.S_PROBE_DONE] == 1.0:
-        min_flood(state, E.S_PROBE, inbox, n_in, E.MSG_PROBE)  # the team's weakest edge
-        if t >= t0 + PROBE_END * t1:
-            probe_decide(cfg, state, n_in, t)
 
 
 @njit

@@ -143,7 +143,13 @@ S_PSI_CS = S_REG5 + 20
 #: profile (Steps 1-3) and the common force (Steps 3-4), so that the cosines of a phase
 #: that advances a little every step need no libm call (geometry.anchored_cos_sin)
 S_EXC_CS = S_PSI_CS + 3
-NSTATE_EST = S_EXC_CS + 6 + 7  # (7 reserved)
+#: Step 1 probe: this robot's low-passed own contact velocity (2, m/s), its last sample
+#: well above the noise (2, m/s; NaN: none yet) and the angle that velocity has turned
+#: since the current profile's start (rad), counted over such samples
+S_PROBE_VF = S_EXC_CS + 6
+S_PROBE_VLAST = S_PROBE_VF + 2
+S_PROBE_TURN = S_PROBE_VF + 4
+NSTATE_EST = S_EXC_CS + 6 + 7  # (2 reserved)
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE
@@ -393,7 +399,10 @@ STATE_TABLE = Segment(
         Field("S_REG5", 20, "", "Step 2.3: weighted normal equations of the attitude fit"),
         Field("S_PSI_CS", 3, "rad, -, -", "S_PSI when last propagated, its cosine and sine"),
         Field("S_EXC_CS", 6, "rad, -, -", "anchors of the profile's and the force's phases"),
-        Reserved(L.NSTATE - L.S_EST_BASE - 489),
+        Field("S_PROBE_VF", 2, "m/s", "Step 1 probe: own contact velocity, low-passed"),
+        Field("S_PROBE_VLAST", 2, "m/s", "... its last sample well above the noise (NaN: none)"),
+        Field("S_PROBE_TURN", 1, "rad", "... the angle it turned since the profile's start"),
+        Reserved(L.NSTATE - L.S_EST_BASE - 494),
     ),
 )
 MSG_TABLE = Segment(

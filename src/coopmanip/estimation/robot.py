@@ -49,7 +49,7 @@ from coopmanip.estimation.common import (
     propagate_attitude,
 )
 from coopmanip.estimation.diagnosis import flood_diagnosis
-from coopmanip.estimation.edges import probe_step, step1_excitation, step1_update
+from coopmanip.estimation.edges import step1_update
 from coopmanip.estimation.inertia import (
     attitude_sample,
     centroid_step,
@@ -57,6 +57,7 @@ from coopmanip.estimation.inertia import (
     spin_torque,
 )
 from coopmanip.estimation.mass import hold_rotation, mass_sample, probe4_step
+from coopmanip.estimation.probe import probe_step, probe_turn, step1_excitation
 from coopmanip.estimation.schedule import PHASE_OF_STAGE, stage_of, stage_phase, stage_start
 from coopmanip.estimation.stages import enter_stage, entry_kernels
 from coopmanip.model.geometry import rotated
@@ -91,6 +92,9 @@ def init_state(state: np.ndarray) -> None:
     state[E.S_INFO : E.S_INFO + E.NINFO] = np.nan
     state[E.S_PSI_CS : E.S_PSI_CS + 3] = np.nan
     state[E.S_EXC_CS : E.S_EXC_CS + 6] = np.nan
+    state[E.S_PROBE_VF : E.S_PROBE_VF + 2] = 0.0
+    state[E.S_PROBE_VLAST : E.S_PROBE_VLAST + 2] = np.nan
+    state[E.S_PROBE_TURN] = 0.0
 
 
 @njit_inline
@@ -357,6 +361,8 @@ def estimator_step(
 
     # ---- stage work: excitation, regressors (for this step), pair-time updates
     if stage == E.STAGE_EDGES:
+        if state[E.S_PROBE_DONE] < 2.0:
+            probe_turn(cfg, state, meas[L.M_VX], meas[L.M_VY], t)
         probe_step(cfg, state, inbox, n_in, t)
         step1_excitation(t, cfg, state, wrench)
     elif stage == E.STAGE_CENTROID:
@@ -404,6 +410,7 @@ def step_kernels() -> list[tuple[Any, tuple]]:
         (enter_stage, (i8, f8, v, v, m, i8)),
         *entry_kernels(f8, i8, v, m),
         (stage_start, (i8, v)),
+        (probe_turn, (v, v, f8, f8, f8)),
         (probe_step, (v, v, m, i8, f8)),
         (step1_excitation, (f8, v, v, v)),
         (centroid_step, (v, v, m, i8, i8)),
