@@ -348,9 +348,10 @@ def estimation_diagnosis(run: RunResult) -> list[str]:
         eps = np.asarray(info, dtype=float)[-1, :, 0]
         if np.any(np.isfinite(eps)) and STEP1_REL_WARN < np.nanmax(eps) <= STEP1_REL_NEEDED:
             msgs.append(
-                f"Step 1: predicted relative error of the weakest edge length "
-                f"{np.nanmax(eps):.3g} (> {STEP1_REL_WARN:g}): the schedule is short for this "
-                "sensor noise; expect degraded estimates (lengthen estimator.t1)"
+                f"Step 1: predicted relative error of the weakest edge vector "
+                f"{np.nanmax(eps):.3g} (> {STEP1_REL_WARN:g}): the schedule or the edges are "
+                "short for this sensor noise; expect degraded estimates (a longer estimator.t1 "
+                "sharpens the edge lengths, not the directions of short edges)"
             )
     return msgs
 

@@ -223,7 +223,7 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     cap = capsys.readouterr()
     assert "Step 1 (edge vectors z_ij) ended without enough signal" in cap.err
     # no edge was fitted: no predicted error is printed as if there were one
-    assert "length: not obtained by 4 of 4 robots; needed <= 0.1)" in cap.err
+    assert "vector: not obtained by 4 of 4 robots; needed <= 0.1)" in cap.err
     assert "coincide" not in cap.err  # the cause is named, not another one
     assert "reaching time" not in cap.out + cap.err
     import json

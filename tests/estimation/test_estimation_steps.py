@@ -223,6 +223,43 @@ def test_a_large_team_probe_does_not_mistake_a_fast_spin_for_a_weak_one():
     assert 1.5 < gain[0] < 5.0, gain[0]  # restarted stronger at the decision (t = 8 s)
 
 
+def test_step1_predicts_the_direction_error_of_short_edges():
+    """The fit's intercept fixes an edge's direction to sigma window / sqrt(6 N) metres
+    across it, whatever its length. 100 robots on paper-n10's ring have 12 cm edges: their
+    lengths are known to 1-2 %, their directions to about 10 %; the edge vector's predicted
+    error (``S_INFO``) says so, and Step 1 fails instead of handing Step 2 a geometry
+    whose errors add up around the ring (J came out 13 % off)."""
+    from coopmanip.scenario.build import build_spec
+    from coopmanip.scenario.loader import load_scenario
+    from coopmanip.sim.engine import EngineRun, run_in_chunks
+
+    over = ["team.n=100", 'graph.kind="ring"', "duration=40.05", "log.every=5"]
+    spec = build_spec(load_scenario("paper-n10", over))
+    run = EngineRun(spec)
+    try:
+        run_in_chunks(run, spec.n_steps + 1, run.advance, None, 0.1)
+    finally:
+        run.close_draws()
+    a = run.arrays()
+    st, cb = run.state, run.contacts_body
+    across, predicted = [], []
+    for i in range(100):
+        for sl in range(int(run.n_in[i])):
+            b = E.S_EDGE + sl * E.EW
+            j = int(st[i, b + E.E_ID])
+            th = np.interp(st[i, b + E.E_TM], a["t"], a["theta"])  # frame B's attitude
+            z = _rot(th) @ (cb[i] - cb[j])
+            got = st[i, b + E.E_ZB : b + E.E_ZB + 2]
+            across.append((z[0] * got[1] - z[1] * got[0]) / np.hypot(*z))  # m
+            window = 0.5 * (40.0 - st[i, E.S_G1START])
+            predicted.append(0.2 * window / np.sqrt(6.0 * st[i, b + E.E_N]))
+    ratio = np.sqrt(np.mean(np.square(across))) / np.sqrt(np.mean(np.square(predicted)))
+    assert 0.75 < ratio < 1.33, ratio  # measured 0.97 on rings of 10, 100 and 300
+    assert np.all(st[:, E.S_STEP1_LEN] < 0.03)  # the lengths alone would pass
+    assert np.max(st[:, E.S_INFO]) > E.STEP1_REL_NEEDED
+    assert np.any(st[:, E.S_DIAG].astype(int) & E.DIAG_NO_ROTATION)
+
+
 def test_step1_without_rotation_fits_nothing():
     """No rotation, no edge: the fit leaves every length undefined (0) at t_b."""
     cfg, state = _records(sig=0.01)

@@ -31,9 +31,10 @@ to about 2.4 cm). It is scaled to the fitted length ``d_ij``. ``psi_hat(t_b)`` i
 circular mean over the robot's edges of
 the angle from ``z_ij^B`` to the filtered axis, plus the filter's lag ``atan(omega tau)``.
 
-At ``t_b`` the step reports the predicted relative error of its weakest edge length,
-``sqrt(2 sigma^2 / (N P var(a)))`` (``N`` samples of power ``P``, ``var(a)`` the spread
-of the edge's axis over the window), against ``STEP1_REL_NEEDED``.
+At ``t_b`` the step reports the predicted relative error of its weakest edge vector,
+against ``STEP1_REL_NEEDED``: that of the length, ``sqrt(2 sigma^2 / (N P var(a)))`` (``N``
+samples of power ``P``, ``var(a)`` the spread of the edge's axis over the window), and that
+of the direction, ``sigma window / (|z_ij| sqrt(6 N))`` (``_fit_edge``), in quadrature.
 
 The two ends of an edge see the same samples (negated), so they compute the same
 ``d_ij``; to be exact under packet loss the lower-indexed robot's ``z_ij^B`` is adopted
@@ -165,11 +166,27 @@ def _add_fit_sample(state: np.ndarray, b: int) -> None:
 
 @njit_inline
 def _fit_edge(
-    cfg: np.ndarray, state: np.ndarray, b: int, tau: float, noise: float, needed: float
-) -> float:
+    cfg: np.ndarray,
+    state: np.ndarray,
+    b: int,
+    tau: float,
+    noise: float,
+    needed: float,
+    window: float,
+) -> tuple:
     """At ``t_b``: the edge's length ``E_D`` and ``z_ij^B`` (``E_ZB``) from its fit, if its
     rotation was seen (mean ``|w_f|^2`` above ``needed``). Returns the predicted relative
-    error of its length (inf when the fit gave no positive length)."""
+    errors ``(vector, length)`` of the edge (inf when the fit gave no positive length): the
+    vector's is that of its length and that of its direction in quadrature.
+
+    The direction comes from the fit's intercept, whose error is the integrated noise
+    referred to ``t_m``: a random walk of ``2 sigma^2 h`` per sample of spacing
+    ``h = window / N`` per component, whose deviation from its weighted window mean has a
+    variance of about ``window / 12`` of that rate (a Brownian motion against its mean over
+    the window, taken at the middle). Across the edge this is ``sigma window / sqrt(6 N)``
+    metres whatever the edge's length (measured on rings of 10, 100 and 300 robots of
+    paper-n10: 0.011 m, against 0.0115 m predicted), so a short edge's direction is poor
+    however well its length is known, and a longer window does not sharpen it."""
     fx = state[b + E.E_WF]
     fy = state[b + E.E_WF + 1]
     nf = np.sqrt(fx * fx + fy * fy)
@@ -187,7 +204,7 @@ def _fit_edge(
         eps = np.sqrt(2.0 * cfg[E.C_SIG] ** 2 / (nn * power) / min(var_a, 1.0))
     # rotation seen? mean |w_f|^2 must stand well above the filtered noise power
     if state[b + E.E_HAVE] <= 0.0 or nf <= 0.0 or sw <= 0.0 or not power > needed:
-        return np.inf
+        return np.inf, np.inf
     sxx = state[b + E.E_SXX] - (state[b + E.E_SA] ** 2 + state[b + E.E_SA + 1] ** 2) / sw
     sxy = (
         state[b + E.E_SXY]
@@ -195,11 +212,12 @@ def _fit_edge(
         / sw
     )
     if not sxx > 1e-12 * sw:
-        return np.inf
+        return np.inf, np.inf
     d = fit_length(state, b, sxy / sxx, tau, noise)
     state[b + E.E_D] = d
     if not d > 0.0:
-        return np.inf  # no length: Step 2.1 flags the edge as not fitted
+        return np.inf, np.inf  # no length: Step 2.1 flags the edge as not fitted
+    eps_dir = cfg[E.C_SIG] * window / (d * np.sqrt(6.0 * nn))
     # the LS intercept is c = -z_ij(t_s) (a constant, so it passes the filter unlagged)
     # plus the window mean of the integrated noise. Frame B = the load at t_m:
     # z_ij(t_m) = I(t_m) - c, the raw integral at t_m less the intercept, whose noise is
@@ -214,7 +232,7 @@ def _fit_edge(
     if nc > 0.0:
         state[b + E.E_ZB] = -cx * d / nc
         state[b + E.E_ZB + 1] = -cy * d / nc
-    return eps
+    return np.sqrt(eps * eps + eps_dir * eps_dir), eps
 
 
 @njit_inline
@@ -274,12 +292,17 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
     if ts >= tb:
         noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
         needed = E.STEP1_SNR_NEEDED * noise + 1e-12
-        worst = 0.0  # largest predicted relative error of an edge length
+        worst = 0.0  # largest predicted relative error of an edge vector
+        worst_len = 0.0  # ... and of an edge length
         for sl in range(n_in):
-            worst = max(worst, _fit_edge(cfg, state, E.S_EDGE + sl * E.EW, tau, noise, needed))
+            b = E.S_EDGE + sl * E.EW
+            e_vec, e_len = _fit_edge(cfg, state, b, tau, noise, needed, tb - ta)
+            worst = max(worst, e_vec)
+            worst_len = max(worst_len, e_len)
         psi, w = _attitude_at_tb(state, n_in, tau)
         state[E.S_PSI] = psi
         state[E.S_INFO] = worst if n_in > 0 else np.inf
+        state[E.S_STEP1_LEN] = worst_len if n_in > 0 else np.inf
         state[E.S_INFO + 1] = E.STEP1_REL_NEEDED
         state[E.S_TPSI] = ts
         state[E.S_WPAIR] = w

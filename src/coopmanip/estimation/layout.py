@@ -149,7 +149,11 @@ S_EXC_CS = S_PSI_CS + 3
 S_PROBE_VF = S_EXC_CS + 6
 S_PROBE_VLAST = S_PROBE_VF + 2
 S_PROBE_TURN = S_PROBE_VF + 4
-NSTATE_EST = S_EXC_CS + 6 + 7  # (2 reserved)
+#: Step 1: the predicted relative error of the weakest edge length alone (S_INFO holds
+#: that of the edge vector, length and direction); it weighs the J fit that carries the
+#: edges' length scale (Step 2.3)
+S_STEP1_LEN = S_PROBE_VF + 5
+NSTATE_EST = S_EXC_CS + 6 + 7  # (1 reserved)
 
 # ---------------------------------------------------------------------------- msg
 _m = L.MSG_WIDTH_CORE
@@ -195,7 +199,8 @@ DIAG_ZC_DEGENERATE = 8  #: Step 3 regression singular (no net force or no rotati
 DIAG_M_DEGENERATE = 16  #: Step 4 saw too little linear response to the force
 DIAG_TEXT = {
     DIAG_NO_ROTATION: "Step 1 (edge vectors z_ij) ended without enough signal: the relative "
-    "contact velocities show too little rotation",
+    "contact velocities do not fix every edge vector: too little rotation, or edges too short "
+    "for the sensor noise",
     DIAG_S_ZERO: "Step 2.1: S_hat = 0 although every edge was fitted: the contact points "
     "coincide, the control law (3) is undefined",
     DIAG_J_DEGENERATE: "Step 2.3 (inertia J) ended without enough signal: too little "
@@ -216,7 +221,7 @@ DIAG_STEP = {
 #: what the (signal, needed) pair of step k measures: (quantity, unit, team value, test)
 #: where the team value is the worst robot's ("max" or "min") and test says which way
 INFO_TEXT = {
-    1: ("predicted relative error of the weakest edge length", "", "max", "<="),
+    1: ("predicted relative error of the weakest edge vector", "", "max", "<="),
     2: ("attitude swing explained by the applied torque", "rad", "min", ">"),
     3: ("conditioning of the net-force regressor", "", "min", ">"),
     4: ("RMS velocity change explained by the applied force", "m/s", "min", ">"),
@@ -224,9 +229,10 @@ INFO_TEXT = {
 #: Step 1 detects rotation when the filtered relative-velocity power is this many times
 #: the filtered noise power
 STEP1_SNR_NEEDED = 25.0
-#: Step 1 needs every edge length to a predicted relative error of at most this
-#: (``sqrt(2 sigma^2 / (sum |w_ij|^2 var(a)))`` over the fit window, ``a`` the edge's axis;
-#: a conservative figure: the presets predict about 1 % and reach well under it)
+#: Step 1 needs every edge vector to a predicted relative error of at most this: that of
+#: its length, ``sqrt(2 sigma^2 / (sum |w_ij|^2 var(a)))`` over the fit window (``a`` the
+#: edge's axis), and that of its direction, ``sigma window / (|z_ij| sqrt(6 N))`` (``N``
+#: samples; edges.py::_fit_edge), in quadrature (the presets predict about 1.5 %)
 STEP1_REL_NEEDED = 0.10
 #: above this predicted error the run succeeds with a warning (schedule short for the noise)
 STEP1_REL_WARN = 0.02
@@ -402,7 +408,8 @@ STATE_TABLE = Segment(
         Field("S_PROBE_VF", 2, "m/s", "Step 1 probe: own contact velocity, low-passed"),
         Field("S_PROBE_VLAST", 2, "m/s", "... its last sample well above the noise (NaN: none)"),
         Field("S_PROBE_TURN", 1, "rad", "... the angle it turned since the profile's start"),
-        Reserved(L.NSTATE - L.S_EST_BASE - 494),
+        Field("S_STEP1_LEN", 1, "", "Step 1: predicted relative error of the weakest length"),
+        Reserved(L.NSTATE - L.S_EST_BASE - 495),
     ),
 )
 MSG_TABLE = Segment(

@@ -90,6 +90,7 @@ def init_state(state: np.ndarray) -> None:
     state[E.S_PROBE_DONE] = 0.0
     state[E.S_DIAGT] = 0.0
     state[E.S_INFO : E.S_INFO + E.NINFO] = np.nan
+    state[E.S_STEP1_LEN] = np.nan
     state[E.S_PSI_CS : E.S_PSI_CS + 3] = np.nan
     state[E.S_EXC_CS : E.S_EXC_CS + 6] = np.nan
     state[E.S_PROBE_VF : E.S_PROBE_VF + 2] = 0.0

@@ -116,7 +116,7 @@ def _enter_j_avg(cfg: np.ndarray, state: np.ndarray) -> None:
     record_info(state, 2, swing, needed)
     if not (swing > needed):
         flag_failure(state, E.DIAG_J_DEGENERATE)
-    eps = state[E.S_INFO]
+    eps = state[E.S_STEP1_LEN]
     var_i = eps * eps / max(n - 1.0, 1.0) + walk_variance(cfg, state, bi)
     avg_start(state, 2, info * b if ok else 0.0, info, bi, var_i)
 
