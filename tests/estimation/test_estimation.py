@@ -242,15 +242,16 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     assert np.all(run.forces[after] == 0.0) and np.all(run.torques[after] == 0.0)
     assert np.all(np.abs(run.omega[after]) < 1e-12)  # nothing turned the load
     # the robots cannot tell too weak from too fast a spin; the simulation's truth can, and
-    # the reason says so when the load turned more than 0.02 rad per control step
+    # the reason says so when the load turned more than 0.1 rad per control step
     from dataclasses import replace
 
     from coopmanip.metrics import estimation_status
 
     assert "too fast for the fit" not in estimation_status(run)[1]
-    fast = np.where(run.t < 20.0, 25.0, 0.0)  # rad/s: 0.025 rad per step at dt = 1 ms
+    fast = np.where(run.t < 20.0, 150.0, 0.0)  # rad/s: 0.15 rad per step at dt = 1 ms
     ok, reason = estimation_status(replace(run, omega=fast))
-    assert ok is False and "at up to 25 rad/s (0.025 rad per control step)" in reason
+    assert ok is False and "at up to 150 rad/s (0.15 rad per control step)" in reason
+    assert "too fast" not in estimation_status(replace(run, omega=fast / 2))[1]
 
 
 def test_coincident_contacts_are_diagnosed(tmp_path, capsys):
