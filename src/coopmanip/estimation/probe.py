@@ -200,6 +200,17 @@ def _restart(state: np.ndarray, n_in: int, t0: float, g: float) -> None:
 
 
 @njit
+def _step_up(state: np.ndarray, n_in: int, t: float, g: float, gmax: float) -> None:
+    """The rotation was not resolved: restart now with ``PROBE_STEP`` times the gain and
+    probe once more, or, after the last probe, with the largest gain."""
+    if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
+        _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
+        state[E.S_PROBE_DONE] = 0.0
+    else:
+        _restart(state, n_in, t, gmax)
+
+
+@njit
 def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> None:
     """Decide Step 1's excitation from the team's weakest edge (``S_PROBE``, min-flooded,
     so every robot decides the same): keep the current profile if the fit window will see
@@ -231,20 +242,12 @@ def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> Non
     if noise <= 0.0:
         if u2 > 0.0:
             return  # noise-free: any resolved rotation is enough
-        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
-            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
-            state[E.S_PROBE_DONE] = 0.0
-        else:
-            _restart(state, n_in, t, gmax)
+        _step_up(state, n_in, t, g, gmax)
         return
     sp2 = u2 * (g * D / t1) ** 2  # the weakest edge's peak relative speed^2, m^2/s^2
     p = FIT_POWER * sp2
     if u2 <= 0.0:  # not resolved: step the gain up and look again
-        if state[E.S_PROBE_ROUND] < PROBE_ROUNDS:
-            _restart(state, n_in, t, min(g * PROBE_STEP, gmax))
-            state[E.S_PROBE_DONE] = 0.0
-        else:
-            _restart(state, n_in, t, gmax)
+        _step_up(state, n_in, t, g, gmax)
         return
     if p < PROBE_LO * need or sp2 < PROBE_U_LO**2:
         # too weak for the noise, or too slow for the fit's arc: restart now, stronger
