@@ -181,6 +181,39 @@ def test_5_a_signal_during_an_import_arrives_after_it(tmp_path, monkeypatch, cap
     assert "Traceback" not in capsys.readouterr().err
 
 
+def test_5_an_import_that_hangs_or_a_second_signal_is_still_interrupted(tmp_path, monkeypatch):
+    """The hold for an import is bounded: a second signal during it is raised at once,
+    and one import that outlasts ``_IMPORT_HOLD_MAX`` is interrupted when it runs out."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(signals, "_IMPORT_HOLD_MAX", 0.3)
+    twice = "_coopmanip_import_signalled_twice"
+    (tmp_path / f"{twice}.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "for _ in range(50):\n"
+        "    time.sleep(0.001)\n"
+        "os.kill(os.getpid(), signal.SIGTERM)  # the user insists\n"
+        "for _ in range(50):\n"
+        "    time.sleep(0.001)\n"
+        "LATE = True\n"
+    )
+    hangs = "_coopmanip_import_that_hangs"
+    (tmp_path / f"{hangs}.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "for _ in range(10000):  # 10 s\n"
+        "    time.sleep(0.001)\n"
+    )
+    for name in (twice, hangs):
+        with signals.interrupts_from_signals():
+            t0 = time.monotonic()
+            with pytest.raises(signals.Terminated):
+                __import__(name)
+            took = time.monotonic() - t0
+        assert name not in sys.modules  # interrupted inside its import
+        assert took < (0.3 if name == twice else 2.0), (name, took)
+
+
 #: SIGTERM sent while numba's compiled ``_dispatcher`` imports ``_devicearray`` (a finder
 #: on ``sys.meta_path`` sends it), in a process that had not imported numba yet
 _SIGTERM_IN_NUMBA_IMPORT = """

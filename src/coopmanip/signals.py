@@ -10,9 +10,10 @@ An interrupt raised while Python runs a finalizer or a C callback (numba compile
 such callbacks) cannot propagate and would be lost; while the handlers are active such a
 lost interrupt is delivered again instead of printing a traceback, and :func:`pending`
 stays true so long loops stop at their next check. An interrupt that arrives while a module
-is being imported is held until the import has finished: raised inside it, it would leave
-the module half initialised, and a compiled module that imports another (numba's do)
-prints the interrupt as a traceback before turning it into an ``ImportError``.
+is being imported is held until the import has finished (at most ``_IMPORT_HOLD_MAX`` s,
+and a second one is raised at once, so a hung import stays interruptible): raised inside
+it, it would leave the module half initialised, and a compiled module that imports another
+(numba's do) prints the interrupt as a traceback before turning it into an ``ImportError``.
 :func:`deferred` holds the signals back over a section that must not be cut in half
 (moving a run directory into place).
 """
@@ -56,6 +57,11 @@ class Terminated(KeyboardInterrupt):
 
 #: how often the main thread is looked at while an interrupt waits for an import, in s
 _IMPORT_POLL = 0.02
+#: the longest an interrupt waits for an import to finish, in s (an import that hangs
+#: stays interruptible); a second interrupt during the wait is raised at once
+_IMPORT_HOLD_MAX = 3.0
+#: set while an interrupt is held for an import
+_holding = threading.Event()
 
 
 def _importing(frame) -> bool:
@@ -68,22 +74,28 @@ def _importing(frame) -> bool:
 
 
 def _after_import(signum: int) -> None:
-    """Deliver ``signum`` again once the main thread has left every import (while the
-    handlers are active)."""
+    """Deliver ``signum`` again once the main thread has left every import, or after
+    ``_IMPORT_HOLD_MAX`` s inside one (while the handlers are active)."""
     main = threading.main_thread().ident or 0
+    end = time.monotonic() + _IMPORT_HOLD_MAX
     while _active.is_set():
         time.sleep(_IMPORT_POLL)
-        if not _importing(sys._current_frames().get(main)):
+        done = not _importing(sys._current_frames().get(main))
+        if done or time.monotonic() >= end:
+            if done:
+                _holding.clear()  # (else the signal finds one held: it is raised at once)
             if _active.is_set():
                 os.kill(os.getpid(), signum)
             return
 
 
 def _held_for_import(signum: int, frame) -> bool:
-    """If ``frame`` is inside an import, have ``signum`` delivered again after it and
-    return True (the handler then returns without raising)."""
-    if not _importing(frame):
+    """If ``frame`` is inside an import and no interrupt is held already, have ``signum``
+    delivered again after it and return True (the handler then returns without
+    raising)."""
+    if _holding.is_set() or not _importing(frame):
         return False
+    _holding.set()
     try:
         threading.Thread(target=_after_import, args=(signum,), daemon=True).start()
     except RuntimeError:  # no thread to be had (the interpreter is shutting down): raise now
@@ -240,6 +252,7 @@ def interrupts_from_signals() -> Iterator[None]:
     if hasattr(signal, "SIGHUP"):
         wanted[signal.SIGHUP] = _handler
     old: dict[signal.Signals, Any] = {}
+    _holding.clear()
     _active.set()  # before the handlers: one that holds a signal for an import checks it
     for sig, fn in wanted.items():
         old[sig] = signal.getsignal(sig)
