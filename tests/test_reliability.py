@@ -212,6 +212,12 @@ def test_5_an_import_that_hangs_or_a_second_signal_is_still_interrupted(tmp_path
             took = time.monotonic() - t0
         assert name not in sys.modules  # interrupted inside its import
         assert took < (0.3 if name == twice else 2.0), (name, took)
+        # the first signal's hold outlives the session it was taken in: it is not
+        # delivered into the next one (a later run in the same process)
+        with signals.interrupts_from_signals():
+            for _ in range(500):
+                time.sleep(0.001)
+            assert not signals.pending()
 
 
 #: SIGTERM sent while numba's compiled ``_dispatcher`` imports ``_devicearray`` (a finder

@@ -73,19 +73,18 @@ def _importing(frame) -> bool:
     return False
 
 
-def _after_import(signum: int) -> None:
+def _after_import(signum: int, session: int) -> None:
     """Deliver ``signum`` again once the main thread has left every import, or after
-    ``_IMPORT_HOLD_MAX`` s inside one (while the handlers are active)."""
+    ``_IMPORT_HOLD_MAX`` s inside one (while the handlers of ``session`` are active)."""
     main = threading.main_thread().ident or 0
     end = time.monotonic() + _IMPORT_HOLD_MAX
-    while _active.is_set():
+    while _current(session):
         time.sleep(_IMPORT_POLL)
         done = not _importing(sys._current_frames().get(main))
         if done or time.monotonic() >= end:
             if done:
                 _holding.clear()  # (else the signal finds one held: it is raised at once)
-            if _active.is_set():
-                os.kill(os.getpid(), signum)
+            _deliver(signum, session)
             return
 
 
@@ -97,7 +96,8 @@ def _held_for_import(signum: int, frame) -> bool:
         return False
     _holding.set()
     try:
-        threading.Thread(target=_after_import, args=(signum,), daemon=True).start()
+        args = (signum, _session[0])
+        threading.Thread(target=_after_import, args=args, daemon=True).start()
     except RuntimeError:  # no thread to be had (the interpreter is shutting down): raise now
         return False
     return True
@@ -140,15 +140,28 @@ def last_signal_name() -> str | None:
 
 #: set while :func:`interrupts_from_signals` is active (a late re-delivery checks it)
 _active = threading.Event()
+#: counts the entries to and exits from :func:`interrupts_from_signals`: a thread that
+#: delivers a signal again does so only within the session it was started in, never into
+#: a later one
+_session = [0]
 
 
-def _redeliver(signum: int, hook_left: threading.Event) -> None:
+def _current(session: int) -> bool:
+    return _active.is_set() and _session[0] == session
+
+
+def _deliver(signum: int, session: int) -> None:
+    """Send ``signum`` to this process again, if ``session`` is still the active one."""
+    if _current(session):
+        os.kill(os.getpid(), signum)
+
+
+def _redeliver(signum: int, hook_left: threading.Event, session: int) -> None:
     # after the hook has returned (an interrupt raised inside it would be lost again), and a
     # moment later, so that the main thread is back in the code it interrupts
     hook_left.wait(1.0)
     time.sleep(0.01)
-    if _active.is_set():
-        os.kill(os.getpid(), signum)
+    _deliver(signum, session)
 
 
 def _unraisable(hook):
@@ -168,7 +181,8 @@ def _unraisable(hook):
                 # from another thread, a moment later: raised here, it would be lost again
                 left = threading.Event()
                 try:
-                    threading.Thread(target=_redeliver, args=(_last, left), daemon=True).start()
+                    args = (_last, left, _session[0])
+                    threading.Thread(target=_redeliver, args=args, daemon=True).start()
                 except KeyboardInterrupt:
                     pass  # another interrupt while the thread started: the thread delivers
                 finally:
@@ -253,6 +267,7 @@ def interrupts_from_signals() -> Iterator[None]:
         wanted[signal.SIGHUP] = _handler
     old: dict[signal.Signals, Any] = {}
     _holding.clear()
+    _session[0] += 1
     _active.set()  # before the handlers: one that holds a signal for an import checks it
     for sig, fn in wanted.items():
         old[sig] = signal.getsignal(sig)
@@ -265,6 +280,7 @@ def interrupts_from_signals() -> Iterator[None]:
         yield
     finally:
         _active.clear()
+        _session[0] += 1
         sys.unraisablehook = old_hook
         for sig, fn in old.items():
             signal.signal(sig, fn)

@@ -160,8 +160,11 @@ def probe_turn(cfg: np.ndarray, state: np.ndarray, vx: float, vy: float, t: floa
     start (``S_PROBE_TURN``, rad), from the direction of this robot's own contact velocity
     ``(vx, vy)`` (m/s, world frame), low-passed like the edges' signals.
 
-    In Step 1 no robot pushes (``F = 0``) and the load starts at rest, so its centre of mass
-    stays put and a contact point's velocity turns with the load. The angle is the sum of
+    In Step 1 no robot pushes (``F = 0``), so the load's centre of mass keeps its initial
+    velocity, and from rest a contact point's velocity turns with the load. (With an initial
+    velocity the count reads less than the turn until the rotation dominates; reading the
+    edges' speeds where their integrals would do only trades one reading of ``u`` for the
+    other, less sensitive one.) The angle is the sum of
     the turns between consecutive samples whose power is ``PROBE_TURN_SNR`` times the
     filtered noise's (the sum telescopes: its error is that of the first and last sample's
     direction, not a random walk); samples during a brake (before the profile's start) and
