@@ -166,11 +166,24 @@ def test_a_figure_server_stopped_early_or_late_leaves_no_process_nor_temporary_f
     server.close()
     assert not server.proc.is_alive() and server.proc not in mp.active_children()
     run = _short_run()
+
+    def children(pid: int) -> list[int]:
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as fh:
+                return [int(x) for x in fh.read().split()]
+        except OSError:
+            return []
+
     for stop in ("cancel", "sigterm"):
         out = tmp_path / stop
         server = figures.FigureServer()
         pending = server.draw(run, out)
-        time.sleep(0.3)  # drawing
+        # drawing: the server has forked its worker (Linux), or 0.3 s have passed; on a fast
+        # machine the server finishes paper-n4's figures in well under a second, so a fixed
+        # wait could find it done
+        end = time.monotonic() + (5.0 if os.path.isdir(f"/proc/{os.getpid()}") else 0.3)
+        while time.monotonic() < end and not children(server.proc.pid):
+            time.sleep(0.002)
         if stop == "cancel":
             pending.cancel()
         else:
