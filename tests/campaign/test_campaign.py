@@ -93,10 +93,13 @@ def test_local_processes_and_dask_give_identical_tables(tmp_path):
     assert pl.read_parquet(tmp_path / "dask" / "results.parquet").height == 8
 
 
+#: trials long enough (about 0.2 s each on a quiet machine) that a SIGTERM sent after the
+#: resumed run's first row still finds trials running: with 60 s trials the resumed run
+#: had finished them all within 1.8 s, and the signal found it exiting
 SLOW = """
 name = "slow"
 base = "paper-n4"
-set = ["duration=60", "controller.type=partial", "team.n=3"]
+set = ["duration=600", "controller.type=partial", "team.n=3"]
 seeds = 2
 [grid]
 "controller.kv" = [2.0, 3.0, 4.0, 5.0]
@@ -134,11 +137,17 @@ def test_killed_or_terminated_campaign_resumes_and_equals_an_uninterrupted_run(t
     proc = _cli("sweep", str(camp_file), "--out", str(out), "--workers", "1", "-q")
     try:
         _wait_rows(out, 2, proc)
+        first_workers = psutil.Process(proc.pid).children(recursive=True)
         proc.kill()
         proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
+    # its worker dies with it; counted before it is gone, a row it was still writing
+    # would pass for the resumed run's first, and the SIGTERM below would find that run
+    # still starting up (exit 143 before any table exists to fold)
+    _gone, alive = psutil.wait_procs(first_workers, timeout=10)
+    assert not alive, alive
     killed = len(ResultsTable(out).rows())
     assert 2 <= killed < 8
     # 2. resume on 2 worker processes, SIGTERM it: exit 143, table folded, workers gone
