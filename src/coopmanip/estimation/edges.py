@@ -49,7 +49,7 @@ from coopmanip._jit import njit, njit_inline
 from coopmanip.estimation import layout as E
 from coopmanip.robot import layout as L
 
-__all__ = ["FIT_POWER", "fit_length", "step1_agree", "step1_update"]
+__all__ = ["FIT_POWER", "fit_length", "step1_agree", "step1_update", "wf_noise"]
 
 FIT_START = 0.3  #: t_a as a fraction of the excitation profile [t_0, T1]
 FIT_END = 0.8  #: t_b alike
@@ -59,6 +59,16 @@ FIT_MID = 0.51
 #: mean over [FIT_START, FIT_END] of the squared normalised rate ((1 - cos)/2)^2
 FIT_POWER = 0.6777
 SETTLE = 6.0  #: the fit's filtered integral starts this many time constants before t_a
+
+
+@njit_inline
+def wf_noise(cfg: np.ndarray) -> float:
+    """The noise power of an edge's low-passed relative velocity ``w_f`` (m^2/s^2, both
+    components): two sensors' ``sigma^2`` per component through Step 1's first-order
+    filter (time constant ``C_FTAU``, one sample per control step)."""
+    dt = cfg[L.C_DT]
+    alpha = dt / (cfg[E.C_FTAU] + dt)
+    return 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
 
 
 @njit
@@ -290,7 +300,7 @@ def step1_update(cfg: np.ndarray, state: np.ndarray, n_in: int, ts: float, dt: f
         if _feed_edge(state, b, ts, ts0, tm, alpha, dt) and ts >= ta:
             _add_fit_sample(state, b)
     if ts >= tb:
-        noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
+        noise = wf_noise(cfg)
         needed = E.STEP1_SNR_NEEDED * noise + 1e-12
         worst = 0.0  # largest predicted relative error of an edge vector
         worst_len = 0.0  # ... and of an edge length

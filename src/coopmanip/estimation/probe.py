@@ -38,7 +38,7 @@ import numpy as np
 from coopmanip._jit import njit
 from coopmanip.estimation import layout as E
 from coopmanip.estimation.common import min_flood
-from coopmanip.estimation.edges import FIT_POWER
+from coopmanip.estimation.edges import FIT_POWER, wf_noise
 from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.robot import layout as L
 
@@ -138,9 +138,7 @@ def _probe_by_speed(
     the excitation by as much as it needs, not a rotation not seen at all)."""
     t1 = cfg[E.C_T1]
     tau = cfg[E.C_FTAU]
-    dt = cfg[L.C_DT]
-    alpha = dt / (tau + dt)
-    noise_f = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
+    noise_f = wf_noise(cfg)
     # omega(t) / omega_pk of the current profile at its fraction a
     rate = state[E.S_GAIN] * (D / t1) * 0.5 * (1.0 - np.cos(2.0 * np.pi * a))
     lag = 1.0 + (w_pk * rate * tau) ** 2
@@ -230,10 +228,7 @@ def probe_decide(cfg: np.ndarray, state: np.ndarray, n_in: int, t: float) -> Non
     if not gmax > 1.0:
         return
     t1 = cfg[E.C_T1]
-    tau = cfg[E.C_FTAU]
-    dt = cfg[L.C_DT]
-    alpha = dt / (tau + dt)
-    noise = 4.0 * cfg[E.C_SIG] ** 2 * alpha / (2.0 - alpha)
+    noise = wf_noise(cfg)
     need = E.STEP1_SNR_NEEDED * noise
     u2 = state[E.S_PROBE]
     if not np.isfinite(u2):
