@@ -1,5 +1,5 @@
-"""Builders shared by the tests: synthetic runs in the results schema, and the simulation
-spec (and the run) of a preset with overrides.
+"""Builders shared by the tests: synthetic runs in the results schema, the simulation
+spec (and the run) of a preset with overrides, and the child processes of a process.
 
 ``tests/`` is on ``sys.path`` (``pythonpath`` in ``pyproject.toml``), so any test module,
 run by ``make test`` or alone, imports these as ``from builders import ...``.
@@ -227,3 +227,13 @@ def run_preset(
     from coopmanip.scenario.loader import load_scenario
 
     return run_scenario(load_scenario(preset, list(overrides)), out, plots=False)
+
+
+def child_pids(pid: int) -> list[int]:
+    """The process ids of ``pid``'s children (Linux ``/proc``; empty elsewhere, or once
+    ``pid`` is gone)."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as fh:
+            return [int(x) for x in fh.read().split()]
+    except OSError:
+        return []

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from builders import simulate_preset
+from builders import child_pids, simulate_preset
 from coopmanip import load_run
 from coopmanip.cli import main
 
@@ -167,13 +167,6 @@ def test_a_figure_server_stopped_early_or_late_leaves_no_process_nor_temporary_f
     assert not server.proc.is_alive() and server.proc not in mp.active_children()
     run = _short_run()
 
-    def children(pid: int) -> list[int]:
-        try:
-            with open(f"/proc/{pid}/task/{pid}/children") as fh:
-                return [int(x) for x in fh.read().split()]
-        except OSError:
-            return []
-
     for stop in ("cancel", "sigterm"):
         out = tmp_path / stop
         server = figures.FigureServer()
@@ -182,7 +175,7 @@ def test_a_figure_server_stopped_early_or_late_leaves_no_process_nor_temporary_f
         # machine the server finishes paper-n4's figures in well under a second, so a fixed
         # wait could find it done
         end = time.monotonic() + (5.0 if os.path.isdir(f"/proc/{os.getpid()}") else 0.3)
-        while time.monotonic() < end and not children(server.proc.pid):
+        while time.monotonic() < end and not child_pids(server.proc.pid):
             time.sleep(0.002)
         if stop == "cancel":
             pending.cancel()

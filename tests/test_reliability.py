@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from builders import child_pids
 from coopmanip import load_run, signals
 from coopmanip.cli import main
 from coopmanip.errors import CoopmanipError, OutputError, RunDirError
@@ -551,14 +552,6 @@ def test_5_sigterm_saves_partial_results_and_exits_143(tmp_path):
     no_debris(tmp_path)
 
 
-def _children(pid: int) -> list[int]:
-    try:
-        with open(f"/proc/{pid}/task/{pid}/children") as fh:
-            return [int(x) for x in fh.read().split()]
-    except OSError:
-        return []
-
-
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as fh:
@@ -576,8 +569,8 @@ def test_5_plot_workers_die_with_a_killed_parent(est_run, tmp_path):
     )  # fmt: skip
     workers: list[int] = []
     try:
-        assert _wait_for(lambda: len(_children(p.pid)) >= 2, 60), "no plot workers started"
-        workers = _children(p.pid)
+        assert _wait_for(lambda: len(child_pids(p.pid)) >= 2, 60), "no plot workers started"
+        workers = child_pids(p.pid)
         p.kill()  # SIGKILL: no handler runs in the parent
         p.wait(timeout=10)
         assert _wait_for(lambda: not any(_alive(w) for w in workers), 10), workers
