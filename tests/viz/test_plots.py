@@ -212,7 +212,8 @@ def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path,
 
 
 def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
-    """The renderers of every figure share one mathtext parser (``style.agg_canvas``):
+    """The renderers of every figure drawn in the paper style share one mathtext parser
+    (``style.agg_canvas``):
     after the labels a figure server warms up (``figures._warm_drawing``), the first-look
     figures parse no label again (each Agg renderer has a parser and a cache of its own
     otherwise: 17 parses of paper-n10's twist figure), and the pixels are those of a
@@ -234,6 +235,24 @@ def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
     with style.paper_style():
         style.save_figure(own, tmp_path / "own", ("png",))
     assert (tmp_path / "own.png").read_bytes() == (tmp_path / "twist.png").read_bytes()
+
+
+def test_a_figure_saved_outside_the_paper_style_leaves_later_figures_unchanged(tmp_path):
+    """A figure built in the paper style but saved outside it draws its generic "serif"
+    in matplotlib's default serif font. Its parsed labels (the same text and font
+    properties as the paper style's, parsed first) must not reach the figures drawn after
+    it through the shared parse cache: they keep the pixels they have alone."""
+    from matplotlib.mathtext import MathTextParser
+
+    run = make_run(n=4)
+    MathTextParser._parse_cached.cache_clear()
+    alone = plots.plot_twist(run, tmp_path / "alone", ("png",))[0].read_bytes()
+    MathTextParser._parse_cached.cache_clear()
+    fig = plots.twist_figure(run)
+    fig.savefig(tmp_path / "outside.png", dpi=style.DPI)  # (default rcParams here)
+    assert (tmp_path / "outside.png").read_bytes() != alone  # (its fonts differ)
+    after = plots.plot_twist(run, tmp_path / "after", ("png",))[0].read_bytes()
+    assert after == alone
 
 
 def _font_fds() -> list[int]:

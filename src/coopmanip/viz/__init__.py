@@ -10,5 +10,8 @@
   (``--view whole``, matplotlib) with :mod:`coopmanip.viz.raster` (pixel drawing helpers);
 - :mod:`coopmanip.viz.video`: the GIF and MP4 writers.
 
-Nothing here imports matplotlib at import time.
+Nothing here imports matplotlib at import time. The ``*_figure`` functions return a
+figure built in the paper style; matplotlib picks its fonts when it draws, so save one
+inside :func:`~coopmanip.viz.style.paper_style` (as the ``plot_*`` functions do) to keep
+the paper's fonts.
 """

@@ -130,30 +130,51 @@ def new_figure(
 
 #: the class of :func:`agg_canvas` (made when first needed: matplotlib is imported then)
 _CANVAS: Any = None
-#: the mathtext parser every renderer of an :func:`agg_canvas` uses (its first renderer's)
-_PARSER: Any = None
+#: the mathtext parsers the renderers of an :func:`agg_canvas` share, one per font context
+#: (:func:`_font_context`)
+_PARSERS: dict[tuple, Any] = {}
+#: the rcParams a parsed label depends on beyond its own ``FontProperties`` (made on first
+#: use): a text's properties name a generic family ("serif"), which ``font.serif`` resolves
+#: when it is drawn, and the math font settings are read when it is parsed
+_FONT_KEYS: tuple[str, ...] = ()
+
+
+def _font_context() -> tuple:
+    """The current values of :data:`_FONT_KEYS`, hashable."""
+    import matplotlib
+
+    global _FONT_KEYS
+    rc: Any = matplotlib.rcParams
+    if not _FONT_KEYS:
+        prefixes = ("font.", "mathtext.", "text.")
+        _FONT_KEYS = tuple(sorted(k for k in rc if k.startswith(prefixes) and k != "text.color"))
+    return tuple(tuple(v) if isinstance(v, list) else v for v in (rc[k] for k in _FONT_KEYS))
 
 
 def agg_canvas(fig: Figure) -> Any:
-    """Attach to ``fig`` (and return) an Agg canvas whose renderers all share one mathtext
-    parser. matplotlib caches parsed mathtext (``$...$`` labels and log tick labels) per
-    parser, and every Agg renderer has a parser of its own, so without this each figure
-    parses every label again (paper-n10's twist figure: 17 parses, about a third of its
-    drawing time). Shared, a label parsed once in a process, or in the process it was forked
-    from, is found in the cache by every later figure. The pixels are unchanged.
-    :func:`new_figure` attaches one; PNGs are drawn by it and PDFs by matplotlib's PDF
-    canvas, as before."""
+    """Attach to ``fig`` (and return) an Agg canvas whose renderers share mathtext parsers.
+    matplotlib caches parsed mathtext (``$...$`` labels and log tick labels) per parser,
+    and every Agg renderer has a parser of its own, so without this each figure parses
+    every label again (paper-n10's twist figure: 17 parses, about a third of its drawing
+    time). Shared, a label parsed once in a process, or in the process it was forked from,
+    is found in the cache by every later figure drawn under the same font settings. The
+    parse cache is keyed by the text and its ``FontProperties`` only, so the renderers
+    drawn under different font rcParams (a figure built in :func:`paper_style` but saved
+    outside it draws its generic "serif" in another font) use different parsers: a
+    figure's pixels do not depend on what the process drew before. :func:`new_figure`
+    attaches one; PNGs are drawn by it and PDFs by matplotlib's PDF canvas."""
     global _CANVAS
     if _CANVAS is None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         class SharedParserCanvas(FigureCanvasAgg):  # type: ignore[misc]
             def get_renderer(self) -> Any:
-                global _PARSER
                 renderer = super().get_renderer()
-                if _PARSER is None:
-                    _PARSER = renderer.mathtext_parser
-                renderer.mathtext_parser = _PARSER
+                # (every draw of this canvas asks for its renderer first, under the
+                # rcParams it draws with)
+                renderer.mathtext_parser = _PARSERS.setdefault(
+                    _font_context(), renderer.mathtext_parser
+                )
                 return renderer
 
         _CANVAS = SharedParserCanvas
