@@ -259,6 +259,19 @@ def test_render_frame_shape_and_change():
         render_frame(run, 1.0, k=3)
 
 
+def test_a_whole_view_frame_draws_its_moving_title_in_the_paper_fonts():
+    """The moving artists (the title among them) are drawn in the paper style however the
+    caller's rcParams are set: a frame rendered under the default rcParams is the frame
+    rendered inside ``paper_style``, pixel for pixel (matplotlib picks fonts when it draws)."""
+    from coopmanip.viz.style import paper_style
+
+    renderer = FrameRenderer(make_run(), size=SMALL)
+    outside = renderer.render(3)
+    with paper_style():
+        inside = renderer.render(3)
+    assert np.array_equal(outside, inside)
+
+
 # ----------------------------------------------------------------------------------------
 # writers: format choice, ffmpeg
 # ----------------------------------------------------------------------------------------

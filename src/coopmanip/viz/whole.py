@@ -310,9 +310,10 @@ class FrameRenderer(RunFrames):
         self._update(s)
         canvas = self.canvas
         canvas.restore_region(self._background)
-        for artist in self._animated:
-            if artist.get_visible():
-                self.figure.draw_artist(artist)
+        with paper_style():  # (the title's fonts: matplotlib picks them when it draws)
+            for artist in self._animated:
+                if artist.get_visible():
+                    self.figure.draw_artist(artist)
         buf = np.asarray(canvas.buffer_rgba())
         return np.ascontiguousarray(buf[..., :3])
 
