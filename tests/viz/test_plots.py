@@ -237,20 +237,47 @@ def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
     assert (tmp_path / "own.png").read_bytes() == (tmp_path / "twist.png").read_bytes()
 
 
-def test_a_figure_saved_outside_the_paper_style_leaves_later_figures_unchanged(tmp_path):
-    """A figure built in the paper style but saved outside it draws its generic "serif"
-    in matplotlib's default serif font. Its parsed labels (the same text and font
-    properties as the paper style's, parsed first) must not reach the figures drawn after
-    it through the shared parse cache: they keep the pixels they have alone."""
+def test_a_figure_saved_outside_the_paper_style_is_the_figure_plot_twist_writes(tmp_path):
+    """``twist_figure(run).savefig(path)`` under the caller's (default) rcParams draws in
+    the paper style, as ``plot_twist`` does: matplotlib picks fonts and makes tick labels
+    when it draws."""
+    from PIL import Image
+
+    run = make_run(n=4)
+    want = plots.plot_twist(run, tmp_path / "twist", ("png",))[0]
+    plots.twist_figure(run).savefig(tmp_path / "own.png", dpi=style.DPI)
+    # (pixels: plot_twist writes its PNGs at another zlib level)
+    own = np.asarray(Image.open(tmp_path / "own.png"))
+    assert np.array_equal(own, np.asarray(Image.open(want)))
+
+
+def test_labels_parsed_under_other_font_settings_leave_later_figures_unchanged(tmp_path):
+    """matplotlib's parse cache is keyed by a label's text and font properties, and a
+    generic "serif" in those properties is resolved when the label is drawn. A figure on
+    the shared canvas, built in the paper style but drawn under the default rcParams,
+    parses the log tick labels of the paper's figures in another font; the figures drawn
+    after it keep the pixels they have alone."""
+    from matplotlib.figure import Figure
     from matplotlib.mathtext import MathTextParser
+
+    def log_axis_figure() -> Figure:
+        with style.paper_style():
+            fig = Figure(figsize=(3.0, 3.0))
+            style.agg_canvas(fig)
+            ax = fig.add_subplot()
+            ax.semilogy([0.0, 1.0], [1e-12, 1e3])
+            ax.set_yticks([10.0**k for k in range(-12, 4)])
+        return fig
 
     run = make_run(n=4)
     MathTextParser._parse_cached.cache_clear()
     alone = plots.plot_twist(run, tmp_path / "alone", ("png",))[0].read_bytes()
+    with style.paper_style():
+        log_axis_figure().savefig(tmp_path / "inside.png", dpi=style.DPI)
     MathTextParser._parse_cached.cache_clear()
-    fig = plots.twist_figure(run)
-    fig.savefig(tmp_path / "outside.png", dpi=style.DPI)  # (default rcParams here)
-    assert (tmp_path / "outside.png").read_bytes() != alone  # (its fonts differ)
+    log_axis_figure().savefig(tmp_path / "outside.png", dpi=style.DPI)
+    # (its labels are in other fonts)
+    assert (tmp_path / "outside.png").read_bytes() != (tmp_path / "inside.png").read_bytes()
     after = plots.plot_twist(run, tmp_path / "after", ("png",))[0].read_bytes()
     assert after == alone
 

@@ -110,10 +110,12 @@ def new_figure(
     """A figure with a fixed layout: margins and gaps between subplots in inches (room for
     the tick labels, axis labels and any legend outside the axes). No layout engine runs at
     draw time: solving a constrained layout measures every tick label and cost more than
-    drawing the figure. ``rows``/``cols``: the subplot grid the gaps are meant for."""
-    from matplotlib.figure import Figure
+    drawing the figure. ``rows``/``cols``: the subplot grid the gaps are meant for. It is a
+    :class:`~coopmanip.viz.styled.StyledFigure`: it draws in the paper style wherever
+    it is drawn or saved."""
+    from coopmanip.viz.styled import StyledFigure
 
-    fig = Figure(figsize=(width, height), layout="none")  # type: ignore[arg-type]  # "none" is valid
+    fig = StyledFigure(figsize=(width, height), layout="none")  # type: ignore[arg-type]  # "none" is valid
     agg_canvas(fig)
     aw = max(width - left - right - (cols - 1) * wgap, 0.1) / cols
     ah = max(height - top - bottom - (rows - 1) * hgap, 0.1) / rows
@@ -140,7 +142,8 @@ _FONT_KEYS: tuple[str, ...] = ()
 
 
 def _font_context() -> tuple:
-    """The current values of :data:`_FONT_KEYS`, hashable."""
+    """The current values of :data:`_FONT_KEYS`, hashable (read past ``RcParams``' own
+    look-up, which is slower and adds nothing for these keys)."""
     import matplotlib
 
     global _FONT_KEYS
@@ -148,7 +151,21 @@ def _font_context() -> tuple:
     if not _FONT_KEYS:
         prefixes = ("font.", "mathtext.", "text.")
         _FONT_KEYS = tuple(sorted(k for k in rc if k.startswith(prefixes) and k != "text.color"))
-    return tuple(tuple(v) if isinstance(v, list) else v for v in (rc[k] for k in _FONT_KEYS))
+    values = [dict.__getitem__(rc, k) for k in _FONT_KEYS]
+    return tuple(tuple(v) if isinstance(v, list) else v for v in values)
+
+
+class _SharedParser:
+    """Stands in for an Agg renderer's mathtext parser: each parse goes to the parser
+    :data:`_PARSERS` holds for the font settings in force at that moment (the renderer's
+    own parser becomes that parser if there is none yet)."""
+
+    def __init__(self, own: Any) -> None:
+        self.own = own
+
+    def parse(self, s: str, dpi: float = 72, prop: Any = None, **kwargs: Any) -> Any:
+        parser = _PARSERS.setdefault(_font_context(), self.own)
+        return parser.parse(s, dpi, prop, **kwargs)
 
 
 def agg_canvas(fig: Figure) -> Any:
@@ -158,11 +175,11 @@ def agg_canvas(fig: Figure) -> Any:
     every label again (paper-n10's twist figure: 17 parses, about a third of its drawing
     time). Shared, a label parsed once in a process, or in the process it was forked from,
     is found in the cache by every later figure drawn under the same font settings. The
-    parse cache is keyed by the text and its ``FontProperties`` only, so the renderers
-    drawn under different font rcParams (a figure built in :func:`paper_style` but saved
-    outside it draws its generic "serif" in another font) use different parsers: a
-    figure's pixels do not depend on what the process drew before. :func:`new_figure`
-    attaches one; PNGs are drawn by it and PDFs by matplotlib's PDF canvas."""
+    parse cache is keyed by the text and its ``FontProperties`` only, so labels parsed
+    under different font rcParams (a figure built in :func:`paper_style` but drawn outside
+    it draws its generic "serif" in another font) go to different parsers: a figure's
+    pixels do not depend on what the process drew before. :func:`new_figure` attaches
+    one; PNGs are drawn by it and PDFs by matplotlib's PDF canvas."""
     global _CANVAS
     if _CANVAS is None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -170,11 +187,8 @@ def agg_canvas(fig: Figure) -> Any:
         class SharedParserCanvas(FigureCanvasAgg):  # type: ignore[misc]
             def get_renderer(self) -> Any:
                 renderer = super().get_renderer()
-                # (every draw of this canvas asks for its renderer first, under the
-                # rcParams it draws with)
-                renderer.mathtext_parser = _PARSERS.setdefault(
-                    _font_context(), renderer.mathtext_parser
-                )
+                if not isinstance(renderer.mathtext_parser, _SharedParser):
+                    renderer.mathtext_parser = _SharedParser(renderer.mathtext_parser)
                 return renderer
 
         _CANVAS = SharedParserCanvas
