@@ -240,7 +240,7 @@ def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
 def test_a_figure_saved_outside_the_paper_style_is_the_figure_plot_twist_writes(tmp_path):
     """``twist_figure(run).savefig(path)`` under the caller's (default) rcParams draws in
     the paper style, as ``plot_twist`` does: matplotlib picks fonts and makes tick labels
-    when it draws."""
+    when it draws, and embeds a PDF's fonts when it writes the file."""
     from PIL import Image
 
     run = make_run(n=4)
@@ -249,6 +249,10 @@ def test_a_figure_saved_outside_the_paper_style_is_the_figure_plot_twist_writes(
     # (pixels: plot_twist writes its PNGs at another zlib level)
     own = np.asarray(Image.open(tmp_path / "own.png"))
     assert np.array_equal(own, np.asarray(Image.open(want)))
+    # a PDF embeds its fonts as the style says (TrueType), not as matplotlib's default Type 3
+    plots.twist_figure(run).savefig(tmp_path / "own.pdf")
+    pdf = (tmp_path / "own.pdf").read_bytes()
+    assert pdf.count(b"/FontFile2") >= 2 and b"/Type3" not in pdf
 
 
 def test_labels_parsed_under_other_font_settings_leave_later_figures_unchanged(tmp_path):

@@ -14,9 +14,14 @@ __all__ = ["StyledFigure"]
 class StyledFigure(Figure):
     """A matplotlib ``Figure`` that draws in the paper style (:func:`paper_style`) wherever
     it is drawn, saved or measured. matplotlib picks the fonts of a text, and makes the
-    tick labels, when it draws; a plain figure built in the style but saved outside it
-    would draw its labels in the default fonts. So ``twist_figure(run).savefig(path)``
-    gives the figure ``plot_twist`` writes."""
+    tick labels, when it draws, and a PDF embeds its fonts (as TrueType, ``pdf.fonttype``
+    42, in the style) when it is written; a plain figure built in the style but saved
+    outside it would draw its labels in the default fonts. So
+    ``twist_figure(run).savefig(path)`` gives the figure ``plot_twist`` writes."""
+
+    def savefig(self, *args: Any, **kwargs: Any) -> None:
+        with paper_style():
+            super().savefig(*args, **kwargs)
 
     def draw(self, renderer: Any) -> None:
         with paper_style():
