@@ -255,6 +255,27 @@ def test_a_figure_saved_outside_the_paper_style_is_the_figure_plot_twist_writes(
     assert pdf.count(b"/FontFile2") >= 2 and b"/Type3" not in pdf
 
 
+def test_figures_do_not_depend_on_the_callers_rcparams(tmp_path):
+    """A ``matplotlibrc`` or the caller's code may set any rcParams: the figures are drawn
+    from matplotlib's defaults and the paper style (same pixels), and the caller's
+    rcParams are as they were afterwards."""
+    import matplotlib
+    from PIL import Image
+
+    run = make_run(n=4)
+    want = np.asarray(Image.open(plots.plot_twist(run, tmp_path / "default", ("png",))[0]))
+    mine = {
+        "axes.facecolor": "black", "lines.linewidth": 4.0, "font.size": 20.0,
+        "xtick.major.size": 9.0, "savefig.transparent": True, "axes.grid": False,
+        "axes.formatter.use_mathtext": True, "ytick.labelsize": 14.0,
+    }  # fmt: skip
+    with matplotlib.rc_context(mine):
+        before = dict(dict.items(matplotlib.rcParams))
+        got = plots.plot_twist(run, tmp_path / "mine", ("png",))[0]
+        assert dict(dict.items(matplotlib.rcParams)) == before
+    assert np.array_equal(np.asarray(Image.open(got)), want)
+
+
 def test_labels_parsed_under_other_font_settings_leave_later_figures_unchanged(tmp_path):
     """matplotlib's parse cache is keyed by a label's text and font properties, and a
     generic "serif" in those properties is resolved when the label is drawn. A figure on

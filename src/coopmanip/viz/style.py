@@ -85,13 +85,32 @@ REF_STYLE: dict[str, Any] = {"linestyle": "--", "linewidth": 0.9, "alpha": 0.9}
 CONTROL_STYLE: dict[str, Any] = {"color": "0.35", "linestyle": "-.", "linewidth": 0.7}
 
 
+#: rcParams a figure does not draw with, which :func:`paper_style` leaves as they are
+NOT_DRAWING = ("backend", "backend_fallback", "interactive", "toolbar")
+#: matplotlib's default rcParams but :data:`NOT_DRAWING` (made on first use)
+_DEFAULTS: dict[str, Any] = {}
+
+
 @contextmanager
 def paper_style() -> Iterator[None]:
-    """Apply :data:`PAPER_STYLE` while the block runs."""
+    """Apply matplotlib's default rcParams and :data:`PAPER_STYLE` on top while the block
+    runs: the figures look the same whatever a ``matplotlibrc`` or the caller's code has
+    set (``text.usetex``, colours, sizes). The rcParams are restored afterwards."""
     import matplotlib
 
-    with matplotlib.rc_context(PAPER_STYLE):  # type: ignore[arg-type]  # keys are valid
+    rc: Any = matplotlib.rcParams
+    if not _DEFAULTS:
+        for k, v in dict.items(matplotlib.rcParamsDefault):  # (no backend resolution)
+            if k not in NOT_DRAWING:
+                _DEFAULTS[k] = v
+    saved = dict(dict.items(rc))  # (past RcParams.__getitem__, which resolves the backend)
+    try:
+        # (the defaults are validated already; the style's values are validated here)
+        dict.update(rc, _DEFAULTS)
+        rc.update(PAPER_STYLE)
         yield
+    finally:
+        dict.update(rc, saved)
 
 
 def new_figure(
