@@ -276,6 +276,23 @@ def test_figures_do_not_depend_on_the_callers_rcparams(tmp_path):
     assert np.array_equal(np.asarray(Image.open(got)), want)
 
 
+def test_the_paper_style_leaves_a_setting_made_inside_it_that_figures_do_not_draw_with():
+    """Like ``rc_context``, the style does not undo the backend (or ``interactive``) chosen
+    inside it: pyplot resolves its backend on first use and writes it there."""
+    import matplotlib
+
+    rc = matplotlib.rcParams
+    was, face = dict.__getitem__(rc, "interactive"), dict.__getitem__(rc, "axes.facecolor")
+    try:
+        with style.paper_style():
+            dict.__setitem__(rc, "interactive", not was)
+            dict.__setitem__(rc, "axes.facecolor", "black")
+        assert dict.__getitem__(rc, "interactive") is (not was)
+        assert dict.__getitem__(rc, "axes.facecolor") == face  # (restored)
+    finally:
+        dict.__setitem__(rc, "interactive", was)
+
+
 def test_labels_parsed_under_other_font_settings_leave_later_figures_unchanged(tmp_path):
     """matplotlib's parse cache is keyed by a label's text and font properties, and a
     generic "serif" in those properties is resolved when the label is drawn. A figure on

@@ -104,6 +104,8 @@ def paper_style() -> Iterator[None]:
             if k not in NOT_DRAWING:
                 _DEFAULTS[k] = v
     saved = dict(dict.items(rc))  # (past RcParams.__getitem__, which resolves the backend)
+    for key in NOT_DRAWING:  # (a backend chosen inside the block stays, as in rc_context)
+        del saved[key]
     try:
         # (the defaults are validated already; the style's values are validated here)
         dict.update(rc, _DEFAULTS)
