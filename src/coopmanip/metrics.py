@@ -275,6 +275,48 @@ def _step1_spin(run: RunResult) -> str:
     )
 
 
+#: the share of the sensor noise at which the weakest edge meets Step 1's check that a
+#: Step 1 failure suggests (a margin below the value at which it just meets it)
+STEP1_SIGMA_MARGIN = 0.9
+
+
+def _scenario_sigma(run: RunResult) -> float | None:
+    """``sensors.sigma`` (m/s) of the run's scenario text, if it has a positive one."""
+    if not run.scenario_text:
+        return None
+    import tomllib
+
+    try:
+        sensors = tomllib.loads(run.scenario_text).get("sensors", {})
+    except tomllib.TOMLDecodeError:
+        return None
+    sigma = sensors.get("sigma") if isinstance(sensors, dict) else None
+    if isinstance(sigma, bool) or not isinstance(sigma, int | float) or not sigma > 0.0:
+        return None
+    return float(sigma)
+
+
+def _step1_noise_remedy(run: RunResult, info: Any, bit: int) -> str:
+    """For Step 1 failed on a finite predicted error: the sensor noise that would meet the
+    check (empty otherwise). Both parts of the predicted error, the edge's length and its
+    direction, scale with ``sigma`` (``estimation/edges.py::_fit_edge``); measured on a
+    line of 100 robots of paper-n10: 0.119 at 0.2 m/s, 0.102 at 0.17 (0.101 predicted)."""
+    from coopmanip.estimation.layout import DIAG_NO_ROTATION
+
+    sigma = _scenario_sigma(run)
+    if bit != DIAG_NO_ROTATION or info is None or sigma is None:
+        return ""
+    value, need = np.nanmax(info[:, 0]), np.nanmax(info[:, 1])
+    if not (np.isfinite(value) and np.isfinite(need) and value > need > 0.0):
+        return ""
+    lower = STEP1_SIGMA_MARGIN * sigma * need / value
+    return (
+        f"; that error scales with the sensor noise: sensors.sigma <= about {lower:.2g} m/s "
+        f"(now {sigma:g}) would meet the check, as would longer edges (its direction's "
+        "error falls as 1 / |z_ij|)"
+    )
+
+
 def estimation_status(run: RunResult) -> tuple[bool | None, str]:
     """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
 
@@ -308,7 +350,8 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
                     bad = int(np.sum(~np.isfinite(sig)))
                     text += f" ({what}: not obtained by {bad} of {sig.size} robots; {need_text})"
         if step == 1:
-            text += _step1_spin(run)
+            spin = _step1_spin(run)
+            text += spin or _step1_noise_remedy(run, info, bit)
         return False, text
     if run.phase is not None:
         last = np.asarray(run.phase)[-1]

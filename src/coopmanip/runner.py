@@ -216,6 +216,7 @@ def finish_run(
         from coopmanip.control.tuning import g_hat_from_run  # eq. (11) from the estimates
 
         run.G_hat = g_hat_from_run(run)
+    run.scenario_text = dumps(scenario)  # (as a loaded run has it; the metrics read it)
     metrics = compute_metrics(run)
     _consensus_verdict(scenario, metrics)
     if divergence is not None:
@@ -273,7 +274,7 @@ def _write_run(
         else:
             pending = start_plot_run(run, out, quick=True)
     try:
-        save_run(out, run, scenario_text=dumps(scenario), metrics=run.metrics)
+        save_run(out, run, metrics=run.metrics)  # (with run.scenario_text, set above)
     except BaseException:
         if pending is not None:
             pending.cancel()

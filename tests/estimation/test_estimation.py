@@ -329,6 +329,19 @@ def test_short_schedule_fails_loudly_naming_the_step(tmp_path, capsys):
     run = load_run(out)
     assert np.all(run.forces[run.t >= 15.0] == 0.0)  # control never started
     assert np.all(np.isnan(run.m_hat[-1])) and np.all(np.isnan(run.J_hat[-1]))  # no estimate
+    # the reason names the sensor noise that would meet the check (both parts of the
+    # predicted error scale with sigma), and a run at that noise gets past Step 1
+    import re
+
+    reason = m["estimation"]["reason"]
+    got = re.search(r"predicted relative error of the weakest edge vector: ([0-9.]+)", reason)
+    fix = re.search(r"sensors\.sigma <= about ([0-9.]+) m/s \(now 0\.2\)", reason)
+    assert got and fix, reason
+    assert float(fix.group(1)) == pytest.approx(0.9 * 0.2 * 0.1 / float(got.group(1)), rel=0.02)
+    main(["run", "paper-n10", "--out", str(tmp_path / "quieter"), "-q", "--no-plots",
+                 *sets, "--set", f"sensors.sigma={fix.group(1)}"])  # fmt: skip
+    reason = json.loads((tmp_path / "quieter" / "metrics.json").read_text())["estimation"]["reason"]
+    assert "Step 1" not in reason and "sensors.sigma" not in reason, reason
 
 
 def test_high_noise_degrades_gracefully():
