@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmanip.estimation.verdict import estimation_diagnosis, estimation_spin, estimation_status
 from coopmanip.results import RunResult, to_jsonable
 
 __all__ = ["compute_metrics", "metrics_table"]
@@ -235,175 +236,14 @@ def _estimation_metrics(run: RunResult, ss: slice) -> dict[str, Any] | None:
     ok, reason = estimation_status(run)
     out["ok"] = ok
     out["reason"] = reason
+    if ok is False and reason == estimation_spin(run):  # (no robot stopped: control ran)
+        tc = run.control_start
+        out["control_ran"] = bool(tc is None or tc < float(run.t[-1]))
     gain = run.extras.get("est_gain") if run.extras else None
     if gain is not None:
         out["excitation_gain"] = _f(np.median(np.asarray(gain, dtype=float)[-1]))
     return out
 
-
-def _team_flags(run: RunResult) -> int:
-    flags = run.extras.get("est_diag") if run.extras else None
-    if flags is None:
-        return 0
-    return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
-
-
-#: a load that turns more than this per control step in Step 1 spins too fast for the
-#: edges' fit (their sampled relative velocities turn as fast), rad. Measured: 300 robots
-#: on paper-n10's ring fit their edge lengths to 1.6 % at 0.025 rad per step, and fitted
-#: none of a third of them at 0.57
-STEP1_TURN_PER_STEP = 0.1
-
-
-def _step1_spin(run: RunResult) -> str:
-    """For a failed Step 1: what the simulated load's true rotation rate says, when the
-    excitation spun it too fast for the fit (empty otherwise). The robots cannot tell this
-    (too fast and too weak look alike to the edges' fit); the simulation's truth can."""
-    if run.phase is None or run.omega is None or run.dt is None:
-        return ""
-    in_step1 = np.asarray(run.phase).min(axis=1) == 0
-    omega = np.abs(np.asarray(run.omega, dtype=float)[in_step1])
-    if not omega.size or not np.isfinite(omega).all():
-        return ""
-    peak = float(omega.max())
-    if peak * run.dt <= STEP1_TURN_PER_STEP:
-        return ""
-    return (
-        f"; the simulated load did turn, at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad "
-        "per control step): too fast for the fit, so Step 1's excitation is too strong for "
-        "this team (lower estimator.torque, which acts per robot, or estimator.gain_max)"
-    )
-
-
-#: the share of the sensor noise at which the weakest edge meets Step 1's check that a
-#: Step 1 failure suggests (a margin below the value at which it just meets it)
-STEP1_SIGMA_MARGIN = 0.9
-
-
-def _scenario_sigma(run: RunResult) -> float | None:
-    """``sensors.sigma`` (m/s) of the run's scenario text, if it has a positive one."""
-    if not run.scenario_text:
-        return None
-    import tomllib
-
-    try:
-        sensors = tomllib.loads(run.scenario_text).get("sensors", {})
-    except tomllib.TOMLDecodeError:
-        return None
-    sigma = sensors.get("sigma") if isinstance(sensors, dict) else None
-    if isinstance(sigma, bool) or not isinstance(sigma, int | float) or not sigma > 0.0:
-        return None
-    return float(sigma)
-
-
-def _step1_noise_remedy(run: RunResult, info: Any, bit: int) -> str:
-    """For Step 1 failed on a finite predicted error: the sensor noise that would meet the
-    check (empty otherwise). Both parts of the predicted error, the edge's length and its
-    direction, scale with ``sigma`` (``estimation/edges.py::_fit_edge``); measured on a
-    line of 100 robots of paper-n10: 0.119 at 0.2 m/s, 0.102 at 0.17 (0.101 predicted)."""
-    from coopmanip.estimation.layout import DIAG_NO_ROTATION
-
-    sigma = _scenario_sigma(run)
-    if bit != DIAG_NO_ROTATION or info is None or sigma is None:
-        return ""
-    value, need = np.nanmax(info[:, 0]), np.nanmax(info[:, 1])
-    if not (np.isfinite(value) and np.isfinite(need) and value > need > 0.0):
-        return ""
-    lower = STEP1_SIGMA_MARGIN * sigma * need / value
-    return (
-        f"; that error scales with the sensor noise: sensors.sigma <= about {lower:.2g} m/s "
-        f"(now {sigma:g}) would meet the check, as would longer edges (its direction's "
-        "error falls as 1 / |z_ij|)"
-    )
-
-
-def estimation_status(run: RunResult) -> tuple[bool | None, str]:
-    """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
-
-    ``ok`` is True when every robot finished the schedule (phase 4) and no step failed;
-    False when a step failed (``reason`` names the first one, the quantity it measures, the
-    signal the team saw, the weakest robot's, and the signal it needed) or an estimate is
-    missing; None when the run ended before the schedule did without any step failing
-    (``reason`` says so): the estimation did not fail, it was not finished, and no control
-    ran on it.
-    """
-    from coopmanip.estimation.layout import DIAG_STEP, DIAG_TEXT, INFO_TEXT
-
-    flags = _team_flags(run)
-    if flags:
-        bit = min(b for b in DIAG_TEXT if flags & b)  # the earliest step is the cause
-        step = DIAG_STEP[bit]
-        text = DIAG_TEXT[bit]
-        info = run.extras.get("est_info")
-        if info is not None:
-            info = np.asarray(info, dtype=float)[-1]  # (n, 8)
-            sig = info[:, 2 * (step - 1)]
-            need = info[:, 2 * (step - 1) + 1]
-            what, unit, team, test = INFO_TEXT[step]
-            u = f" {unit}" if unit else ""
-            if np.any(~np.isnan(sig)):
-                value = np.nanmax(sig) if team == "max" else np.nanmin(sig)
-                need_text = f"needed {test} {np.nanmax(need):.3g}{u}"
-                if np.isfinite(value):
-                    text += f" ({what}: {value:.3g}{u}, {need_text})"
-                else:  # Step 1: a robot with an edge whose fit gave no length
-                    bad = int(np.sum(~np.isfinite(sig)))
-                    text += f" ({what}: not obtained by {bad} of {sig.size} robots; {need_text})"
-        if step == 1:
-            spin = _step1_spin(run)
-            text += spin or _step1_noise_remedy(run, info, bit)
-        return False, text
-    if run.phase is not None:
-        last = np.asarray(run.phase)[-1]
-        if np.any(last < 4):
-            step = int(last.min()) + 1
-            return None, (
-                f"the run ended at t = {float(run.t[-1]):g} s, before the estimation schedule "
-                f"finished (the team was in Step {step})"
-            )
-    for name in ("m_hat", "J_hat"):
-        v = getattr(run, name)
-        if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)[-1])):
-            return False, f"the estimator published no {name} (NaN)"
-    return True, ""
-
-
-def estimation_diagnosis(run: RunResult) -> list[str]:
-    """Plain-language problems the robots' estimators flagged (empty when all is well).
-
-    Decoded from the per-robot flags ``est_diag`` (``coopmanip.estimation.layout.DIAG_*``)
-    at the last sample, e.g. ``"robots 0-3: no rotation seen in Step 1: ..."``.
-    """
-    flags = run.extras.get("est_diag") if run.extras else None
-    if flags is None:
-        return []
-    from coopmanip.estimation.layout import DIAG_TEXT
-
-    last = np.asarray(flags)[-1].astype(np.int64)
-    msgs = []
-    for bit, text in DIAG_TEXT.items():
-        who = np.flatnonzero(last & bit)
-        if who.size:
-            ids = ", ".join(str(int(i)) for i in who[:8]) + (", ..." if who.size > 8 else "")
-            msgs.append(f"robots {ids}: {text}")
-    info = run.extras.get("est_info")
-    if not last.any() and info is not None:
-        from coopmanip.estimation.layout import STEP1_REL_NEEDED, STEP1_REL_WARN
-
-        eps = np.asarray(info, dtype=float)[-1, :, 0]
-        if np.any(np.isfinite(eps)) and STEP1_REL_WARN < np.nanmax(eps) <= STEP1_REL_NEEDED:
-            msgs.append(
-                f"Step 1: predicted relative error of the weakest edge vector "
-                f"{np.nanmax(eps):.3g} (> {STEP1_REL_WARN:g}): the schedule or the edges are "
-                "short for this sensor noise; expect degraded estimates (a longer estimator.t1 "
-                "sharpens the edge lengths, not the directions of short edges)"
-            )
-    return msgs
-
-
-# ----------------------------------------------------------------------------------------
-# markdown
-# ----------------------------------------------------------------------------------------
 
 _UNITS = {
     "t_start": "s",

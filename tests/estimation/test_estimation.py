@@ -245,7 +245,7 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     # the reason says so when the load turned more than 0.1 rad per control step
     from dataclasses import replace
 
-    from coopmanip.metrics import estimation_status
+    from coopmanip.estimation.verdict import estimation_status
 
     assert "too fast for the fit" not in estimation_status(run)[1]
     fast = np.where(run.t < 20.0, 150.0, 0.0)  # rad/s: 0.15 rad per step at dt = 1 ms
@@ -342,6 +342,32 @@ def test_short_schedule_fails_loudly_naming_the_step(tmp_path, capsys):
                  *sets, "--set", f"sensors.sigma={fix.group(1)}"])  # fmt: skip
     reason = json.loads((tmp_path / "quieter" / "metrics.json").read_text())["estimation"]["reason"]
     assert "Step 1" not in reason and "sensors.sigma" not in reason, reason
+
+
+def test_a_load_spun_faster_than_the_robots_sample_it_fails_its_estimation(tmp_path, capsys):
+    """A 3.6 x 2.4 cm load at paper-n4's excitation spins at 84,000 rad/s before the
+    probe's brake. With quiet sensors every step passes the robots' own checks, and their
+    J is off by about half. The simulation's truth marks the estimation failed, and the CLI
+    says that the controller ran on these estimates (exit 3)."""
+    out = tmp_path / "tiny"
+    sets = [x for o in ["load.length=0.036", "load.width=0.024", "load.com=[0.00225, 0.0009]",
+                        "load.mass=0.5", "load.inertia=7.84e-5", "sensors.sigma=0.02",
+                        "log.every=100"]
+            for x in ("--set", o)]  # fmt: skip
+    code = main(["run", "paper-n4", "--out", str(out), "-q", "--no-plots", *sets])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "estimation failed: the simulated load spun at up to" in err
+    assert "the controller ran on these estimates" in err
+    import json
+
+    est = json.loads((out / "metrics.json").read_text())["estimation"]
+    assert est["ok"] is False and est["control_ran"] is True  # (no step flagged the spin)
+    from coopmanip import load_run
+
+    run = load_run(out)
+    assert np.all(run.phase[-1] == 4)  # (every robot finished its schedule)
+    assert np.abs(run.omega).max() * run.dt > 0.1
 
 
 def test_high_noise_degrades_gracefully():

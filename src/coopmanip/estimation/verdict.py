@@ -1,0 +1,223 @@
+"""A run's estimation verdict, ``metrics.json``'s ``estimation.ok``, ``reason`` and
+``diagnosis``: from the robots' own flags (``est_diag``) and the numbers behind them
+(``est_info``), and, for a simulated run, from the load's true motion, which the robots
+cannot see: a Step 1 that failed because the excitation spun the load too fast, and a
+schedule that passed every check while the load spun faster than the robots sample it.
+A failed Step 1 also names the sensor noise that would pass it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coopmanip.results import RunResult
+
+__all__ = [
+    "STEP1_SIGMA_MARGIN", "STEP1_TURN_PER_STEP", "estimation_diagnosis", "estimation_spin",
+    "estimation_status",
+]  # fmt: skip
+
+
+def _team_flags(run: RunResult) -> int:
+    flags = run.extras.get("est_diag") if run.extras else None
+    if flags is None:
+        return 0
+    return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
+
+
+#: a load that turns more than this per control step in Step 1 spins too fast for the
+#: edges' fit (their sampled relative velocities turn as fast), rad. Measured: 300 robots
+#: on paper-n10's ring fit their edge lengths to 1.6 % at 0.025 rad per step, and fitted
+#: none of a third of them at 0.57
+STEP1_TURN_PER_STEP = 0.1
+
+
+def _step1_spin(run: RunResult) -> str:
+    """For a failed Step 1: what the simulated load's true rotation rate says, when the
+    excitation spun it too fast for the fit (empty otherwise). The robots cannot tell this
+    (too fast and too weak look alike to the edges' fit); the simulation's truth can."""
+    if run.phase is None or run.omega is None or run.dt is None:
+        return ""
+    in_step1 = np.asarray(run.phase).min(axis=1) == 0
+    omega = np.abs(np.asarray(run.omega, dtype=float)[in_step1])
+    if not omega.size or not np.isfinite(omega).all():
+        return ""
+    peak = float(omega.max())
+    if peak * run.dt <= STEP1_TURN_PER_STEP:
+        return ""
+    return (
+        f"; the simulated load did turn, at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad "
+        "per control step): too fast for the fit, so Step 1's excitation is too strong for "
+        "this team (lower estimator.torque, which acts per robot, or estimator.gain_max)"
+    )
+
+
+#: the share of the sensor noise at which the weakest edge meets Step 1's check that a
+#: Step 1 failure suggests (a margin below the value at which it just meets it)
+STEP1_SIGMA_MARGIN = 0.9
+
+
+def _scenario_sigma(run: RunResult) -> float | None:
+    """``sensors.sigma`` (m/s) of the run's scenario text, if it has a positive one."""
+    if not run.scenario_text:
+        return None
+    import tomllib
+
+    try:
+        sensors = tomllib.loads(run.scenario_text).get("sensors", {})
+    except tomllib.TOMLDecodeError:
+        return None
+    sigma = sensors.get("sigma") if isinstance(sensors, dict) else None
+    if isinstance(sigma, bool) or not isinstance(sigma, int | float) or not sigma > 0.0:
+        return None
+    return float(sigma)
+
+
+def _step1_noise_remedy(run: RunResult, info: Any, bit: int) -> str:
+    """For Step 1 failed on a finite predicted error: the sensor noise that would meet the
+    check (empty otherwise). Both parts of the predicted error, the edge's length and its
+    direction, scale with ``sigma`` (``estimation/edges.py::_fit_edge``); measured on a
+    line of 100 robots of paper-n10: 0.119 at 0.2 m/s, 0.102 at 0.17 (0.101 predicted)."""
+    from coopmanip.estimation.layout import DIAG_NO_ROTATION
+
+    sigma = _scenario_sigma(run)
+    if bit != DIAG_NO_ROTATION or info is None or sigma is None:
+        return ""
+    value, need = np.nanmax(info[:, 0]), np.nanmax(info[:, 1])
+    if not (np.isfinite(value) and np.isfinite(need) and value > need > 0.0):
+        return ""
+    lower = STEP1_SIGMA_MARGIN * sigma * need / value
+    return (
+        f"; that error scales with the sensor noise: sensors.sigma <= about {lower:.2g} m/s "
+        f"(now {sigma:g}) would meet the check, as would longer edges (its direction's "
+        "error falls as 1 / |z_ij|)"
+    )
+
+
+def estimation_status(run: RunResult) -> tuple[bool | None, str]:
+    """``(ok, reason)`` of a run's estimation, as recorded in ``metrics.json``.
+
+    ``ok`` is True when every robot finished the schedule (phase 4) and no step failed;
+    False when a step failed (``reason`` names the first one, the quantity it measures, the
+    signal the team saw, the weakest robot's, and the signal it needed) or an estimate is
+    missing; None when the run ended before the schedule did without any step failing
+    (``reason`` says so): the estimation did not fail, it was not finished, and no control
+    ran on it.
+    """
+    from coopmanip.estimation.layout import DIAG_STEP, DIAG_TEXT, INFO_TEXT
+
+    flags = _team_flags(run)
+    if flags:
+        bit = min(b for b in DIAG_TEXT if flags & b)  # the earliest step is the cause
+        step = DIAG_STEP[bit]
+        text = DIAG_TEXT[bit]
+        info = run.extras.get("est_info")
+        if info is not None:
+            info = np.asarray(info, dtype=float)[-1]  # (n, 8)
+            sig = info[:, 2 * (step - 1)]
+            need = info[:, 2 * (step - 1) + 1]
+            what, unit, team, test = INFO_TEXT[step]
+            u = f" {unit}" if unit else ""
+            if np.any(~np.isnan(sig)):
+                value = np.nanmax(sig) if team == "max" else np.nanmin(sig)
+                need_text = f"needed {test} {np.nanmax(need):.3g}{u}"
+                if np.isfinite(value):
+                    text += f" ({what}: {value:.3g}{u}, {need_text})"
+                else:  # Step 1: a robot with an edge whose fit gave no length
+                    bad = int(np.sum(~np.isfinite(sig)))
+                    text += f" ({what}: not obtained by {bad} of {sig.size} robots; {need_text})"
+        if step == 1:
+            spin = _step1_spin(run)
+            text += spin or _step1_noise_remedy(run, info, bit)
+        return False, text
+    if run.phase is not None:
+        last = np.asarray(run.phase)[-1]
+        if np.any(last < 4):
+            step = int(last.min()) + 1
+            return None, (
+                f"the run ended at t = {float(run.t[-1]):g} s, before the estimation schedule "
+                f"finished (the team was in Step {step})"
+            )
+    for name in ("m_hat", "J_hat"):
+        v = getattr(run, name)
+        if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)[-1])):
+            return False, f"the estimator published no {name} (NaN)"
+    spin = estimation_spin(run)
+    if spin:
+        return False, spin
+    return True, ""
+
+
+def estimation_spin(run: RunResult) -> str:
+    """For a schedule that finished with no step failed: why its estimates are not to be
+    trusted when the simulated load turned more than :data:`STEP1_TURN_PER_STEP` rad per
+    control step during it (empty otherwise). The robots sample the load once a step, so
+    they cannot follow such a spin, and they cannot tell either; the simulation's truth
+    can (a 3.6 x 2.4 cm load at paper-n4's excitation: 84,000 rad/s, J off by 48 %)."""
+    if run.phase is None or run.omega is None or run.dt is None:
+        return ""
+    team = np.asarray(run.phase).min(axis=1)
+    during = team < 4
+    omega = np.abs(np.asarray(run.omega, dtype=float))
+    if not during.any():
+        return ""
+    rates = np.where(during, omega, 0.0)
+    if not np.isfinite(rates).all():
+        return ""
+    k = int(np.argmax(rates))
+    peak = float(rates[k])
+    if peak * run.dt <= STEP1_TURN_PER_STEP:
+        return ""
+    gain = run.extras.get("est_gain") if run.extras else None
+    probe = (
+        f"; the probe's excitation gain: {float(np.median(np.asarray(gain)[-1])):.3g}"
+        if gain is not None
+        else ""
+    )
+    return (
+        f"the simulated load spun at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad per "
+        f"control step) at t = {float(run.t[k]):.4g} s, in Step {int(team[k]) + 1}: more than "
+        f"{STEP1_TURN_PER_STEP:g} rad per step, faster than robots that sample it once a "
+        "step can follow, so the estimates are not to be trusted (the robots cannot tell; "
+        "the simulation's truth can). The excitation is too strong for this load: "
+        f"estimator.torque acts per robot, estimator.gain_max bounds the probe's gain{probe}"
+    )
+
+
+def estimation_diagnosis(run: RunResult) -> list[str]:
+    """Plain-language problems the robots' estimators flagged (empty when all is well).
+
+    Decoded from the per-robot flags ``est_diag`` (``coopmanip.estimation.layout.DIAG_*``)
+    at the last sample, e.g. ``"robots 0-3: no rotation seen in Step 1: ..."``.
+    """
+    flags = run.extras.get("est_diag") if run.extras else None
+    if flags is None:
+        return []
+    from coopmanip.estimation.layout import DIAG_TEXT
+
+    last = np.asarray(flags)[-1].astype(np.int64)
+    msgs = []
+    for bit, text in DIAG_TEXT.items():
+        who = np.flatnonzero(last & bit)
+        if who.size:
+            ids = ", ".join(str(int(i)) for i in who[:8]) + (", ..." if who.size > 8 else "")
+            msgs.append(f"robots {ids}: {text}")
+    info = run.extras.get("est_info")
+    if not last.any() and info is not None:
+        from coopmanip.estimation.layout import STEP1_REL_NEEDED, STEP1_REL_WARN
+
+        eps = np.asarray(info, dtype=float)[-1, :, 0]
+        if np.any(np.isfinite(eps)) and STEP1_REL_WARN < np.nanmax(eps) <= STEP1_REL_NEEDED:
+            msgs.append(
+                f"Step 1: predicted relative error of the weakest edge vector "
+                f"{np.nanmax(eps):.3g} (> {STEP1_REL_WARN:g}): the schedule or the edges are "
+                "short for this sensor noise; expect degraded estimates (a longer estimator.t1 "
+                "sharpens the edge lengths, not the directions of short edges)"
+            )
+    return msgs
+
+
+# ----------------------------------------------------------------------------------------
+# markdown
+# ----------------------------------------------------------------------------------------
