@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from coopmanip.estimation.verdict import estimation_diagnosis, estimation_spin, estimation_status
+from coopmanip.estimation.verdict import estimation_diagnosis, estimation_verdict
 from coopmanip.results import RunResult, to_jsonable
 
 __all__ = ["compute_metrics", "metrics_table"]
@@ -233,12 +233,11 @@ def _estimation_metrics(run: RunResult, ss: slice) -> dict[str, Any] | None:
             times[str(int(k))] = float(run.t[reached[0]]) if reached.size else None
         out["phase_end_times"] = times
     out["diagnosis"] = estimation_diagnosis(run)
-    ok, reason = estimation_status(run)
+    ok, reason, control_ran = estimation_verdict(run)
     out["ok"] = ok
     out["reason"] = reason
-    if ok is False and reason == estimation_spin(run):  # (no robot stopped: control ran)
-        tc = run.control_start
-        out["control_ran"] = bool(tc is None or tc < float(run.t[-1]))
+    if control_ran is not None:  # (failed by the simulation's truth: no robot stopped)
+        out["control_ran"] = control_ran
     gain = run.extras.get("est_gain") if run.extras else None
     if gain is not None:
         out["excitation_gain"] = _f(np.median(np.asarray(gain, dtype=float)[-1]))

@@ -239,7 +239,7 @@ def finish_run(
     )
     run.metrics = metrics
     if out_dir is not None:
-        _write_run(scenario, run, Path(out_dir), plots, figures)
+        _write_run(run, Path(out_dir), plots, figures)
     return run
 
 
@@ -260,9 +260,7 @@ def _consensus_verdict(scenario: Scenario, metrics: dict[str, Any]) -> None:
     est["control_ran"] = scenario.duration > control_start(scenario)
 
 
-def _write_run(
-    scenario: Scenario, run: RunResult, out: Path, plots: bool, figures: FigureServer | None
-) -> None:
+def _write_run(run: RunResult, out: Path, plots: bool, figures: FigureServer | None) -> None:
     """The run directory of :func:`finish_run`: the first-look figures (the rest: ``plot
     DIR``) are drawn by other processes while this process saves the run."""
     pending = None

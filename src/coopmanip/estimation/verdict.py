@@ -7,7 +7,7 @@ A failed Step 1 also names the sensor noise that would pass it."""
 
 from __future__ import annotations
 
-from typing import Any
+import math
 
 import numpy as np
 
@@ -15,7 +15,7 @@ from coopmanip.results import RunResult
 
 __all__ = [
     "STEP1_SIGMA_MARGIN", "STEP1_TURN_PER_STEP", "estimation_diagnosis", "estimation_spin",
-    "estimation_status",
+    "estimation_status", "estimation_verdict",
 ]  # fmt: skip
 
 
@@ -74,18 +74,13 @@ def _scenario_sigma(run: RunResult) -> float | None:
     return float(sigma)
 
 
-def _step1_noise_remedy(run: RunResult, info: Any, bit: int) -> str:
+def _step1_noise_remedy(run: RunResult, value: float, need: float) -> str:
     """For Step 1 failed on a finite predicted error: the sensor noise that would meet the
     check (empty otherwise). Both parts of the predicted error, the edge's length and its
     direction, scale with ``sigma`` (``estimation/edges.py::_fit_edge``); measured on a
     line of 100 robots of paper-n10: 0.119 at 0.2 m/s, 0.102 at 0.17 (0.101 predicted)."""
-    from coopmanip.estimation.layout import DIAG_NO_ROTATION
-
     sigma = _scenario_sigma(run)
-    if bit != DIAG_NO_ROTATION or info is None or sigma is None:
-        return ""
-    value, need = np.nanmax(info[:, 0]), np.nanmax(info[:, 1])
-    if not (np.isfinite(value) and np.isfinite(need) and value > need > 0.0):
+    if sigma is None or not (np.isfinite(value) and np.isfinite(need) and value > need > 0.0):
         return ""
     lower = STEP1_SIGMA_MARGIN * sigma * need / value
     return (
@@ -100,12 +95,20 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
 
     ``ok`` is True when every robot finished the schedule (phase 4) and no step failed;
     False when a step failed (``reason`` names the first one, the quantity it measures, the
-    signal the team saw, the weakest robot's, and the signal it needed) or an estimate is
-    missing; None when the run ended before the schedule did without any step failing
-    (``reason`` says so): the estimation did not fail, it was not finished, and no control
-    ran on it.
+    signal the team saw, the weakest robot's, and the signal it needed), an estimate is
+    missing, or the simulated load spun too fast for the robots (:func:`estimation_spin`);
+    None when the run ended before the schedule did without any step failing (``reason``
+    says so): the estimation did not fail, it was not finished, and no control ran on it.
     """
-    from coopmanip.estimation.layout import DIAG_STEP, DIAG_TEXT, INFO_TEXT
+    ok, reason, _ = estimation_verdict(run)
+    return ok, reason
+
+
+def estimation_verdict(run: RunResult) -> tuple[bool | None, str, bool | None]:
+    """:func:`estimation_status` and ``control_ran``: for an estimation that only the
+    simulation's truth failed (:func:`estimation_spin`; no robot stopped), whether the
+    controller ran on its estimates; None otherwise."""
+    from coopmanip.estimation.layout import DIAG_NO_ROTATION, DIAG_STEP, DIAG_TEXT, INFO_TEXT
 
     flags = _team_flags(run)
     if flags:
@@ -113,6 +116,7 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
         step = DIAG_STEP[bit]
         text = DIAG_TEXT[bit]
         info = run.extras.get("est_info")
+        value = need_max = math.nan
         if info is not None:
             info = np.asarray(info, dtype=float)[-1]  # (n, 8)
             sig = info[:, 2 * (step - 1)]
@@ -120,8 +124,9 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
             what, unit, team, test = INFO_TEXT[step]
             u = f" {unit}" if unit else ""
             if np.any(~np.isnan(sig)):
-                value = np.nanmax(sig) if team == "max" else np.nanmin(sig)
-                need_text = f"needed {test} {np.nanmax(need):.3g}{u}"
+                value = float(np.nanmax(sig) if team == "max" else np.nanmin(sig))
+                need_max = float(np.nanmax(need))
+                need_text = f"needed {test} {need_max:.3g}{u}"
                 if np.isfinite(value):
                     text += f" ({what}: {value:.3g}{u}, {need_text})"
                 else:  # Step 1: a robot with an edge whose fit gave no length
@@ -129,24 +134,28 @@ def estimation_status(run: RunResult) -> tuple[bool | None, str]:
                     text += f" ({what}: not obtained by {bad} of {sig.size} robots; {need_text})"
         if step == 1:
             spin = _step1_spin(run)
-            text += spin or _step1_noise_remedy(run, info, bit)
-        return False, text
+            if not spin and bit == DIAG_NO_ROTATION:
+                spin = _step1_noise_remedy(run, value, need_max)
+            text += spin
+        return False, text, None
     if run.phase is not None:
         last = np.asarray(run.phase)[-1]
         if np.any(last < 4):
             step = int(last.min()) + 1
-            return None, (
+            why = (
                 f"the run ended at t = {float(run.t[-1]):g} s, before the estimation schedule "
                 f"finished (the team was in Step {step})"
             )
+            return None, why, None
     for name in ("m_hat", "J_hat"):
         v = getattr(run, name)
         if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)[-1])):
-            return False, f"the estimator published no {name} (NaN)"
+            return False, f"the estimator published no {name} (NaN)", None
     spin = estimation_spin(run)
     if spin:
-        return False, spin
-    return True, ""
+        tc = run.control_start
+        return False, spin, bool(tc is None or tc < float(run.t[-1]))
+    return True, "", None
 
 
 def estimation_spin(run: RunResult) -> str:
