@@ -251,6 +251,8 @@ def test_no_rotation_is_diagnosed_not_nan(tmp_path, capsys):
     fast = np.where(run.t < 20.0, 150.0, 0.0)  # rad/s: 0.15 rad per step at dt = 1 ms
     ok, reason = estimation_status(replace(run, omega=fast))
     assert ok is False and "at up to 150 rad/s (0.15 rad per control step)" in reason
+    gain = float(np.median(run.extras["est_gain"][-1]))
+    assert f"the probe's excitation gain: {gain:.3g})" in reason  # (what gain_max bounds)
     assert "too fast" not in estimation_status(replace(run, omega=fast / 2))[1]
 
 

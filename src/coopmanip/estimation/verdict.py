@@ -33,23 +33,44 @@ def _team_flags(run: RunResult) -> int:
 STEP1_TURN_PER_STEP = 0.1
 
 
+def _too_fast(run: RunResult, before: int) -> tuple[float, float, int] | None:
+    """``(peak |omega| in rad/s, the same in rad per control step, its sample)`` of the
+    simulated load over the samples where the team is in a phase below ``before`` (1: Step
+    1; 4: the whole schedule), when it turned more than :data:`STEP1_TURN_PER_STEP` rad per
+    control step there; else None."""
+    if run.phase is None or run.omega is None or run.dt is None:
+        return None
+    during = np.asarray(run.phase).min(axis=1) < before
+    rates = np.where(during, np.abs(np.asarray(run.omega, dtype=float)), 0.0)
+    if not during.any() or not np.isfinite(rates).all():
+        return None
+    k = int(np.argmax(rates))
+    peak = float(rates[k])
+    per_step = peak * run.dt
+    return (peak, per_step, k) if per_step > STEP1_TURN_PER_STEP else None
+
+
+def _probe_gain(run: RunResult) -> str:
+    """``"; the probe's excitation gain: g"`` (the team's median at the end), or empty."""
+    gain = run.extras.get("est_gain") if run.extras else None
+    if gain is None:
+        return ""
+    return f"; the probe's excitation gain: {float(np.median(np.asarray(gain)[-1])):.3g}"
+
+
 def _step1_spin(run: RunResult) -> str:
     """For a failed Step 1: what the simulated load's true rotation rate says, when the
     excitation spun it too fast for the fit (empty otherwise). The robots cannot tell this
     (too fast and too weak look alike to the edges' fit); the simulation's truth can."""
-    if run.phase is None or run.omega is None or run.dt is None:
+    fast = _too_fast(run, 1)
+    if fast is None:
         return ""
-    in_step1 = np.asarray(run.phase).min(axis=1) == 0
-    omega = np.abs(np.asarray(run.omega, dtype=float)[in_step1])
-    if not omega.size or not np.isfinite(omega).all():
-        return ""
-    peak = float(omega.max())
-    if peak * run.dt <= STEP1_TURN_PER_STEP:
-        return ""
+    peak, per_step, _ = fast
     return (
-        f"; the simulated load did turn, at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad "
+        f"; the simulated load did turn, at up to {peak:.3g} rad/s ({per_step:.2g} rad "
         "per control step): too fast for the fit, so Step 1's excitation is too strong for "
-        "this team (lower estimator.torque, which acts per robot, or estimator.gain_max)"
+        "this team (lower estimator.torque, which acts per robot, or estimator.gain_max, "
+        f"which bounds the probe's gain{_probe_gain(run)})"
     )
 
 
@@ -164,33 +185,19 @@ def estimation_spin(run: RunResult) -> str:
     control step during it (empty otherwise). The robots sample the load once a step, so
     they cannot follow such a spin, and they cannot tell either; the simulation's truth
     can (a 3.6 x 2.4 cm load at paper-n4's excitation: 84,000 rad/s, J off by 48 %)."""
-    if run.phase is None or run.omega is None or run.dt is None:
+    fast = _too_fast(run, 4)
+    if fast is None:
         return ""
-    team = np.asarray(run.phase).min(axis=1)
-    during = team < 4
-    omega = np.abs(np.asarray(run.omega, dtype=float))
-    if not during.any():
-        return ""
-    rates = np.where(during, omega, 0.0)
-    if not np.isfinite(rates).all():
-        return ""
-    k = int(np.argmax(rates))
-    peak = float(rates[k])
-    if peak * run.dt <= STEP1_TURN_PER_STEP:
-        return ""
-    gain = run.extras.get("est_gain") if run.extras else None
-    probe = (
-        f"; the probe's excitation gain: {float(np.median(np.asarray(gain)[-1])):.3g}"
-        if gain is not None
-        else ""
-    )
+    peak, per_step, k = fast
+    step = int(np.asarray(run.phase)[k].min()) + 1
     return (
-        f"the simulated load spun at up to {peak:.3g} rad/s ({peak * run.dt:.2g} rad per "
-        f"control step) at t = {float(run.t[k]):.4g} s, in Step {int(team[k]) + 1}: more than "
+        f"the simulated load spun at up to {peak:.3g} rad/s ({per_step:.2g} rad per "
+        f"control step) at t = {float(run.t[k]):.4g} s, in Step {step}: more than "
         f"{STEP1_TURN_PER_STEP:g} rad per step, faster than robots that sample it once a "
         "step can follow, so the estimates are not to be trusted (the robots cannot tell; "
         "the simulation's truth can). The excitation is too strong for this load: "
-        f"estimator.torque acts per robot, estimator.gain_max bounds the probe's gain{probe}"
+        f"estimator.torque acts per robot, estimator.gain_max bounds the probe's gain"
+        f"{_probe_gain(run)}"
     )
 
 
