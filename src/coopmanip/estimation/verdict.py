@@ -26,10 +26,11 @@ def _team_flags(run: RunResult) -> int:
     return int(np.bitwise_or.reduce(np.asarray(flags)[-1].astype(np.int64)))
 
 
-#: a load that turns more than this per control step in Step 1 spins too fast for the
-#: edges' fit (their sampled relative velocities turn as fast), rad. Measured: 300 robots
-#: on paper-n10's ring fit their edge lengths to 1.6 % at 0.025 rad per step, and fitted
-#: none of a third of them at 0.57
+#: a load that turns more than this per control step spins too fast for robots that
+#: sample it once a step, rad: in Step 1 for the edges' fit (their sampled relative
+#: velocities turn as fast), and for the estimates of the whole schedule. Measured: 300
+#: robots on paper-n10's ring fit their edge lengths to 1.6 % at 0.025 rad per step, and
+#: fitted none of a third of them at 0.57
 STEP1_TURN_PER_STEP = 0.1
 
 
