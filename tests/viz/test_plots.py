@@ -255,6 +255,15 @@ def test_a_figure_saved_outside_the_paper_style_is_the_figure_plot_twist_writes(
     assert pdf.count(b"/FontFile2") >= 2 and b"/Type3" not in pdf
 
 
+def test_the_paper_figure_is_written_in_the_paper_style(tmp_path):
+    """``plot_paper_figure`` (Figs. 4-5 of ``reproduce``) is saved with no style block of its
+    own: its figure keeps the style (TrueType fonts in the PDF, as the style sets)."""
+    run = make_run(n=4)
+    paths = plots.plot_paper_figure([(run, "a"), (run, "b")], tmp_path / "fig")
+    pdf = next(p for p in paths if p.suffix == ".pdf").read_bytes()
+    assert pdf.count(b"/FontFile2") >= 2 and b"/Type3" not in pdf
+
+
 def test_figures_do_not_depend_on_the_callers_rcparams(tmp_path):
     """A ``matplotlibrc`` or the caller's code may set any rcParams: the figures are drawn
     from matplotlib's defaults and the paper style (same pixels), and the caller's

@@ -174,9 +174,7 @@ def plot_twist(
     reference, (c) every robot's ``f_x`` (solid) and ``f_y`` (dashed), one colour per robot,
     (d) ``||e||`` on a log axis (floor 1e-8). A vertical line marks ``t_control``.
     Writes ``path_stem.png`` and ``path_stem.pdf``; returns both paths."""
-    with paper_style():
-        fig = twist_figure(run, t_from=t_from, t_to=t_to)
-        return save_figure(fig, path_stem, formats)
+    return save_figure(twist_figure(run, t_from=t_from, t_to=t_to), path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -234,8 +232,7 @@ def plot_whole_run(
     """Fig. 3 layout: ``v_C`` and ``omega`` over the whole run, the team's phases shaded
     (if ``phase`` is present: spans of the minimum phase over robots) and the control start
     marked. Writes ``.png`` and ``.pdf``; returns both paths."""
-    with paper_style():
-        return save_figure(whole_run_figure(run), path_stem, formats)
+    return save_figure(whole_run_figure(run), path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -307,8 +304,7 @@ def plot_estimates(
     with the truth dashed; ``||z_i_hat - z_i||``, ``||v_C_hat - v_C||``,
     ``|omega_hat - omega||`` per robot on log axes). Raises ValueError if the run has no
     estimator outputs. Writes ``.png`` and ``.pdf``; returns both paths."""
-    with paper_style():
-        return save_figure(estimates_figure(run), path_stem, formats)
+    return save_figure(estimates_figure(run), path_stem, formats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -370,5 +366,4 @@ def plot_g_hat(
     their ideal values (1 on the diagonal, 0 off it) dashed, on axes spanning at least
     +-0.05 around them. Raises ValueError without
     ``G_hat``. Writes ``.png`` and ``.pdf``; returns both paths."""
-    with paper_style():
-        return save_figure(g_hat_figure(run), path_stem, formats)
+    return save_figure(g_hat_figure(run), path_stem, formats)

@@ -171,5 +171,4 @@ def plot_topview(
 ) -> list[Path]:
     """Top view at sample ``k`` (see :func:`draw_topview`); writes ``.png`` and ``.pdf``,
     returns both paths."""
-    with paper_style():
-        return save_figure(topview_figure(run_or_geometry, k=k), path_stem, formats)
+    return save_figure(topview_figure(run_or_geometry, k=k), path_stem, formats)
