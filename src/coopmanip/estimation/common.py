@@ -20,6 +20,7 @@ from coopmanip.model.geometry import rotated
 from coopmanip.robot import layout as L
 
 __all__ = [
+    "edge_body_sums",
     "edge_sums",
     "metropolis",
     "min_flood",
@@ -29,6 +30,7 @@ __all__ = [
     "pair_edges",
     "attitude_cos_sin",
     "propagate_attitude",
+    "world_sums",
 ]
 
 
@@ -101,10 +103,10 @@ def pair_edges(k: int, state: np.ndarray, inbox: np.ndarray, n_in: int) -> int:
 
 
 @njit_inline
-def edge_sums(state: np.ndarray, n_in: int, c: float, s: float) -> tuple:
-    """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world) and
-    ``c, s = cos(psi), sin(psi)``:
-    ``(sum z_ij x w_ij, sum z_ij . w_ij, sum |z_ij|^2, number of fresh edges)``."""
+def edge_body_sums(state: np.ndarray, n_in: int) -> tuple:
+    """Sums over this robot's fresh edges in frame B (``z_ij^B``, no attitude needed):
+    ``(sum z_ij^B x w_ij, sum z_ij^B . w_ij, sum |z_ij^B|^2, number of fresh edges)``.
+    The world-frame sums at an attitude follow by :func:`world_sums`."""
     cross = 0.0
     dot = 0.0
     zz = 0.0
@@ -113,14 +115,32 @@ def edge_sums(state: np.ndarray, n_in: int, c: float, s: float) -> tuple:
         b = E.S_EDGE + sl * E.EW
         if state[b + E.E_FRESH] <= 0.0:
             continue
-        zx = c * state[b + E.E_ZB] - s * state[b + E.E_ZB + 1]
-        zy = s * state[b + E.E_ZB] + c * state[b + E.E_ZB + 1]
+        zx = state[b + E.E_ZB]
+        zy = state[b + E.E_ZB + 1]
         wx = state[b + E.E_W]
         wy = state[b + E.E_W + 1]
         cross += zx * wy - zy * wx
         dot += zx * wx + zy * wy
         zz += zx * zx + zy * zy
         cnt += 1.0
+    return cross, dot, zz, cnt
+
+
+@njit_inline
+def world_sums(cross_b: float, dot_b: float, c: float, s: float) -> tuple:
+    """``(sum z_ij x w_ij, sum z_ij . w_ij)`` with ``z_ij = R(psi) z_ij^B`` from the frame-B
+    sums of :func:`edge_body_sums` and ``c, s = cos(psi), sin(psi)``: the rotation of
+    every ``z_ij^B`` by ``psi`` is a rotation of ``w`` by ``-psi``, the same for all edges."""
+    return c * cross_b - s * dot_b, c * dot_b + s * cross_b
+
+
+@njit_inline
+def edge_sums(state: np.ndarray, n_in: int, c: float, s: float) -> tuple:
+    """Sums over this robot's fresh edges, with ``z_ij = R(psi) z_ij^B`` (world) and
+    ``c, s = cos(psi), sin(psi)``:
+    ``(sum z_ij x w_ij, sum z_ij . w_ij, sum |z_ij|^2, number of fresh edges)``."""
+    cross_b, dot_b, zz, cnt = edge_body_sums(state, n_in)
+    cross, dot = world_sums(cross_b, dot_b, c, s)
     return cross, dot, zz, cnt
 
 
@@ -165,24 +185,30 @@ def propagate_attitude(
     psi_pred = state[E.S_PSI] + w_prev * (ts - t_prev)
     # the later attitudes are psi_pred + small increments, psi_pred is S_PSI + one
     cp, sp = attitude_cos_sin(state, psi_pred)
-    cross, _dot, zz, _cnt = edge_sums(state, n_in, cp, sp)
-    wl = cross / zz if zz > 0.0 else np.nan  # this robot's edge rate (omega_from_edges)
+    # the frame-B sums need no attitude: only their rotation waits for it
+    cross_b, dot_b, zz, cnt = edge_body_sums(state, n_in)
+    # (the divisors are known before the attitude is: their reciprocals are taken off the
+    # chain of dependent operations this update is, and the chain only multiplies)
+    izz = 1.0 / zz if zz > 0.0 else np.nan
+    cross, _dot = world_sums(cross_b, dot_b, cp, sp)
+    wl = cross * izz  # this robot's edge rate (omega_from_edges)
     if np.isnan(wl):
         wl = w_prev
     state[E.S_WLOC] = wl
     g = cfg[E.C_PSI_GAIN]
     w = wl
     if g > 0.0:
-        acc = wl
-        cnt = 1.0
+        others = 0.0
+        count = 1.0
         for sl in range(n_in):
             if inbox[sl, L.MSG_VALID] > 0.0 and inbox[sl, E.MSG_PSI_OK] > 0.0:
-                acc += inbox[sl, E.MSG_WLOC]
-                cnt += 1.0
-        w = acc / cnt
+                others += inbox[sl, E.MSG_WLOC]
+                count += 1.0
+        w = (wl + others) * (1.0 / count)
     psi = state[E.S_PSI] + 0.5 * (ts - t_prev) * (w_prev + w)
     if g > 0.0:
         di = cfg[E.C_DEG]
+        gain = g / (2.0 * cfg[E.C_LAT] - 1.0)  # stable under latency (inertia.py)
         corr = 0.0
         for sl in range(n_in):
             # only neighbours whose attitude is defined, and not too stale to extrapolate
@@ -199,7 +225,7 @@ def propagate_attitude(
                     d = d % (2.0 * np.pi)
                 dp = d - np.pi
                 corr += metropolis(di, inbox[sl, E.MSG_DEG]) * dp
-        psi += g * corr / (2.0 * cfg[E.C_LAT] - 1.0)  # stable under latency (inertia.py)
+        psi += gain * corr
     c, s = rotated(cp, sp, psi - psi_pred, psi)
     # direction correction: every fresh edge measures the attitude directly (its relative
     # velocity must point along omega R(psi) z_ij^B perp); sin of the mismatch, weighted by
@@ -211,7 +237,7 @@ def propagate_attitude(
         tc *= 4.0
     if tc > 0.0:
         # predicted w_ij = omega z_ij^perp; (omega z^perp) x w = -omega (z . w)
-        _cross, dot, zz, cnt = edge_sums(state, n_in, c, s)
+        _cross, dot = world_sums(cross_b, dot_b, c, s)
         num = -w * dot
         den = w * w * zz + cnt * cfg[E.C_PSI_VREF] ** 2
         if den > 0.0:
