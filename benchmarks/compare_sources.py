@@ -21,9 +21,10 @@ Modes (each a run of the paper-n10 preset, per robot-step, ns):
 
 Run: ``.venv/bin/python benchmarks/compare_sources.py [--base REV] [--new REV]
 [--rounds N] MODE ...``. ``--base`` defaults to ``HEAD`` and ``--new`` to the working
-tree; a revision's ``src/`` is exported with ``git archive`` into a temporary directory,
-compiled into a numba cache of its own there (about a minute per version on a cold
-cache), and removed at the end. Not part of ``make bench``: it compares sources, it does not
+tree; a revision's ``src/`` is exported with ``git archive`` into a temporary directory and
+compiled into a numba cache of its own there (about a minute per version), both removed
+at the end; with ``--cache DIR`` they are kept in ``DIR`` and reused by the next
+comparison of the same commit. Not part of ``make bench``: it compares sources, it does not
 measure one.
 """
 
@@ -44,8 +45,17 @@ ROOT = Path(__file__).resolve().parent.parent
 WORKER = Path(__file__).resolve().parent / "_compare_worker.py"
 
 
-def _export(rev: str, into: Path) -> Path:
-    """``src/`` of revision ``rev`` under ``into``; returns the directory to import from."""
+def _export(rev: str, where: Path) -> Path:
+    """``src/`` of revision ``rev`` under ``where`` (once per commit: a later comparison
+    reuses it, and the numba cache compiled from it); returns the directory to import
+    from."""
+    sha = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+        check=True, capture_output=True, text=True,
+    ).stdout.strip()  # fmt: skip
+    into = where / f"rev-{sha[:12]}"
+    if (into / "src").is_dir():
+        return into / "src"
     into.mkdir(parents=True)
     archive = subprocess.run(
         ["git", "-C", str(ROOT), "archive", rev, "src"], check=True, capture_output=True
@@ -133,14 +143,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", default="HEAD", help="git revision (default HEAD)")
     ap.add_argument("--new", default=None, help="git revision (default: the working tree)")
     ap.add_argument("--rounds", type=int, default=16, help="paired runs per mode (default 16)")
+    ap.add_argument(
+        "--cache",
+        default=None,
+        help="keep the exported revisions' numba caches in this directory (reused by later "
+        "comparisons of the same revision; default: a temporary one)",
+    )
     args = ap.parse_args(argv)
     if args.rounds < 2:
         ap.error("--rounds must be at least 2")
     with tempfile.TemporaryDirectory(prefix="coopmanip-compare-") as tmp:
         t = Path(tmp)
-        base_src = _export(args.base, t / "base")
-        new_src = ROOT / "src" if args.new is None else _export(args.new, t / "new")
-        caches = (t / "cache-base", None if args.new is None else t / "cache-new")
+        keep = Path(args.cache).resolve() if args.cache else t
+        base_src = _export(args.base, keep)
+        new_src = ROOT / "src" if args.new is None else _export(args.new, keep)
+        caches = (keep / "cache", None if args.new is None else keep / "cache")
         print("(each version compiles on a cold cache first: about a minute each)", flush=True)
         rows = [compare(base_src, new_src, caches, m, args.rounds) for m in args.modes]
     new = args.new or "working tree"
