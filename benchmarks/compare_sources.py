@@ -1,9 +1,11 @@
 """Is a change to the package faster? Two versions of ``src/`` timed in alternation.
 
 On a shared machine the speed drifts by tens of percent over seconds, so timing one version
-and then the other measures the machine as much as the change. Here each version runs in a
-worker process of its own (warm: its numba cache loaded or compiled before timing), and
-the two workers take turns, one run each, ``--rounds`` times; the figure is the median of
+and then the other measures the machine as much as the change. Here each version runs in
+worker processes of its own (warm: its numba cache loaded or compiled before timing;
+``--workers`` of them, in turn, because where a process's arrays and code land in memory
+moves its speed by several percent), and the two versions take turns, one run each,
+``--rounds`` times; the figure is the median of
 the per-round ratios ``new / base``, with its interquartile range. A ratio below 1 is a
 speed-up. Times are the CPU time of the thread that runs the loop (``time.thread_time``),
 so a pause of the process while another one runs does not count; the random draws of the
@@ -97,22 +99,32 @@ class Worker:
         self.p.wait(timeout=60)
 
 
-def compare(base_src: Path, new_src: Path, caches: tuple, mode: str, rounds: int) -> dict:
-    a = Worker(base_src, caches[0], mode)
-    b = Worker(new_src, caches[1], mode)
+def compare(
+    base_src: Path, new_src: Path, caches: tuple, mode: str, rounds: int, workers: int
+) -> dict:
+    # several processes per version: where a process's arrays and code land in memory
+    # moves its speed by up to ten percent (measured: the same floor loop in two processes
+    # at 1.13x), so each version's runs are spread over processes that take turns
+    a = [Worker(base_src, caches[0], mode) for _ in range(workers)]
+    b = [Worker(new_src, caches[1], mode) for _ in range(workers)]
     ta, tb = [], []
     try:
         for r in range(rounds):
-            pair = (a, b) if r % 2 == 0 else (b, a)  # who goes first alternates too
-            for w in pair:
-                (ta if w is a else tb).append(w.run())
+            wa, wb = a[r % workers], b[r % workers]
+            if r % 2 == 0:  # who goes first alternates too
+                ta.append(wa.run())
+                tb.append(wb.run())
+            else:
+                tb.append(wb.run())
+                ta.append(wa.run())
     finally:
-        a.close()
-        b.close()
+        for w in a + b:
+            w.close()
     ratio = np.array(tb) / np.array(ta)
     return {
         "mode": mode,
         "rounds": rounds,
+        "workers": workers,
         "base_ns": {"median": float(np.median(ta)), "min": float(np.min(ta))},
         "new_ns": {"median": float(np.median(tb)), "min": float(np.min(tb))},
         "ratio_median": float(np.median(ratio)),
@@ -144,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--new", default=None, help="git revision (default: the working tree)")
     ap.add_argument("--rounds", type=int, default=16, help="paired runs per mode (default 16)")
     ap.add_argument(
+        "--workers", type=int, default=3, help="processes per version, in turn (default 3)"
+    )
+    ap.add_argument(
         "--cache",
         default=None,
         help="keep the exported revisions' numba caches in this directory (reused by later "
@@ -152,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.rounds < 2:
         ap.error("--rounds must be at least 2")
+    if args.workers < 1:
+        ap.error("--workers must be at least 1")
     with tempfile.TemporaryDirectory(prefix="coopmanip-compare-") as tmp:
         t = Path(tmp)
         keep = Path(args.cache).resolve() if args.cache else t
@@ -159,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         new_src = ROOT / "src" if args.new is None else _export(args.new, keep)
         caches = (keep / "cache", None if args.new is None else keep / "cache")
         print("(each version compiles on a cold cache first: about a minute each)", flush=True)
-        rows = [compare(base_src, new_src, caches, m, args.rounds) for m in args.modes]
+        rows = [
+            compare(base_src, new_src, caches, m, args.rounds, args.workers) for m in args.modes
+        ]
     new = args.new or "working tree"
     print(report(rows, args.base, new))
     save("compare_sources", {"base": args.base, "new": new, "rows": rows})
