@@ -169,6 +169,48 @@ def attitude_cos_sin(state: np.ndarray, angle: float) -> tuple:
 
 
 @njit_inline
+def _neighbour_rate(inbox: np.ndarray, n_in: int, wl: float) -> float:
+    """The one-hop average of this robot's edge rate ``wl`` and its neighbours' (those
+    whose attitude is defined), rad/s. (The neighbours' sum and the reciprocal of the
+    count are ready before ``wl`` is: only an addition and a product wait for it.)"""
+    others = 0.0
+    count = 1.0
+    for sl in range(n_in):
+        if inbox[sl, L.MSG_VALID] > 0.0 and inbox[sl, E.MSG_PSI_OK] > 0.0:
+            others += inbox[sl, E.MSG_WLOC]
+            count += 1.0
+    return (wl + others) * (1.0 / count)
+
+
+@njit_inline
+def _consensus_pull(
+    cfg: np.ndarray, inbox: np.ndarray, n_in: int, ts: float, psi: float, w: float
+) -> float:
+    """The consensus correction of ``psi`` (rad, at ``ts``): the Metropolis-weighted sum of
+    the neighbours' attitudes minus this one, each extrapolated to ``ts`` at rate ``w``
+    and taken on the circle, times ``C_PSI_GAIN / (2 C_LAT - 1)`` (stable under latency,
+    inertia.py)."""
+    di = cfg[E.C_DEG]
+    gain = cfg[E.C_PSI_GAIN] / (2.0 * cfg[E.C_LAT] - 1.0)
+    corr = 0.0
+    for sl in range(n_in):
+        # only neighbours whose attitude is defined, and not too stale to extrapolate
+        if (
+            inbox[sl, L.MSG_VALID] > 0.0
+            and inbox[sl, E.MSG_PSI_OK] > 0.0
+            and ts - inbox[sl, E.MSG_TPSI] < E.NOWN * cfg[L.C_DT]
+        ):
+            pj = inbox[sl, E.MSG_PSI] + w * (ts - inbox[sl, E.MSG_TPSI])
+            # angles: the difference taken on the circle (a neighbour may hold psi + 2 pi)
+            # (the float modulo is a libm call; inside [0, 2 pi) it is the identity)
+            d = pj - psi + np.pi
+            if not (0.0 <= d < 2.0 * np.pi):
+                d = d % (2.0 * np.pi)
+            corr += metropolis(di, inbox[sl, E.MSG_DEG]) * (d - np.pi)
+    return gain * corr
+
+
+@njit_inline
 def propagate_attitude(
     cfg: np.ndarray, state: np.ndarray, inbox: np.ndarray, n_in: int, ts: float
 ) -> tuple:
@@ -196,36 +238,10 @@ def propagate_attitude(
         wl = w_prev
     state[E.S_WLOC] = wl
     g = cfg[E.C_PSI_GAIN]
-    w = wl
-    if g > 0.0:
-        others = 0.0
-        count = 1.0
-        for sl in range(n_in):
-            if inbox[sl, L.MSG_VALID] > 0.0 and inbox[sl, E.MSG_PSI_OK] > 0.0:
-                others += inbox[sl, E.MSG_WLOC]
-                count += 1.0
-        w = (wl + others) * (1.0 / count)
+    w = _neighbour_rate(inbox, n_in, wl) if g > 0.0 else wl
     psi = state[E.S_PSI] + 0.5 * (ts - t_prev) * (w_prev + w)
     if g > 0.0:
-        di = cfg[E.C_DEG]
-        gain = g / (2.0 * cfg[E.C_LAT] - 1.0)  # stable under latency (inertia.py)
-        corr = 0.0
-        for sl in range(n_in):
-            # only neighbours whose attitude is defined, and not too stale to extrapolate
-            if (
-                inbox[sl, L.MSG_VALID] > 0.0
-                and inbox[sl, E.MSG_PSI_OK] > 0.0
-                and ts - inbox[sl, E.MSG_TPSI] < E.NOWN * cfg[L.C_DT]
-            ):
-                pj = inbox[sl, E.MSG_PSI] + w * (ts - inbox[sl, E.MSG_TPSI])
-                # angles: the difference taken on the circle (a neighbour may hold psi + 2 pi)
-                # (the float modulo is a libm call; inside [0, 2 pi) it is the identity)
-                d = pj - psi + np.pi
-                if not (0.0 <= d < 2.0 * np.pi):
-                    d = d % (2.0 * np.pi)
-                dp = d - np.pi
-                corr += metropolis(di, inbox[sl, E.MSG_DEG]) * dp
-        psi += gain * corr
+        psi += _consensus_pull(cfg, inbox, n_in, ts, psi, w)
     c, s = rotated(cp, sp, psi - psi_pred, psi)
     # direction correction: every fresh edge measures the attitude directly (its relative
     # velocity must point along omega R(psi) z_ij^B perp); sin of the mismatch, weighted by
