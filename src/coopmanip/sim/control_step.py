@@ -129,25 +129,34 @@ def log_step(k, clock, q, team, ref, logs):
     measurements and the robots' logged state slots (every ``logs.every`` steps and at
     the last step)."""
     if cheap_mod(k, logs.every) == 0 or k == clock.n_steps:
-        wrench, meas, state, x = team.wrench, team.meas, team.state, ref.task
-        n = wrench.shape[0]
-        idx = logs.idx
-        nf = idx.shape[0]
-        j = logs.pos[0]
-        logs.t[j] = clock.t0 + k * clock.dt
-        for a in range(NQ):
-            logs.q[j, a] = q[a]
-        for a in range(6):
-            logs.task[j, a] = x[a]
-        for i in range(n):
-            logs.wrench[j, i, 0] = wrench[i, 0]
-            logs.wrench[j, i, 1] = wrench[i, 1]
-            logs.wrench[j, i, 2] = wrench[i, 2]
-            logs.vmeas[j, i, 0] = meas[i, L.M_VX]
-            logs.vmeas[j, i, 1] = meas[i, L.M_VY]
-            for f in range(nf):
-                logs.state[j, i, f] = state[i, idx[f]]
-        logs.pos[0] = j + 1
+        # a call of its own, not inlined: on the other steps the loop carries only this
+        # test (inlined, the sample's copies cost the loop registers at every step:
+        # measured, 13 % of the partial law's run)
+        _log_sample(clock.t0 + k * clock.dt, q, team.wrench, team.meas, team.state, ref.task, logs)
+
+
+@njit
+def _log_sample(t, q, wrench, meas, state, x, logs):
+    """One logged sample at time ``t`` (s): ``logs.t``, ``logs.q``, ``logs.task``, and each
+    robot's wrench, measured velocity and logged state slots (``logs.idx``)."""
+    n = wrench.shape[0]
+    idx = logs.idx
+    nf = idx.shape[0]
+    j = logs.pos[0]
+    logs.t[j] = t
+    for a in range(NQ):
+        logs.q[j, a] = q[a]
+    for a in range(6):
+        logs.task[j, a] = x[a]
+    for i in range(n):
+        logs.wrench[j, i, 0] = wrench[i, 0]
+        logs.wrench[j, i, 1] = wrench[i, 1]
+        logs.wrench[j, i, 2] = wrench[i, 2]
+        logs.vmeas[j, i, 0] = meas[i, L.M_VX]
+        logs.vmeas[j, i, 1] = meas[i, L.M_VY]
+        for f in range(nf):
+            logs.state[j, i, f] = state[i, idx[f]]
+    logs.pos[0] = j + 1
 
 
 @njit_inline
