@@ -8,6 +8,7 @@ of this thread). The version is whichever ``coopmanip`` the import path finds.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from collections.abc import Callable
@@ -31,6 +32,11 @@ def runner(mode: str) -> Callable[[], float]:
         if mode == "floor":
             return lambda: _timed(lambda: floor_run(ps), steps)
         return lambda: _timed(lambda: simulate(ps), steps)
+    if mode in ("ring10k-partial", "ring10k-full"):
+        # bench_core's large team: n = 10,000 on a ring, 0.2 s (the full pipeline's Step 1)
+        make = paper_spec if mode == "ring10k-partial" else full_spec
+        big = dataclasses.replace(make(0.2, n=10000, graph="ring"), log_every=10)
+        return lambda: _timed(lambda: simulate(big), big.n_steps * big.n)
     fs = full_spec(200.0)
     if mode == "full":
         return lambda: _timed(lambda: simulate(fs), fs.n_steps * fs.n)
@@ -50,7 +56,9 @@ def runner(mode: str) -> Callable[[], float]:
                 r.close_draws()
 
         return span
-    raise SystemExit(f"unknown mode {mode!r}: partial, full, floor or span:A:B")
+    raise SystemExit(
+        f"unknown mode {mode!r}: partial, full, floor, span:A:B, ring10k-partial, ring10k-full"
+    )
 
 
 def main() -> None:

@@ -18,6 +18,8 @@ Modes (each a run of the paper-n10 preset, per robot-step, ns):
 - ``full``: 200 s of the two-phase run (estimator + consensus, then the robust law);
 - ``span:A:B``: the two-phase run from ``A`` to ``B`` s (the run up to ``A`` is untimed),
   e.g. ``span:0:40`` is Step 1 and ``span:146:186`` the tracking stage;
+- ``ring10k-partial``, ``ring10k-full``: ``bench_core``'s large team, n = 10,000 on a ring,
+  0.2 s, on one CPU (for the full pipeline, the start of Step 1);
 - ``floor``: ``bench_core``'s floor loop (a check: a change to the package outside the
   control kernels leaves it at 1).
 
@@ -151,7 +153,9 @@ def report(rows: list[dict], base: str, new: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("modes", nargs="+", help="partial, full, floor or span:A:B")
+    ap.add_argument(
+        "modes", nargs="+", help="partial, full, floor, span:A:B, ring10k-partial, ring10k-full"
+    )
     ap.add_argument("--base", default="HEAD", help="git revision (default HEAD)")
     ap.add_argument("--new", default=None, help="git revision (default: the working tree)")
     ap.add_argument("--rounds", type=int, default=16, help="paired runs per mode (default 16)")

@@ -353,8 +353,12 @@ def estimator_step(
     psi = p0 + state[E.S_WPAIR] * (t - state[E.S_TPSI])
     if have_cs:
         c, s = rotated(c0, s0, psi - p0, psi)
-    else:
+    elif state[E.S_PSI_OK] > 0.0:
         c, s = attitude_cos_sin(state, psi)
+    else:
+        # no attitude before Step 1's fit ends, and nothing of this step reads one (the
+        # stage work of Step 1 and _publish before Step 2.3 do not): no cosine to take
+        c, s = 1.0, 0.0
     if stamp >= 0 and stage >= E.STAGE_M_FIT:
         if not have_cs:
             c0, s0 = attitude_cos_sin(state, p0)
