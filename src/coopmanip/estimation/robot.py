@@ -128,6 +128,24 @@ def _pair_update(
 
 
 @njit_inline
+def _attitude_now(state: np.ndarray, t: float, have_cs: bool, c0: float, s0: float) -> tuple:
+    """The attitude at ``t`` extrapolated from the last pair's, and its cosine and sine:
+    ``(psi, cos, sin)``; from the pair's ``(c0, s0)`` by angle addition when ``have_cs``.
+    Before Step 1's fit ends there is no attitude (``S_PSI``, ``S_WPAIR`` are still 0) and
+    nothing of the step reads one (Step 1's stage work does not, nor ``_publish`` before
+    Step 2.3): ``(0, 1, 0)``, without a call of libm's cosine."""
+    p0 = state[E.S_PSI]
+    psi = p0 + state[E.S_WPAIR] * (t - state[E.S_TPSI])
+    if have_cs:
+        c, s = rotated(c0, s0, psi - p0, psi)
+    elif state[E.S_PSI_OK] > 0.0:
+        c, s = attitude_cos_sin(state, psi)
+    else:
+        c, s = 1.0, 0.0
+    return psi, c, s
+
+
+@njit_inline
 def _velocity_estimate(
     cfg: np.ndarray,
     state: np.ndarray,
@@ -347,18 +365,8 @@ def estimator_step(
     # a pair belongs to the current stage only if it was measured inside it
     in_stage = stamp >= 0 and ts >= stage_start(stage, cfg) - 1e-9 * dt
 
-    # attitude now (extrapolated from the last pair)
-    # (from the pair-time attitude by angle addition when its cos/sin are known)
     p0 = state[E.S_PSI]
-    psi = p0 + state[E.S_WPAIR] * (t - state[E.S_TPSI])
-    if have_cs:
-        c, s = rotated(c0, s0, psi - p0, psi)
-    elif state[E.S_PSI_OK] > 0.0:
-        c, s = attitude_cos_sin(state, psi)
-    else:
-        # no attitude before Step 1's fit ends, and nothing of this step reads one (the
-        # stage work of Step 1 and _publish before Step 2.3 do not): no cosine to take
-        c, s = 1.0, 0.0
+    psi, c, s = _attitude_now(state, t, have_cs, c0, s0)
     if stamp >= 0 and stage >= E.STAGE_M_FIT:
         if not have_cs:
             c0, s0 = attitude_cos_sin(state, p0)
