@@ -229,7 +229,7 @@ def propagate_attitude(
     cp, sp = attitude_cos_sin(state, psi_pred)
     # the frame-B sums need no attitude: only their rotation waits for it
     cross_b, dot_b, zz, cnt = edge_body_sums(state, n_in)
-    # (the divisors are known before the attitude is: their reciprocals are taken off the
+    # (the sum of |z_ij|^2 is known before the attitude is: its reciprocal is taken off the
     # chain of dependent operations this update is, and the chain only multiplies)
     izz = 1.0 / zz if zz > 0.0 else np.nan
     cross, _dot = world_sums(cross_b, dot_b, cp, sp)
