@@ -60,7 +60,7 @@ def _export(rev: str, where: Path) -> Path:
     into = where / f"rev-{sha[:12]}"
     if (into / "src").is_dir():
         return into / "src"
-    into.mkdir(parents=True)
+    into.mkdir(parents=True, exist_ok=True)  # (an interrupted export left it empty)
     archive = subprocess.run(
         ["git", "-C", str(ROOT), "archive", rev, "src"], check=True, capture_output=True
     ).stdout
@@ -93,7 +93,10 @@ class Worker:
         assert self.p.stdin is not None and self.p.stdout is not None
         self.p.stdin.write("go\n")
         self.p.stdin.flush()
-        return float(self.p.stdout.readline())
+        line = self.p.stdout.readline()
+        if not line.strip():
+            raise RuntimeError(f"a worker exited during a run (exit code {self.p.poll()})")
+        return float(line)
 
     def close(self) -> None:
         if self.p.stdin:
@@ -105,7 +108,7 @@ def compare(
     base_src: Path, new_src: Path, caches: tuple, mode: str, rounds: int, workers: int
 ) -> dict:
     # several processes per version: where a process's arrays and code land in memory
-    # moves its speed by up to ten percent (measured: the same floor loop in two processes
+    # moves its speed by over ten percent (measured: the same floor loop in two processes
     # at 1.13x), so each version's runs are spread over processes that take turns
     a = [Worker(base_src, caches[0], mode) for _ in range(workers)]
     b = [Worker(new_src, caches[1], mode) for _ in range(workers)]
