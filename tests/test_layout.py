@@ -194,7 +194,7 @@ MAX_KERNEL_ARGS = 16
 
 def test_engine_kernels_take_bundles_and_the_loop_inlines_the_control_step():
     kernels = {}
-    for name in ("engine.py", "control_step.py"):
+    for name in ("loops.py", "control_step.py"):
         tree = ast.parse((PKG / "sim" / name).read_text(encoding="utf-8"))
         kernels |= {
             f.name: f
@@ -202,12 +202,20 @@ def test_engine_kernels_take_bundles_and_the_loop_inlines_the_control_step():
             if isinstance(f, ast.FunctionDef)
             and any(isinstance(d, ast.Name) and d.id.startswith("njit") for d in f.decorator_list)
         }
-    assert {"sense_step", "robots_step", "log_step", "control_step", "_run_steps"} <= set(kernels)
+        # the loops: built by loops.loop_with, one per set of the robot step's paths
+        kernels |= {
+            g.name: g
+            for f in tree.body
+            if isinstance(f, ast.FunctionDef) and f.name == "loop_with"
+            for g in f.body
+            if isinstance(g, ast.FunctionDef)
+        }
+    assert {"sense_step", "robots_step", "log_step", "control_step", "loop"} <= set(kernels)
     wide = {name: len(f.args.args) for name, f in kernels.items()}
     assert max(wide.values()) <= MAX_KERNEL_ARGS, wide
     called = {
         c.func.id
-        for c in ast.walk(kernels["_run_steps"])
+        for c in ast.walk(kernels["loop"])
         if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)
     }
     assert "control_step" in called and not called & {"sense_step", "robots_step", "log_step"}

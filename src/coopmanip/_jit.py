@@ -16,7 +16,7 @@ import contextlib
 import copy
 import hashlib
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +103,8 @@ def is_cached(kernel: Any) -> bool:
 
 #: > 0 while the engine's compiled loop is being called (and so compiled, on its first call)
 _IN_LOOP = [0]
+#: for each such call, the ids of the Python functions of the kernels its loop leaves out
+_OUTSIDE: list[frozenset[int]] = []
 
 
 class _InlineCopy:
@@ -156,24 +158,30 @@ _cheap_scope_copies_when_inlining()
 
 
 @contextlib.contextmanager
-def compiling_the_loop() -> Iterator[None]:
+def compiling_the_loop(outside: Iterable[Any] = ()) -> Iterator[None]:
     """Around a call of the engine's compiled loop: a first call compiles it, and the
-    :data:`njit_inline_in_loop` kernels are then inlined into it."""
+    :data:`njit_inline_in_loop` kernels are then inlined into it, but for those in
+    ``outside`` (kernels on paths the loop's constants exclude): they stay ordinary calls,
+    which numba removes with their path before it types the loop, so it never inlines
+    nor compiles them (for the estimator's step, about 5 s of a cold compilation)."""
     _IN_LOOP[0] += 1
+    _OUTSIDE.append(frozenset(id(getattr(k, "py_func", k)) for k in outside))
     try:
         yield
     finally:
+        _OUTSIDE.pop()
         _IN_LOOP[0] -= 1
 
 
 def _into_the_loop(expr: Any, caller_ir: Any, callee_ir: Any) -> bool:  # noqa: ARG001
     """numba's inlining cost model for :data:`njit_inline_in_loop` (consulted while a
-    caller is compiled): inline while the engine's loop is compiled, else an ordinary call."""
-    return _IN_LOOP[0] > 0
+    caller is compiled): inline while the engine's loop is compiled, unless the loop
+    leaves the kernel out (:func:`compiling_the_loop`); else an ordinary call."""
+    return _IN_LOOP[0] > 0 and id(callee_ir.func_id.func) not in _OUTSIDE[-1]
 
 
 #: For a large kernel on the hot path (the estimator's step, the robot's step): inlined
-#: into the engine's compiled loop (``sim.engine._run_steps``, compiled inside
+#: into the engine's compiled loop (``sim.loops``, compiled inside
 #: :func:`compiling_the_loop`), where the call would cost a few percent of a run; an
 #: ordinary call from every other compiled entry point (the per-step entry point of other
 #: physics backends, the standalone robot and team steps), which then share one

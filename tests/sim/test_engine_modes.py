@@ -1,4 +1,5 @@
-"""Engine modes a user relies on: pure-Python kernels, force limits, certainty equivalence."""
+"""Engine modes a user relies on: pure-Python kernels, force limits, certainty equivalence,
+and the loops compiled for the paths a team's robot step needs."""
 
 from __future__ import annotations
 
@@ -11,7 +12,11 @@ import numpy as np
 import pytest
 
 from builders import preset_spec, simulate_preset
-from coopmanip.sim.engine import simulate
+from coopmanip.estimation.robot import estimator_step
+from coopmanip.robot import layout as L
+from coopmanip.robot.step import left_out, paths_needed
+from coopmanip.sim import engine
+from coopmanip.sim.engine import EngineRun, simulate
 
 _SCRIPT = """
 import json, sys, numpy as np
@@ -71,3 +76,58 @@ def test_certainty_equivalence_partial_law_on_estimates():
     assert np.all(np.linalg.norm(a["forces"][(t > 101) & (t < 102)], axis=-1) > 0)
     late = t > 110
     assert e[late].max() < 0.1, e[late].max()
+
+
+_PARTIAL = 'controller.type="partial"'
+_SENSED = 'controller.twist_source="sensors"'
+
+
+def test_the_loop_holds_the_paths_the_teams_robots_need():
+    cases = {
+        (_PARTIAL,): (False, False, False),
+        (_PARTIAL, _SENSED): (False, True, False),
+        ("estimator.enabled=false",): (False, False, True),
+        ("estimator.enabled=false", _SENSED): (False, True, True),
+        (): (True, True, True),
+    }
+    for over, want in cases.items():
+        assert paths_needed(preset_spec("paper-n4", over).cfg) == want, over
+    cfg = preset_spec("paper-n4", [_PARTIAL]).cfg.copy()
+    cfg[2, L.C_CONTROLLER] = L.CTRL_ROBUST  # one robot on the robust law is enough
+    assert paths_needed(cfg) == (False, False, True)
+    cfg[1, L.C_ESTIMATOR] = 1.0
+    assert paths_needed(cfg) == (True, True, True)
+    # a loop without the estimator is compiled without inlining (or compiling) its step
+    assert left_out((False, True, True)) == (estimator_step,) and left_out((True,) * 3) == ()
+
+
+@pytest.mark.parametrize("over", [(_PARTIAL,), (_PARTIAL, _SENSED), ("estimator.enabled=false",)])
+def test_a_loop_without_some_paths_gives_the_results_of_the_loop_with_all(monkeypatch, over):
+    # the loops differ only in the code left out of them: every logged value is the same
+    spec = preset_spec("paper-n4", [*over, "duration=3", "log.every=1"])
+    lean, _ = simulate(spec)
+    monkeypatch.setattr(engine, "paths_needed", lambda cfg: (True, True, True))
+    full, _ = simulate(spec)
+    assert set(lean) == set(full)
+    for k, v in lean.items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(v, full[k], err_msg=k)
+
+
+def test_the_loop_follows_records_changed_between_calls(monkeypatch):
+    # a caller switches the team to the robust law mid-run: the next call takes a loop
+    # with that path (the records are read at each call, not once per run)
+    spec = preset_spec("paper-n4", [_PARTIAL, "duration=2", "log.every=1"])
+
+    def run(switch: bool) -> dict:
+        r = EngineRun(spec)
+        r.advance(1000)
+        if switch:
+            r.cfg[:, L.C_CONTROLLER] = L.CTRL_ROBUST
+        r.advance(spec.n_steps + 1)
+        return r.arrays()
+
+    switched, kept = run(True), run(False)
+    assert not np.array_equal(switched["forces"], kept["forces"])  # the switch took effect
+    monkeypatch.setattr(engine, "paths_needed", lambda cfg: (True, True, True))
+    np.testing.assert_array_equal(switched["forces"], run(True)["forces"])

@@ -144,9 +144,9 @@ def test_control_takes_any_state_vector_and_keeps_the_run():
 def test_an_interrupt_while_the_loop_loads_from_the_cache_comes_once_it_is_loaded(monkeypatch):
     # the first call of the compiled loop in a process loads its machine code from the
     # numba cache; a SIGTERM then is held until that call returns, and then stops the run
-    from coopmanip.sim import engine
+    from coopmanip.sim import loops
 
-    real = engine._run_steps
+    real = loops.run_steps
     events: list[str] = []
 
     class Loading:
@@ -161,8 +161,8 @@ def test_an_interrupt_while_the_loop_loads_from_the_cache_comes_once_it_is_loade
             real(*args)
             self.overloads = {"loaded": True}
 
-    monkeypatch.setattr(engine, "_run_steps", Loading())
-    monkeypatch.setattr(engine, "loop_is_cached", lambda: True)
+    monkeypatch.setattr(loops, "run_steps", Loading())
+    monkeypatch.setattr(loops, "loop_is_cached", lambda loop=None: True)
     spec = preset_spec("paper-n4", ["duration=3", "log.every=10"])
     run = EngineRun(spec)
     with interrupts_from_signals():

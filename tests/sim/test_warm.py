@@ -54,11 +54,11 @@ def test_a_kernel_compiled_for_other_types_than_listed_is_reported(monkeypatch):
 
 
 def test_this_process_found_the_loop_in_the_cache_and_an_empty_cache_does_not(tmp_path):
-    from coopmanip.sim.engine import loop_is_cached
+    from coopmanip.sim.loops import loop_is_cached
 
     assert loop_is_cached()  # conftest's warm-up ran the loop
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    code = "from coopmanip.sim.engine import loop_is_cached; print(loop_is_cached())"
+    code = "from coopmanip.sim.loops import loop_is_cached; print(loop_is_cached())"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == "False", out.stderr
 
@@ -75,9 +75,9 @@ def test_the_helper_runs_only_on_a_cold_cache_and_is_stopped_with_the_block(monk
         assert "compile_estimator_kernels" in args[-1] and "reverse=True" in args[-1]
         return proc
 
-    import coopmanip.sim.engine as engine
+    import coopmanip.sim.loops as loops
 
-    monkeypatch.setattr(engine, "loop_is_cached", lambda: not cold)
+    monkeypatch.setattr(loops, "loop_is_cached", lambda: not cold)
     monkeypatch.setattr(warm.subprocess, "Popen", popen)
     with warm.compile_helper():
         if cold:

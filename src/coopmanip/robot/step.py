@@ -9,6 +9,8 @@ sum and no access to another robot's state.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from coopmanip._jit import njit_inline, njit_inline_in_loop
@@ -17,7 +19,10 @@ from coopmanip.control.robust import robust_input, saturate_force
 from coopmanip.estimation.robot import estimator_step
 from coopmanip.robot import layout as L
 
-__all__ = ["robot_step", "team_step", "twist_from_sensors"]
+__all__ = [
+    "robot_step", "robot_step_paths", "paths_needed", "left_out", "team_step",
+    "twist_from_sensors",
+]  # fmt: skip
 
 
 @njit_inline
@@ -98,15 +103,21 @@ def _estimated_load(
 
 @njit_inline
 def _given_load(
-    cfg: np.ndarray, state: np.ndarray, meas: np.ndarray, inbox: np.ndarray, n_in: int
+    sensed_twist: bool,
+    cfg: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    inbox: np.ndarray,
+    n_in: int,
 ) -> tuple:
     """Sec. III: load parameters from cfg, attitude (and twist) from the oracle fields.
-    Sets the twist ``S_XHAT`` (measured or from the sensors) and returns
-    ``(ready, m, J, S, z_ix, z_iy, z_Cx, z_Cy)`` (world frame, SI units)."""
+    Sets the twist ``S_XHAT`` (measured or, with ``sensed_twist``, from the sensors when
+    cfg asks for that) and returns ``(ready, m, J, S, z_ix, z_iy, z_Cx, z_Cy)`` (world
+    frame, SI units)."""
     xh = L.S_XHAT
     c = meas[L.M_OCOS]
     s = meas[L.M_OSIN]
-    if cfg[L.C_TWIST_SOURCE] == L.TWIST_SENSORS:
+    if sensed_twist and cfg[L.C_TWIST_SOURCE] == L.TWIST_SENSORS:
         twist_from_sensors(cfg, state, meas, inbox, n_in, c, s, state, xh)
     else:
         state[xh] = meas[L.M_OVX]
@@ -120,11 +131,12 @@ def _given_load(
 
 
 @njit_inline
-def _controller_input(task: np.ndarray, cfg: np.ndarray, state: np.ndarray) -> None:
+def _controller_input(robust: bool, task: np.ndarray, cfg: np.ndarray, state: np.ndarray) -> None:
     """The controller's input ``u`` into ``S_U`` from the twist estimate ``S_XHAT``:
-    Prop. IV.1 on its low-passed copy ``S_XF`` (robust law), else the tracking law."""
+    Prop. IV.1 on its low-passed copy ``S_XF`` (the robust law, with ``robust`` when cfg
+    asks for it), else the tracking law."""
     xh = L.S_XHAT
-    if cfg[L.C_CONTROLLER] == L.CTRL_ROBUST:
+    if robust and cfg[L.C_CONTROLLER] == L.CTRL_ROBUST:
         xf = L.S_XF
         tau = cfg[L.C_XHAT_TAU]
         if tau > 0.0 and state[L.S_XF_INIT] > 0.0:
@@ -146,7 +158,7 @@ def _controller_input(task: np.ndarray, cfg: np.ndarray, state: np.ndarray) -> N
         )  # fmt: skip
 
 
-@njit_inline_in_loop
+@njit_inline
 def robot_step(
     t: float,
     task: np.ndarray,
@@ -177,27 +189,75 @@ def robot_step(
     msg : (msg_width,) out
         This robot's broadcast for this round.
     """
+    robot_step_paths(True, True, True, t, task, cfg, state, meas, inbox, n_in, wrench, msg)
+
+
+def paths_needed(cfg: np.ndarray) -> tuple[bool, bool, bool]:
+    """The flags ``(estimator, sensed_twist, robust)`` of :func:`robot_step_paths` that
+    the robots of ``cfg`` (n, C) need: whether any of them runs the estimator
+    (``C_ESTIMATOR``; then all three, the estimator's team being compiled once), takes
+    its twist from the sensors (``C_TWIST_SOURCE``), or runs the robust law
+    (``C_CONTROLLER``)."""
+    if (cfg[:, L.C_ESTIMATOR] > 0.0).any():
+        return True, True, True
+    sensed = bool((cfg[:, L.C_TWIST_SOURCE] == L.TWIST_SENSORS).any())
+    return False, sensed, bool((cfg[:, L.C_CONTROLLER] == L.CTRL_ROBUST).any())
+
+
+def left_out(paths: tuple[bool, bool, bool]) -> tuple[Any, ...]:
+    """The kernels of :func:`robot_step_paths` that are inlined into the engine's loop
+    (``_jit.njit_inline_in_loop``) and that a loop compiled with the flags ``paths``
+    never calls: the estimator's step without ``estimator``
+    (``_jit.compiling_the_loop``'s ``outside``)."""
+    return () if paths[0] else (estimator_step,)
+
+
+@njit_inline_in_loop
+def robot_step_paths(
+    estimator: bool,
+    sensed_twist: bool,
+    robust: bool,
+    t: float,
+    task: np.ndarray,
+    cfg: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    inbox: np.ndarray,
+    n_in: int,
+    wrench: np.ndarray,
+    msg: np.ndarray,
+) -> None:
+    """:func:`robot_step` with only some of its paths: with ``estimator`` False the robot
+    never runs the estimator (it takes the given load of Sec. III), with ``sensed_twist``
+    False never the twist from the sensors, with ``robust`` False never the robust law,
+    whatever cfg asks; the other arguments are :func:`robot_step`'s. Where the flags are
+    constants of the compiled caller (the engine's loops, ``sim.engine``), numba leaves
+    the code of the paths they exclude out of it: a loop without the estimator and the
+    robust law is a fraction of the machine code (and of the compilation) of the one
+    with them, and about 10 % faster for the partial law (benchmarks/README.md). Callers
+    exclude only paths that no robot of the team needs (:func:`paths_needed`)."""
     wrench[0] = 0.0
     wrench[1] = 0.0
     wrench[2] = 0.0  # eq. (4): no robot applies a torque (estimation may excite with one)
     # state fields are indexed in place, never sliced: slices of the record handed to the
     # control kernels cost more than the control law (measured: 77 -> 54 ns per robot-step)
-    if cfg[L.C_ESTIMATOR] > 0.0:
+    if estimator and cfg[L.C_ESTIMATOR] > 0.0:
         ready, m, J, S, zix, ziy, zcx, zcy = _estimated_load(
             t, cfg, state, meas, inbox, n_in, wrench, msg
         )
     else:
-        ready, m, J, S, zix, ziy, zcx, zcy = _given_load(cfg, state, meas, inbox, n_in)
+        ready, m, J, S, zix, ziy, zcx, zcy = _given_load(
+            sensed_twist, cfg, state, meas, inbox, n_in
+        )
+        msg[L.MSG_LEN] = L.MSG_WIDTH_CORE  # (the estimator sets its own live length)
     ctrl = cfg[L.C_CONTROLLER]
     state[L.S_SAT] = 0.0
     if ctrl != L.CTRL_NONE and ready and t >= cfg[L.C_T_CONTROL]:
-        _controller_input(task, cfg, state)
+        _controller_input(robust, task, cfg, state)
         # eq. (3) / (9)
         partial_force(cfg[L.C_N], m, J, S, zix, ziy, zcx, zcy, state, wrench, L.S_U)
         state[L.S_SAT] = saturate_force(wrench, cfg[L.C_FMAX])
 
-    if cfg[L.C_ESTIMATOR] <= 0.0:
-        msg[L.MSG_LEN] = L.MSG_WIDTH_CORE  # (the estimator sets its own live length)
     msg[L.MSG_VALID] = 1.0
     msg[L.MSG_ID] = cfg[L.C_INDEX]
     msg[L.MSG_VX] = meas[L.M_VX]

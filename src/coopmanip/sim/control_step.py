@@ -10,7 +10,7 @@ Per control step ``k`` (time ``t_k = t0 + k dt``) of Fig. 2, for every robot:
 3. **log** (:func:`log_step`) - every ``log_every`` steps (and the last one).
 
 :func:`control_step` is the three in order. The engine's compiled loop
-(``sim.engine._run_steps``) inlines it and integrates the load after it; physics backends
+(``sim.loops``) inlines it and integrates the load after it; physics backends
 other than the built-in one call it once per step (``EngineRun.control``); a team split
 over threads (``sim.team_threads``) calls :func:`task_step` and then, on each thread,
 :func:`sensed_robots_step` for its range of robots. The networked runtime
@@ -31,7 +31,7 @@ from coopmanip.model.geometry import anchored_cos_sin
 from coopmanip.model.load import NQ, TH
 from coopmanip.network.rounds import deliver_to
 from coopmanip.robot import layout as L
-from coopmanip.robot.step import robot_step
+from coopmanip.robot.step import robot_step_paths
 from coopmanip.sim.reference import eval_reference
 from coopmanip.sim.sensors import sense_robots
 
@@ -82,10 +82,12 @@ def sense_step(k, clock, q, sensors, team, ref, noise):
 
 
 @njit_inline
-def robots_step(k, clock, team, net, ref, lossu, a, b):
+def robots_step(k, clock, team, net, ref, lossu, a, b, estimator, sensed_twist, robust):
     """Step 2 at step ``k`` for robots ``a .. b-1``: on a round step each receives the
     round's messages (``lossu``: one uniform draw per delivery, in CSR order), then runs
-    its ``robot_step``; its message goes to its row of the round's outboxes."""
+    its ``robot_step`` (with the paths ``estimator, sensed_twist, robust`` of
+    ``robot.step.robot_step_paths``); its message goes to its row of the round's
+    outboxes."""
     t = clock.t0 + k * clock.dt
     tm = team
     depth = tm.hist.shape[0]
@@ -101,9 +103,9 @@ def robots_step(k, clock, team, net, ref, lossu, a, b):
     for i in range(a, b):
         if q >= 0:
             deliver_to(i, src, net.indptr, net.indices, tm.inbox[i], net.loss, lossu)
-        robot_step(
-            t, ref.task, tm.cfg[i], tm.state[i], tm.meas[i], tm.inbox[i], tm.n_in[i],
-            tm.wrench[i], out[i],
+        robot_step_paths(
+            estimator, sensed_twist, robust, t, ref.task, tm.cfg[i], tm.state[i], tm.meas[i],
+            tm.inbox[i], tm.n_in[i], tm.wrench[i], out[i],
         )  # fmt: skip
 
 
@@ -120,7 +122,7 @@ def sensed_robots_step(k, clock, q, c, s, sensors, team, net, ref, noise, lossu,
     """Steps 1-2 at step ``k`` for robots ``a .. b-1`` after :func:`task_step` (``(c, s)``
     its result): their measurement records, then :func:`robots_step`."""
     _sense_range(k, q, c, s, sensors, team, noise, a, b)
-    robots_step(k, clock, team, net, ref, lossu, a, b)
+    robots_step(k, clock, team, net, ref, lossu, a, b, True, True, True)
 
 
 @njit_inline
@@ -160,11 +162,16 @@ def _log_sample(t, q, wrench, meas, state, x, logs):
 
 
 @njit_inline
-def control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
+def control_step(
+    k, clock, q, team, net, sensors, ref, logs, noise, lossu, estimator, sensed_twist, robust
+):  # fmt: skip
     """Steps 1-3 at step ``k`` for load state ``q`` (6,): everything but physics.
     ``noise`` (n, 2): this step's standard normals; ``lossu`` (E2,): its uniform draws
-    for the deliveries. Leaves the team's wrench (to hold over the next step) in
-    ``team.wrench`` (n, 3)."""
+    for the deliveries; ``estimator, sensed_twist, robust``: the robot step's paths
+    (``robot.step.robot_step_paths``). Leaves the team's wrench (to hold over the next
+    step) in ``team.wrench`` (n, 3)."""
     sense_step(k, clock, q, sensors, team, ref, noise)
-    robots_step(k, clock, team, net, ref, lossu, 0, team.cfg.shape[0])
+    robots_step(
+        k, clock, team, net, ref, lossu, 0, team.cfg.shape[0], estimator, sensed_twist, robust
+    )  # fmt: skip
     log_step(k, clock, q, team, ref, logs)

@@ -12,6 +12,8 @@ use two independent numpy ``Generator`` streams spawned from it, drawn in blocks
 steps outside the compiled loop (so the per-step entry point for other physics backends
 passes only arrays), the next block on a thread where a CPU is spare (``sim.draws``).
 
+The loop (``sim.loops``) is compiled for the robot step's paths the team's records ask for.
+
 The compiled parts take the run's working arrays grouped into typed bundles
 (``sim.bundles``: the clock, the team's records, the network, the sensors, the task and
 the logs), built once per run by :class:`EngineRun`.
@@ -25,21 +27,20 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coopmanip._jit import FixedTypesCall, compiling_the_loop, is_cached, njit, njit_inline
+from coopmanip._jit import FixedTypesCall, compiling_the_loop, njit
 from coopmanip.model.geometry import new_anchors
-from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
+from coopmanip.robot.step import left_out, paths_needed
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
 from coopmanip.sim.control_step import (
-    cheap_mod,
     control_step,
-    log_step,
     sensed_robots_step,
     task_step,
 )
 from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
 from coopmanip.sim.draws import Prefetch, thread_wanted
+from coopmanip.sim.loops import finish_step, loads_from_cache, loop_for
 from coopmanip.sim.physics import Physics
 from coopmanip.sim.spec import DIVERGED, Divergence, Progress, RunArrays, SimSpec
 from coopmanip.sim.team_threads import Crew, ranges, team_threads
@@ -53,54 +54,7 @@ __all__ = [
     "simulate",
     "run_in_chunks",
     "Progress",
-    "loop_is_cached",
 ]
-
-
-def _loads_the_loop() -> bool:
-    """Whether the next call of the engine's loop loads its machine code from the numba
-    cache: none is loaded in this process yet, and the cache holds it."""
-    return getattr(_run_steps, "overloads", None) == {} and loop_is_cached()
-
-
-def loop_is_cached() -> bool:
-    """Whether the numba cache holds compiled code of the engine's loop (for this
-    package's sources); True under ``NUMBA_DISABLE_JIT=1``."""
-    return is_cached(_run_steps)
-
-
-@njit
-def _run_steps(
-    k0, k1, kb, clock, q, team, net, sensors, ref, logs, noise_buf, loss_buf,
-    mass, inertia, substeps, anchors,
-):  # fmt: skip
-    """Steps ``k0 .. k1 - 1`` with the built-in physics: the control step, then eq. (1)
-    over ``[t_k, t_k+1)`` (mass kg, inertia kg m^2, ``substeps`` RK4 substeps; ``anchors``
-    the physics' attitude cosine anchor, ``model.load.integrate_zoh``). The
-    random draws of step ``k`` are ``noise_buf[k - kb]`` and ``loss_buf[k - kb]`` (a
-    single row of ones when there is no loss)."""
-    nl = loss_buf.shape[0]
-    for k in range(k0, k1):
-        j = k - kb
-        lossu = loss_buf[cheap_mod(j, nl)]
-        control_step(k, clock, q, team, net, sensors, ref, logs, noise_buf[j], lossu)
-        _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors)
-
-
-@njit_inline
-def _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors):
-    """The built-in physics after step ``k``: eq. (1) over ``[t_k, t_k+1)`` with the team's
-    wrenches held (none after the last step)."""
-    if k < clock.n_steps:
-        load_step(q, sensors.contacts_body, team.wrench, mass, inertia, clock.dt, substeps, anchors)
-
-
-@njit
-def _finish_step(k, clock, q, team, sensors, ref, logs, mass, inertia, substeps, anchors):
-    """The end of step ``k`` when the robots ran on threads (``EngineRun.advance``): the
-    logs, then the built-in physics, as in ``_run_steps``."""
-    log_step(k, clock, q, team, ref, logs)
-    _load(k, clock, q, team, sensors, mass, inertia, substeps, anchors)
 
 
 @njit
@@ -161,7 +115,7 @@ class EngineRun:
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
         self._step = FixedTypesCall(control_step)
         self._task_step = FixedTypesCall(task_step)
-        self._finish_step = FixedTypesCall(_finish_step)
+        self._finish_step = FixedTypesCall(finish_step)
         # (a Generator argument's type is found in Python at every call: 70 us a block)
         self._fill_normal = FixedTypesCall(_fill_normal)
         self._fill_uniform = FixedTypesCall(_fill_uniform)
@@ -274,12 +228,16 @@ class EngineRun:
             self._advance_on_threads(k1)
             return
         s = self.spec
+        # (from the records at each call: a caller may change them between calls)
+        paths = paths_needed(self.cfg)
+        loop = loop_for(paths)
         while self.k < k1:
             self._draws(self.k)
             kend = min(k1, self.noise_k0 + self.noise_buf.shape[0])
-            hold = deferred() if _loads_the_loop() else contextlib.nullcontext()
-            with compiling_the_loop(), hold:  # the estimator is inlined into this loop only
-                _run_steps(
+            hold = deferred() if loads_from_cache(loop) else contextlib.nullcontext()
+            # (the estimator is inlined into the loops that hold it, and only there)
+            with compiling_the_loop(left_out(paths)), hold:
+                loop(
                     self.k, kend, self.noise_k0, self.clock, self.q, self.team, self.net,
                     self.sensors, self.ref, self.logs, self.noise_buf, self.loss_buf,
                     float(s.load.mass), float(s.load.inertia), int(s.substeps),
@@ -333,6 +291,7 @@ class EngineRun:
         self._step(
             int(k), self.clock, state_arg(q), self.team, self.net, self.sensors, self.ref,
             self.logs, self.noise_buf[j], self.loss_buf[j % self.loss_buf.shape[0]],
+            True, True, True,
         )  # fmt: skip
         self.k = k + 1
         return self.wrench

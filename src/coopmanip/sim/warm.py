@@ -1,6 +1,6 @@
 """Compile (or load from the numba cache) every kernel entered from Python.
 
-The built-in loop (``sim.engine._run_steps``) inlines the robot step, the sensors and the
+The built-in loop (``sim.loops.run_steps``) inlines the robot step, the sensors and the
 network rounds, so running a simulation compiles none of them as functions of their
 own. Everything else that Python calls directly is a compilation of its own: the
 per-step entry point other physics backends use (``EngineRun.control``), the parts a
@@ -80,7 +80,7 @@ def compile_helper(enabled: bool = True, *, cold: bool | None = None) -> Iterato
     docstring), and is stopped when the block ends (whatever it compiled by then is in
     the cache). Nothing happens on a warm cache, or when not ``enabled``. ``cold``: whether
     the block compiles (default: whether the loop's code is missing from the cache)."""
-    from coopmanip.sim.engine import loop_is_cached
+    from coopmanip.sim.loops import loop_is_cached
 
     helper = None
     if enabled and (not loop_is_cached() if cold is None else cold):
@@ -139,10 +139,10 @@ def warm_team_threads(spec: SimSpec, *, if_ready: bool = False) -> None:
     test``'s second process, whose loop inlines the robot's step, takes them this way
     once its loop is compiled, if the first has not reached them by then.)"""
     from coopmanip._jit import is_cached
-    from coopmanip.robot.step import robot_step
+    from coopmanip.robot.step import robot_step_paths
     from coopmanip.sim.control_step import sensed_robots_step
 
-    if if_ready and (not is_cached(robot_step) or is_cached(sensed_robots_step)):
+    if if_ready and (not is_cached(robot_step_paths) or is_cached(sensed_robots_step)):
         return
     run = EngineRun(spec)
     run.team_threads = 2
