@@ -3,7 +3,9 @@ pipeline (estimator + consensus + robust law), each against the *floor* (a minim
 loop doing only the load dynamics and the Prop. III.1 force of the same scenario), numpy and
 solve_ivp baselines, per-robot-step scaling on a ring and CLI cold start. The runs draw
 their next block of random numbers on a thread where a CPU is spare (``sim.draws``); the
-rows "on the run's thread" are the same runs on one CPU, like the floor.
+rows "on the run's thread" are the same runs on one CPU, like the floor, and the rows "the
+random draws alone" time only those draws (the second CPU's share of a run: a run with the
+draws on their thread takes at least as long).
 
 Run: ``make bench`` (or ``.venv/bin/python benchmarks/bench_core.py``).
 """
@@ -29,7 +31,7 @@ from coopmanip.model.load import load_step
 from coopmanip.robot import layout as L
 from coopmanip.scenario.build import build_spec
 from coopmanip.scenario.loader import load_scenario
-from coopmanip.sim.engine import simulate
+from coopmanip.sim.engine import EngineRun, simulate
 from coopmanip.sim.reference import eval_reference, reference_anchors
 from coopmanip.sim.team_threads import team_threads
 
@@ -73,6 +75,24 @@ def floor_run(spec, n_steps: int | None = None) -> np.ndarray:
         int(spec.substeps), terms, tt, tx, np.zeros(6), np.zeros(3), np.zeros((ld.n, 3)),
         reference_anchors(terms), new_anchors(1), new_anchors(1),
     )  # fmt: skip
+
+
+def draws_of(spec):
+    """A callable that makes the random draws of a whole run of ``spec`` alone, as the
+    engine makes them (``EngineRun._fill``, block by block, on the calling thread): the
+    sensor noise of every step (and the packet-loss uniforms, when there is loss). What
+    the run's second CPU spends, at best beside the loop."""
+    run = EngineRun(spec)
+    b = run._block_steps()
+    noise = np.zeros((b, spec.n, 2))
+    loss = np.ones((b, max(len(run.indices), 1)))
+    blocks = -(-(spec.n_steps + 1) // b)
+
+    def draw() -> None:
+        for _ in range(blocks):
+            run._fill(noise, loss)
+
+    return draw
 
 
 def paper_spec(duration: float = 200.0, n: int | None = None, graph: str | None = None):
@@ -246,6 +266,7 @@ def main(quick: bool = False) -> dict:
             "partial_1cpu": lambda: one_cpu(spec),
             "full": lambda: simulate(two),
             "full_1cpu": lambda: one_cpu(two),
+            "draws": draws_of(spec),
         },
         rep,
     )
@@ -256,7 +277,7 @@ def main(quick: bool = False) -> dict:
     out["paper_n10_full_200s"] = t["full"]
     out["partial_over_floor"] = r["median_s"] / t["floor"]["median_s"]
     out["full_over_floor"] = t["full"]["median_s"] / t["floor"]["median_s"]
-    for k in ("partial_1cpu", "full_1cpu"):  # the draws on the run's thread
+    for k in ("partial_1cpu", "full_1cpu", "draws"):  # (the draws on the run's thread)
         out[f"paper_n10_{k}_200s"] = t[k]
         out[f"{k}_over_floor"] = t[k]["median_s"] / t["floor"]["median_s"]
 
@@ -281,7 +302,11 @@ def main(quick: bool = False) -> dict:
         dur = steps_n * 1e-3
         log_every = max(10, steps_n // 50)
         sp = dataclasses.replace(paper_spec(dur, n=n, graph="ring"), log_every=log_every)
-        fns = {"floor": lambda sp=sp: floor_run(sp), "partial": lambda sp=sp: simulate(sp)}
+        fns = {
+            "floor": lambda sp=sp: floor_run(sp),
+            "partial": lambda sp=sp: simulate(sp),
+            "draws": draws_of(sp),
+        }
         if n == 10000:  # the full pipeline over the same steps (Step 1 of the estimator)
             sf = dataclasses.replace(full_spec(dur, n=n, graph="ring"), log_every=log_every)
             fns["full"] = lambda sf=sf: simulate(sf)  # (its robots on threads: sim.team_threads)
@@ -294,6 +319,7 @@ def main(quick: bool = False) -> dict:
             rs[f"ns_per_robot_step_{k}"] = v["median_s"] / (steps_n * n) * 1e9
         rs["ns_per_robot_step"] = rs["ns_per_robot_step_partial"]
         rs["partial_over_floor"] = tn["partial"]["median_s"] / tn["floor"]["median_s"]
+        rs["draws_over_floor"] = tn["draws"]["median_s"] / tn["floor"]["median_s"]
         if "partial_1cpu" in tn:
             rs["partial_1cpu_over_floor"] = tn["partial_1cpu"]["median_s"] / tn["floor"]["median_s"]
         if "full" in tn:
@@ -348,6 +374,9 @@ def report(out: dict) -> str:
         f"{out['paper_n10_partial_1cpu_200s']['median_s'] * 1e3:.1f} / "
         f"{out['paper_n10_full_1cpu_200s']['median_s'] * 1e3:.1f} ms | "
         f"{out['partial_1cpu_over_floor']:.2f}x / {out['full_1cpu_over_floor']:.2f}x | - |",
+        f"| paper-n10: the run's random draws alone (4M normals, the second CPU's share) | "
+        f"{out['paper_n10_draws_200s']['median_s'] * 1e3:.1f} ms | "
+        f"{out['draws_over_floor']:.2f}x | - |",
         f"| numpy per-step loop (same loop) | {out['numpy_loop']['per_sim_second_s']:.3f} s "
         f"per simulated s | - | - |",
         f"| scipy solve_ivp (max_step = dt) | {out['scipy_solve_ivp']['per_sim_second_s']:.3f} s"
@@ -362,6 +391,10 @@ def report(out: dict) -> str:
             f"| per robot-step, ring, n = {n}: floor / partial | "
             f"{rs['ns_per_robot_step_floor']:.1f} / {rs['ns_per_robot_step_partial']:.1f} ns | "
             f"{rs['partial_over_floor']:.2f}x | {tgt} |"
+        )
+        lines.append(
+            f"| per robot-step, ring, n = {n}: the random draws alone | "
+            f"{rs['ns_per_robot_step_draws']:.1f} ns | {rs['draws_over_floor']:.2f}x | - |"
         )
         if "partial_1cpu_over_floor" in rs:
             lines.append(

@@ -231,7 +231,7 @@ def robot_step_paths(
     never runs the estimator (it takes the given load of Sec. III), with ``sensed_twist``
     False never the twist from the sensors, with ``robust`` False never the robust law,
     whatever cfg asks; the other arguments are :func:`robot_step`'s. Where the flags are
-    constants of the compiled caller (the engine's loops, ``sim.engine``), numba leaves
+    constants of the compiled caller (the engine's loops, ``sim.loops``), numba leaves
     the code of the paths they exclude out of it: a loop without the estimator and the
     robust law is a fraction of the machine code (and of the compilation) of the one
     with them, and about 10 % faster for the partial law (benchmarks/README.md). Callers
