@@ -89,7 +89,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     update, close = progress_bar(scenario.name or str(args.scenario), args.quiet)
     try:
-        with compile_helper():  # a first run on a cold cache compiles on two cores
+        # a first run on a cold cache compiles the estimator on two cores (a team without
+        # it runs a loop without its code: nothing for the helper to do)
+        with compile_helper(bool(scenario.estimator.enabled)):
             run = run_scenario(
                 scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
             )

@@ -88,3 +88,26 @@ def test_the_helper_runs_only_on_a_cold_cache_and_is_stopped_with_the_block(monk
     with warm.compile_helper(enabled=False):
         pass
     assert len(started) == (1 if cold else 0)
+
+
+@pytest.mark.parametrize("partial", [True, False])
+def test_coopmanip_run_starts_the_helper_only_for_a_team_with_the_estimator(
+    monkeypatch, tmp_path, partial
+):
+    # a team without the estimator runs a loop without its code: no kernel of it to compile
+    import contextlib
+
+    from coopmanip import cli
+
+    asked: list[bool] = []
+
+    @contextlib.contextmanager
+    def helper(enabled: bool = True, *, cold=None):
+        asked.append(enabled)
+        yield
+
+    monkeypatch.setattr(warm, "compile_helper", helper)
+    over = ["--set", "duration=0.01"] + (["--set", 'controller.type="partial"'] if partial else [])
+    out = str(tmp_path / "r")
+    assert cli.main(["run", "paper-n4", *over, "--out", out, "--no-plots", "-q"]) == 0
+    assert asked == [not partial]
