@@ -36,8 +36,8 @@ from coopmanip.sim.reference import eval_reference
 from coopmanip.sim.sensors import sense_robots
 
 __all__ = [
-    "cheap_mod", "control_step", "log_step", "robots_step", "sense_step", "task_step",
-    "sensed_robots_step",
+    "cheap_mod", "control_step", "control_step_all_paths", "log_step", "robots_step",
+    "sense_step", "task_step", "sensed_robots_step",
 ]  # fmt: skip
 
 
@@ -175,3 +175,11 @@ def control_step(
         k, clock, team, net, ref, lossu, 0, team.cfg.shape[0], estimator, sensed_twist, robust
     )  # fmt: skip
     log_step(k, clock, q, team, ref, logs)
+
+
+@njit_inline
+def control_step_all_paths(k, clock, q, team, net, sensors, ref, logs, noise, lossu):
+    """:func:`control_step` with every path of the robot step, for a caller in Python
+    (``EngineRun.control``): the flags are constants here, as in the robot's own step
+    (``robot.step.robot_step``), so both share one compilation of the step."""
+    control_step(k, clock, q, team, net, sensors, ref, logs, noise, lossu, True, True, True)

@@ -33,11 +33,7 @@ from coopmanip.robot import layout as L
 from coopmanip.robot.step import left_out, paths_needed
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
-from coopmanip.sim.control_step import (
-    control_step,
-    sensed_robots_step,
-    task_step,
-)
+from coopmanip.sim.control_step import control_step_all_paths, sensed_robots_step, task_step
 from coopmanip.sim.divergence import bad_quantities, divergence_before, first_bad_row
 from coopmanip.sim.draws import Prefetch, thread_wanted
 from coopmanip.sim.loops import finish_step, loads_from_cache, loop_for
@@ -113,7 +109,7 @@ class EngineRun:
         self.noise_k0 = -1
         self.noise_buf = np.zeros((0, n, 2))
         self.loss_buf = np.ones((1, max(len(self.indices), 1)))
-        self._step = FixedTypesCall(control_step)
+        self._step = FixedTypesCall(control_step_all_paths)
         self._task_step = FixedTypesCall(task_step)
         self._finish_step = FixedTypesCall(finish_step)
         # (a Generator argument's type is found in Python at every call: 70 us a block)
@@ -283,15 +279,14 @@ class EngineRun:
         frame, N and N m) to apply at the contact points over ``[t_k, t_k+1)``. ``q`` is
         ``[p_Cx, p_Cy, theta, v_Cx, v_Cy, omega]`` at ``t_k`` as the backend sees it.
         Random draws are made in blocks, so this call passes only the run's bundles and
-        arrays to the compiled step (``sim.control_step.control_step``, which the built-in loop
-        inlines).
+        arrays to the compiled step (``sim.control_step.control_step`` with every path of
+        the robot step, which the built-in loops inline).
         """
         self._draws(k)
         j = k - self.noise_k0
         self._step(
             int(k), self.clock, state_arg(q), self.team, self.net, self.sensors, self.ref,
             self.logs, self.noise_buf[j], self.loss_buf[j % self.loss_buf.shape[0]],
-            True, True, True,
         )  # fmt: skip
         self.k = k + 1
         return self.wrench
