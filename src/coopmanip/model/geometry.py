@@ -17,16 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip._jit import njit_inline
+from coopmanip._jit import njit, njit_inline
 
 __all__ = [
     "ROT_TAYLOR_MAX",
     "anchored_cos_sin",
+    "centroid_offsets",
     "gamma",
     "new_anchors",
     "perp",
     "rot",
     "rotated",
+    "world_points",
 ]
 
 #: below this angle increment (rad) ``rotated`` uses its Taylor series (truncation error
@@ -121,3 +123,39 @@ def anchored_cos_sin(anchors: np.ndarray, i: int, angle: float) -> tuple:
     anchors[i + 1] = c
     anchors[i + 2] = s
     return c, s
+
+
+@njit
+def world_points(
+    p: np.ndarray, c: np.ndarray, s: np.ndarray, body: np.ndarray, out: np.ndarray
+) -> None:
+    """World-frame positions of the body-frame points ``body`` (m, 2) of a rigid body at
+    the poses ``p`` (K, >= 2: positions in its first two columns, m) with attitude cosines
+    and sines ``c, s`` (K,): ``out[j, i] = p[j, 0:2] + R(theta_j) body[i]`` (K, m, 2), m.
+    The same operations, in the same order, as numpy's broadcasting of that expression."""
+    for j in range(p.shape[0]):
+        px = p[j, 0]
+        py = p[j, 1]
+        cj = c[j]
+        sj = s[j]
+        for i in range(body.shape[0]):
+            out[j, i, 0] = px + cj * body[i, 0] - sj * body[i, 1]
+            out[j, i, 1] = py + sj * body[i, 0] + cj * body[i, 1]
+
+
+@njit
+def centroid_offsets(points: np.ndarray, p_C: np.ndarray, z_i: np.ndarray, z_C: np.ndarray) -> None:
+    """For world-frame points ``points`` (K, m, 2) and the centre of mass ``p_C`` (K, 2), m:
+    each point's offset from their centroid ``p_G``, ``z_i = points - p_G`` (K, m, 2), and
+    ``z_C = p_G - p_C`` (K, 2). ``p_G`` is summed in the points' order and divided by m,
+    as numpy's ``points.mean(axis=1)`` does."""
+    m = points.shape[1]
+    for j in range(points.shape[0]):
+        for a in range(2):
+            g = points[j, 0, a]
+            for i in range(1, m):
+                g += points[j, i, a]
+            g /= m
+            for i in range(m):
+                z_i[j, i, a] = points[j, i, a] - g
+            z_C[j, a] = g - p_C[j, a]

@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numpy as np
 
 from coopmanip._jit import FixedTypesCall, compiling_the_loop, njit
-from coopmanip.model.geometry import new_anchors
+from coopmanip.model.geometry import centroid_offsets, new_anchors, world_points
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import left_out, paths_needed
 from coopmanip.signals import deferred
@@ -301,15 +301,9 @@ class EngineRun:
         K = int(self.log_pos[0])
         s = self.spec
         q = self.log_q[:K]
-        c, sn = np.cos(q[:, 2]), np.sin(q[:, 2])
         rb = self.contacts_body
-        contacts = np.empty((K, s.n, 2))
-        contacts[..., 0] = (
-            q[:, None, 0] + c[:, None] * rb[None, :, 0] - sn[:, None] * rb[None, :, 1]
-        )
-        contacts[..., 1] = (
-            q[:, None, 1] + sn[:, None] * rb[None, :, 0] + c[:, None] * rb[None, :, 1]
-        )
+        contacts = np.empty((K, s.n, 2))  # (compiled: numpy's temporaries took 2-3 ms)
+        world_points(q, np.cos(q[:, 2]), np.sin(q[:, 2]), rb, contacts)
         out = RunArrays()
         out.divergence = self.divergence
         out |= {
@@ -343,9 +337,8 @@ class EngineRun:
         if "saturated" in out:
             out["saturated"] = out["saturated"] > 0.0
         if "m_hat" in out:  # truths beside the estimates
-            p_G = contacts.mean(axis=1)
-            out["z_i"] = contacts - p_G[:, None, :]
-            out["z_C"] = p_G - out["p_C"]
+            out["z_i"], out["z_C"] = np.empty_like(contacts), np.empty((K, 2))
+            centroid_offsets(contacts, q[:, 0:2], out["z_i"], out["z_C"])
         t_c = float(s.t_control)
         out["t_control"] = np.float64(t_c if t_c > float(s.t0) else np.nan)
         return out
