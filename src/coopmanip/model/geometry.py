@@ -11,6 +11,8 @@ and sine of an angle a small increment away from one they hold from :func:`rotat
 (angle addition, no libm call). An angle that moves slowly from step to step (the load's
 attitude, a sinusoid's phase) keeps an anchor (:func:`anchored_cos_sin`): the cosine and
 sine of an angle it passed, from which the next ones follow by :func:`rotated`.
+:func:`world_points` and :func:`centroid_offsets` are compiled loops over many poses at
+once (a run's logged contact points, and their offsets from the centroid).
 """
 
 from __future__ import annotations
