@@ -15,7 +15,7 @@ from builders import preset_spec, simulate_preset
 from coopmanip.estimation.robot import estimator_step
 from coopmanip.robot import layout as L
 from coopmanip.robot.step import left_out, paths_needed
-from coopmanip.sim import engine
+from coopmanip.sim import engine, loops
 from coopmanip.sim.engine import EngineRun, simulate
 
 _SCRIPT = """
@@ -99,6 +99,12 @@ def test_the_loop_holds_the_paths_the_teams_robots_need():
     assert paths_needed(cfg) == (True, True, True)
     # a loop without the estimator is compiled without inlining (or compiling) its step
     assert left_out((False, True, True)) == (estimator_step,) and left_out((True,) * 3) == ()
+    # three loops at most (each a cold compilation of its own): every path; none (the
+    # partial law of Sec. III); the sensed twist and the robust law
+    both = loops.loop_for((False, True, True))
+    assert loops.loop_for((False, True, False)) is both is loops.loop_for((False, False, True))
+    assert loops.loop_for((False, False, False)) is not both
+    assert loops.loop_for((True, False, False)) is loops.run_steps is loops.loop_for((True,) * 3)
 
 
 @pytest.mark.parametrize("over", [(_PARTIAL,), (_PARTIAL, _SENSED), ("estimator.enabled=false",)])

@@ -3,9 +3,10 @@ physics, in one call from Python (``sim.engine.EngineRun.advance``).
 
 Per step ``k`` a loop runs ``sim.control_step.control_step`` (inlined: the sensors, the
 network, every robot's ``robot_step``, the logs), then eq. (1) over ``[t_k, t_k+1)`` with the
-wrenches held (``model.load``). It is compiled once per set of the robot step's paths a
-team needs (``robot.step.paths_needed``), those paths constants of its code
-(:func:`loop_with`): numba leaves the others out of it. :data:`run_steps` holds every path
+wrenches held (``model.load``). It is compiled for the robot step's paths a team needs
+(``robot.step.paths_needed``, :func:`loop_for`: three loops at most), those paths
+constants of its code (:func:`loop_with`): numba leaves the others out of it.
+:data:`run_steps` holds every path
 (a team with the estimator on); the loop of a team without the estimator is a fraction of
 its code and of its cold compilation, and runs the partial law about 10 % faster
 (benchmarks/README.md), with the same results (``tests/sim/test_engine_modes.py``).
@@ -80,12 +81,19 @@ _LOOPS: dict[tuple[bool, bool, bool], Callable[..., None]] = {}
 
 
 def loop_for(paths: tuple[bool, bool, bool]) -> Callable[..., None]:
-    """The engine's loop for the robot step's paths ``paths`` (``robot.step.paths_needed``)."""
-    if all(paths):
+    """The engine's loop for a team whose robots need the robot step's paths ``paths``
+    (``robot.step.paths_needed``). With the estimator: the loop with every path. Without
+    it, one of two loops: the partial law's of Sec. III (neither the twist from the sensors
+    nor the robust law) when the team needs neither, else the loop with both. Each loop
+    is a compilation of its own on a cold cache (8-33 s), so only these three are made."""
+    estimator, sensed_twist, robust = paths
+    if estimator:
         return run_steps
-    if paths not in _LOOPS:
-        _LOOPS[paths] = loop_with(*paths)
-    return _LOOPS[paths]
+    either = sensed_twist or robust
+    key = (False, either, either)
+    if key not in _LOOPS:
+        _LOOPS[key] = loop_with(*key)
+    return _LOOPS[key]
 
 
 @njit_inline
