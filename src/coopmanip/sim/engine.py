@@ -29,7 +29,6 @@ import numpy as np
 
 from coopmanip._jit import FixedTypesCall, compiling_the_loop, njit
 from coopmanip.model.geometry import centroid_offsets, new_anchors, world_points
-from coopmanip.robot import layout as L
 from coopmanip.robot.step import left_out, paths_needed
 from coopmanip.signals import deferred
 from coopmanip.sim.bundles import bundles, log_slots, state_arg
@@ -119,7 +118,7 @@ class EngineRun:
         random = spec.sigma > 0.0 or spec.loss > 0.0
         self._prefetch = Prefetch(self._fill) if random and thread_wanted() else None
         #: threads the robots' steps run on in :meth:`advance` (``sim.team_threads``)
-        estimator = bool((self.cfg[:, L.C_ESTIMATOR] > 0.0).any())
+        estimator = paths_needed(self.cfg)[0]
         self.team_threads = team_threads(n, estimator, self._prefetch is not None)
         self.k = 0  # next step to run
         self.divergence: Divergence | None = None
