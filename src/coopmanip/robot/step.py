@@ -234,7 +234,7 @@ def robot_step_paths(
     constants of the compiled caller (the engine's loops, ``sim.loops``), numba leaves
     the code of the paths they exclude out of it: a loop without the estimator and the
     robust law is a fraction of the machine code (and of the compilation) of the one
-    with them, and about 10 % faster for the partial law (benchmarks/README.md). Callers
+    with them, and about 10 % faster for the partial law (benchmarks/HISTORY.md). Callers
     exclude only paths that no robot of the team needs (:func:`paths_needed`)."""
     wrench[0] = 0.0
     wrench[1] = 0.0

@@ -133,7 +133,7 @@ def log_step(k, clock, q, team, ref, logs):
     if cheap_mod(k, logs.every) == 0 or k == clock.n_steps:
         # a call of its own, not inlined: on the other steps the loop carries only this
         # test (inlined, the sample's copies cost the loop registers at every step; out
-        # of line, the partial law's run is about 6 % faster, benchmarks/README.md)
+        # of line, the partial law's run is about 6 % faster, benchmarks/HISTORY.md)
         _log_sample(clock.t0 + k * clock.dt, q, team.wrench, team.meas, team.state, ref.task, logs)
 
 

@@ -9,7 +9,7 @@ constants of its code (:func:`loop_with`): numba leaves the others out of it.
 :data:`run_steps` holds every path
 (a team with the estimator on); the loop of a team without the estimator is a fraction of
 its code and of its cold compilation, and runs the partial law about 10 % faster
-(benchmarks/README.md), with the same results (``tests/sim/test_engine_modes.py``).
+(benchmarks/HISTORY.md), with the same results (``tests/sim/test_engine_modes.py``).
 """
 
 from __future__ import annotations
