@@ -23,6 +23,7 @@ shorter lock-step runs).
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import resource
@@ -196,6 +197,10 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+#: launches of this process that ended with the estimation failed (status 3), of all
+LAUNCHES = {"estimation_failed": 0, "all": 0}
+
+
 def run_launch(
     preset: str,
     over: list[str],
@@ -204,18 +209,24 @@ def run_launch(
     rt_priority: int | None = None,
 ) -> dict:
     """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
-    included) and ``launch_wall_s``."""
+    included) and ``launch_wall_s``. The launcher's messages are kept back and printed
+    only if it exits with a status other than 0 or 3 (which then raises); status 3, the
+    estimation failed, is what the compressed schedule of :func:`main` gives: what is
+    measured here is the run's pace, which it does not change (counted in
+    :data:`LAUNCHES`)."""
     with tempfile.TemporaryDirectory() as d:
         cpu0 = _children_cpu()
         t0 = time.perf_counter()
+        err = io.StringIO()
         code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over).team.n,
-                      mode=mode, rate=100.0, quiet=True, plots=False,
+                      mode=mode, rate=100.0, quiet=True, plots=False, err=err,
                       connect_timeout=300.0, fork=fork, rt_priority=rt_priority)  # fmt: skip
         wall = time.perf_counter() - t0
-        # (status 3: the estimation failed, as on the compressed schedule of main(); what
-        # is measured here is the run's pace, which it does not change)
         if code not in (0, EXIT_ESTIMATION_FAILED):
+            sys.stderr.write(err.getvalue())
             raise RuntimeError(f"launch {preset} exited with {code}")
+        LAUNCHES["all"] += 1
+        LAUNCHES["estimation_failed"] += code == EXIT_ESTIMATION_FAILED
         rt = json.loads(Path(f"{d}/run/metrics.json").read_text())["runtime"]
     rt["launch_wall_s"] = wall
     rt["cpu_s"] = _children_cpu() - cpu0
@@ -332,6 +343,7 @@ def main(quick: bool = False) -> dict:
     out["scheduling_busy"] = scheduling(est, 1 if quick else 2, 10.0 if quick else 20.0, busy=2)
     out["latency"] = latency(2000 if quick else 5000)
     out["floor_n10"] = floor(10, 1000 if quick else 2000)
+    out["launches"] = dict(LAUNCHES)
     out["load_avg_1min_end"] = os.getloadavg()[0]
     save("runtime_quick" if quick else "runtime", out)
     return out
@@ -401,6 +413,13 @@ def report(out: dict) -> str:
                     f"({r['missed_total']}) / {r['response_ms_median']:.2f}, "
                     f"{r['response_ms_p99_max']:.2f} ms | < 0.1 % |"
                 )
+    if "launches" in out:
+        lo = out["launches"]
+        lines.append(
+            f"\n{lo['estimation_failed']} of the {lo['all']} launches ended with the estimation "
+            "failed (exit status 3), as expected: the schedule is compressed to a few seconds, "
+            "too short for Step 1; the rate of the runs is what is measured"
+        )
     lines.append(
         f"\nload average (1 min) {out['load_avg_1min_start']:.1f} at the start, "
         f"{out['load_avg_1min_end']:.1f} at the end (2 CPUs)"
