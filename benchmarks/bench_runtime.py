@@ -226,7 +226,7 @@ def run_launch(
             sys.stderr.write(err.getvalue())
             raise RuntimeError(f"launch {preset} exited with {code}")
         LAUNCHES["all"] += 1
-        LAUNCHES["estimation_failed"] += code == EXIT_ESTIMATION_FAILED
+        LAUNCHES["estimation_failed"] += int(code == EXIT_ESTIMATION_FAILED)
         rt = json.loads(Path(f"{d}/run/metrics.json").read_text())["runtime"]
     rt["launch_wall_s"] = wall
     rt["cpu_s"] = _children_cpu() - cpu0
@@ -324,6 +324,7 @@ def main(quick: bool = False) -> dict:
     est = ["dt=0.01", "estimator.t1=1.0", "estimator.window=0.1", "estimator.t2=1.5",
            "estimator.t3=1.8", "estimator.t4=2.05"]  # fmt: skip
     warm_kernels(build_spec(load_scenario("paper-n10", est + ["duration=1"])))
+    LAUNCHES.update(estimation_failed=0, all=0)  # (this call's launches)
     out: dict = {"load_avg_1min_start": os.getloadavg()[0]}
     # the launches first: their nodes are forked only from a process that has not opened
     # a Zenoh session (runtime.spawn.fork_is_safe), and latency() and floor() open
