@@ -23,7 +23,7 @@ shorter lock-step runs).
 
 from __future__ import annotations
 
-import io
+import contextlib
 import json
 import os
 import resource
@@ -201,6 +201,23 @@ def _children_cpu() -> float:
 LAUNCHES = {"estimation_failed": 0, "all": 0}
 
 
+@contextlib.contextmanager
+def _stderr_into(path: str):
+    """File descriptor 2 of this process, and so of the processes it starts, into the
+    file ``path`` for the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.dup2(fd, 2)
+    os.close(fd)
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def run_launch(
     preset: str,
     over: list[str],
@@ -209,21 +226,26 @@ def run_launch(
     rt_priority: int | None = None,
 ) -> dict:
     """One ``launch``; adds ``cpu_s`` (CPU seconds of every process it started, startup
-    included) and ``launch_wall_s``. The launcher's messages are kept back and printed
-    only if it exits with a status other than 0 or 3 (which then raises); status 3, the
-    estimation failed, is what the compressed schedule of :func:`main` gives: what is
-    measured here is the run's pace, which it does not change (counted in
-    :data:`LAUNCHES`)."""
+    included) and ``launch_wall_s``. What the launch's processes print is kept back, and
+    shown only if the launch raises or exits with a status other than 0 or 3 (then this
+    raises). Status 3, the estimation failed, is what the compressed schedule of
+    :func:`main` gives; what is measured here is the run's pace, which that does not
+    change (counted in :data:`LAUNCHES`)."""
     with tempfile.TemporaryDirectory() as d:
         cpu0 = _children_cpu()
         t0 = time.perf_counter()
-        err = io.StringIO()
-        code = launch(preset, over, f"{d}/run", n=load_scenario(preset, over).team.n,
-                      mode=mode, rate=100.0, quiet=True, plots=False, err=err,
-                      connect_timeout=300.0, fork=fork, rt_priority=rt_priority)  # fmt: skip
+        n = load_scenario(preset, over).team.n
+        code = None
+        try:
+            with _stderr_into(f"{d}/stderr"):
+                code = launch(preset, over, f"{d}/run", n=n, mode=mode, rate=100.0,
+                              quiet=True, plots=False, connect_timeout=300.0, fork=fork,
+                              rt_priority=rt_priority)  # fmt: skip
+        finally:
+            if code not in (0, EXIT_ESTIMATION_FAILED):
+                sys.stderr.write(Path(f"{d}/stderr").read_text(errors="replace"))
         wall = time.perf_counter() - t0
         if code not in (0, EXIT_ESTIMATION_FAILED):
-            sys.stderr.write(err.getvalue())
             raise RuntimeError(f"launch {preset} exited with {code}")
         LAUNCHES["all"] += 1
         LAUNCHES["estimation_failed"] += int(code == EXIT_ESTIMATION_FAILED)
