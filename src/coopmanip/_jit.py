@@ -72,12 +72,22 @@ def _prune(base: Path) -> None:
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR
 
-#: Decorator for every kernel: nopython, cached on disk, fastmath off (bit-reproducible).
+#: Decorator for every kernel: nopython, cached on disk. Of numba's ``fastmath`` flags
+#: only ``contract``: LLVM may fuse a product and a sum into one fused multiply-add (one
+#: rounding instead of two, where the CPU has the instruction); no flag that assumes no
+#: NaN or infinity (the estimator marks what it lacks with NaN) or that reorders sums. A
+#: run is reproducible bit for bit on one machine; between CPUs with and without FMA,
+#: results differ at round-off (paper-n10's two-phase run: 4e-13 relative after 200 s).
+#: The fusion made the full pipeline about 8 % faster and the partial law about 4 %
+#: (benchmarks/HISTORY.md).
 #: ``error_model="numpy"``: division by zero gives inf/nan instead of raising, so no
 #: exception paths in hot loops. ``_nrt=False``: kernels never allocate, so numba's
 #: reference counting is turned off; with it on, array views and calls inside branches
 #: cost ~100 ns each in refcount traffic (measured: robot step 7 ns vs 180 ns per robot).
-njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+_SETTINGS: dict[str, Any] = dict(
+    cache=True, nogil=True, error_model="numpy", _nrt=False, fastmath={"contract"}
+)
+njit = numba.njit(**_SETTINGS)
 
 #: The same settings for small kernels called from other kernels: numba inlines them at
 #: its IR level into every compiled caller (``inline="always"``), so a call costs nothing
@@ -85,7 +95,7 @@ njit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 #: as its exploded descriptor and check a status after the call; measured on the
 #: partial-law robot step: 72 -> 36 ns per robot-step for ``robot_step`` inlined into
 #: the team loop. Called from Python, such a kernel is an ordinary compiled function.
-njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+njit_inline = numba.njit(**_SETTINGS, inline="always")
 
 
 def is_cached(kernel: Any) -> bool:
@@ -190,9 +200,7 @@ def _into_the_loop(expr: Any, caller_ir: Any, callee_ir: Any) -> bool:  # noqa: 
 #: standalone robot and team steps took 4.3 s and about 4 s of a cold compilation of the
 #: entry points, now 1.4 s together). Only where the kernel's machine code sits differs:
 #: the arithmetic is the same.
-njit_inline_in_loop = numba.njit(
-    cache=True, nogil=True, error_model="numpy", _nrt=False, inline=_into_the_loop
-)
+njit_inline_in_loop = numba.njit(**_SETTINGS, inline=_into_the_loop)
 
 
 class FixedTypesCall:

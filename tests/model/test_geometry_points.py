@@ -1,6 +1,8 @@
 """``model.geometry.world_points`` and ``centroid_offsets``: the compiled forms of the
 engine's contact points and of their offsets from the centroid (``EngineRun.arrays``) give
-the very bits of the numpy expressions they replaced."""
+the numpy expressions they replaced: to round-off for the points (the kernels may fuse a
+product and a sum into one rounding, ``_jit``), bit for bit for the offsets (sums and a
+division only)."""
 
 from __future__ import annotations
 
@@ -29,7 +31,10 @@ def test_world_points_and_offsets_equal_numpy(seed, k, m, scale):
     want[..., 1] = q[:, None, 1] + s[:, None] * rb[None, :, 0] + c[:, None] * rb[None, :, 1]
     got = np.empty((k, m, 2))
     world_points(q, c, s, rb, got)
-    np.testing.assert_array_equal(got, want)
+    # two roundings of the sum of the terms' magnitudes at most, per fused product
+    eps = np.finfo(np.float64).eps
+    mag = np.abs(q[:, None, 0:2]) + np.abs(rb).sum(axis=1)[None, :, None]
+    assert np.all(np.abs(got - want) <= 4 * eps * mag)
 
     p_G = want.mean(axis=1)
     z_i, z_C = np.empty_like(want), np.empty((k, 2))

@@ -84,6 +84,30 @@ def compiled(ref: Reference, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, xd
 
 
+def sinusoids_of(ref: Reference) -> list[Sinusoid]:
+    if isinstance(ref, Sinusoid):
+        return [ref]
+    if isinstance(ref, Sum):
+        return [s for r in ref.terms for s in sinusoids_of(r)]
+    return []
+
+
+def phase_rounding(ref: Reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (per time, per component) on how far two evaluations may differ that round
+    a sinusoid's phase ``2 pi f t + phi`` differently (the compiled kernels may fuse its
+    product and sum, ``coopmanip._jit``): a few ulps of the phase, times the amplitude
+    (and times ``2 pi f`` for the derivative)."""
+    eps = np.finfo(np.float64).eps
+    bx = np.zeros((t.size, 3))
+    bxd = np.zeros((t.size, 3))
+    for sn in sinusoids_of(ref):
+        w = 2 * np.pi * np.asarray(sn.frequency_hz)
+        dphase = 4 * eps * (np.abs(w)[None, :] * np.abs(t)[:, None] + np.abs(sn.phase) + 1.0)
+        bx += np.abs(sn.amplitude) * dphase
+        bxd += np.abs(sn.amplitude) * np.abs(w) * dphase
+    return bx, bxd
+
+
 def knots_of(ref: Reference) -> np.ndarray:
     if isinstance(ref, PiecewiseLinear):
         return np.asarray(ref.times)
@@ -185,8 +209,9 @@ def test_compiled_matches_numpy(ref: Reference, ts: list[float]) -> None:
         t = np.concatenate([t, knots, knots + 0.05, knots - 0.05])
     x, xd = ref.evaluate(t)
     cx, cxd = compiled(ref, t)
-    np.testing.assert_allclose(cx, x, rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(cxd, xd, rtol=1e-14, atol=1e-14)
+    bx, bxd = phase_rounding(ref, t)
+    assert np.all(np.abs(cx - x) <= 1e-14 + 1e-14 * np.abs(x) + bx)
+    assert np.all(np.abs(cxd - xd) <= 1e-14 + 1e-14 * np.abs(xd) + bxd)
 
 
 def test_compiled_runs_without_jit(tmp_path: Path) -> None:

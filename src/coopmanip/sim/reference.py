@@ -14,8 +14,9 @@ Every reference evaluates in numpy (:meth:`Reference.evaluate`) and compiles to 
 (:meth:`Reference.to_arrays`) for :func:`eval_reference`, a ``numba.njit`` kernel used
 inside the simulation loop (:mod:`coopmanip.sim.reference_kernel`; the value checks are in
 :mod:`coopmanip.sim.reference_checks`; both re-exported here). Both paths perform the
-same floating point operations in the same order, so they agree to rounding (in practice
-bit for bit).
+same floating point operations in the same order, so they agree to rounding (the kernel
+may fuse a product and a sum into one rounding, ``coopmanip._jit``: a sinusoid's value can
+differ by a few ulps of its phase).
 
 Scenario files describe references as TOML tables; the scenario package
 (:mod:`coopmanip.scenario.raw`) validates them and builds these objects.
