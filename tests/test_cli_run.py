@@ -132,12 +132,13 @@ def test_the_figure_server_draws_the_figures_of_the_whole_run(tmp_path):
     """The figure process (forked before a run, sent the run without the estimator's logs)
     writes the first-look figures byte for byte as drawn here from the whole run."""
     from coopmanip.viz import figures
+    from coopmanip.viz.server import FigureServer
 
-    if not figures.FigureServer.wanted():
+    if not FigureServer.wanted():
         pytest.skip("no fork or a single CPU: runs draw their figures after the run")
     run = _short_run()
     assert run.m_hat is not None  # (estimator logs that the server is not sent)
-    server = figures.FigureServer()
+    server = FigureServer()
     got = server.draw(run, tmp_path / "server").finish()
     want = figures.start_plot_run(run, tmp_path / "here", quick=True, jobs=1).finish()
     assert (
@@ -158,18 +159,18 @@ def test_a_figure_server_stopped_early_or_late_leaves_no_process_nor_temporary_f
     import signal
     import time
 
-    from coopmanip.viz import figures
+    from coopmanip.viz.server import FigureServer
 
-    if not figures.FigureServer.wanted():
+    if not FigureServer.wanted():
         pytest.skip("no fork or a single CPU")
-    server = figures.FigureServer()
+    server = FigureServer()
     server.close()
     assert not server.proc.is_alive() and server.proc not in mp.active_children()
     run = _short_run()
 
     for stop in ("cancel", "sigterm"):
         out = tmp_path / stop
-        server = figures.FigureServer()
+        server = FigureServer()
         pending = server.draw(run, out)
         # drawing: the server has forked its worker (Linux), or 0.3 s have passed; on a fast
         # machine the server finishes paper-n4's figures in well under a second, so a fixed
@@ -193,8 +194,9 @@ def _figures_in_a_daemon(run, out) -> None:
     import os
 
     from coopmanip.viz import figures
+    from coopmanip.viz.server import FigureServer
 
-    ok = not figures.FigureServer.wanted() and len(figures.plot_run(run, out, quick=True)) == 3
+    ok = not FigureServer.wanted() and len(figures.plot_run(run, out, quick=True)) == 3
     os._exit(0 if ok else 3)
 
 

@@ -41,7 +41,7 @@ from coopmanip.sim.engine import SimSpec, simulate
 if TYPE_CHECKING:
     from coopmanip.control.tuning import TuneProblem
     from coopmanip.sim.mjcf import MujocoOptions
-    from coopmanip.viz.figures import FigureServer
+    from coopmanip.viz.server import FigureServer
 
 __all__ = [
     "check_run",
@@ -81,9 +81,9 @@ def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
 
 def _figure_server() -> FigureServer | None:
     """The figure process of a run that draws figures, forked before it is simulated (it
-    imports matplotlib meanwhile, :class:`~coopmanip.viz.figures.FigureServer`), where it
+    imports matplotlib meanwhile, :class:`~coopmanip.viz.server.FigureServer`), where it
     can help (``fork``, 2+ CPUs); else None (the figures are drawn after the run)."""
-    from coopmanip.viz.figures import FigureServer
+    from coopmanip.viz.server import FigureServer
 
     return FigureServer() if FigureServer.wanted() else None
 
@@ -200,7 +200,7 @@ def finish_run(
     metrics (e.g. the runtime's per-robot deadline counts); ``start`` (UTC) and
     ``wall_time`` (s) go into the provenance record. Figures are drawn only when ``plots``
     and the run has more than one sample, by ``figures`` if given (a
-    :class:`~coopmanip.viz.figures.FigureServer` started before the run), else by workers
+    :class:`~coopmanip.viz.server.FigureServer` started before the run), else by workers
     forked here. ``G_hat`` is computed from the estimates when ``g_hat`` (and it is not
     given).
     """

@@ -12,7 +12,7 @@ import pytest
 
 from builders import COM_OFFSET, ERROR_DIRECTION, rot, synthetic_run
 from coopmanip.results import RunResult
-from coopmanip.viz import figures, plots, style, topview
+from coopmanip.viz import figures, plots, server, style, topview
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -195,7 +195,7 @@ def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     run = make_run(estimates=True)
-    jobs = figures._figure_jobs(run, tmp_path, quick=True)
+    jobs = figures.figure_jobs(run, tmp_path, quick=True)
     first, second = Path(jobs[0][1][1]).name, Path(jobs[1][1][1]).name
     draw = FigureCanvasAgg.draw
 
@@ -214,7 +214,7 @@ def test_an_interrupt_while_a_figure_is_drawn_comes_once_it_is_written(tmp_path,
 def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
     """The renderers of every figure drawn in the paper style share one mathtext parser
     (``style.agg_canvas``):
-    after the labels a figure server warms up (``figures._warm_drawing``), the first-look
+    after the labels a figure server warms up (``server._warm_drawing``), the first-look
     figures parse no label again (each Agg renderer has a parser and a cache of its own
     otherwise: 17 parses of paper-n10's twist figure), and the pixels are those of a
     figure drawn on matplotlib's own Agg canvas."""
@@ -225,7 +225,7 @@ def test_a_label_is_parsed_once_per_process_not_once_per_figure(tmp_path):
     run = make_run(n=4)
     run.metrics = {"threshold": 1e-3}
     cache.cache_clear()
-    figures._warm_drawing()
+    server._warm_drawing()
     warmed = cache.cache_info().misses
     plots.plot_twist(run, tmp_path / "twist", ("png",))
     plots.plot_whole_run(run, tmp_path / "whole_run", ("png",))
@@ -374,5 +374,24 @@ def test_a_figure_worker_reads_its_fonts_through_descriptors_of_its_own(tmp_path
     before = {fd: os.lseek(fd, 0, os.SEEK_CUR) for fd in fds}
     assert 4242 not in before.values()
     work = [(_move_font_offsets, (None, tmp_path / s, ("png",))) for s in ("a", "b")]
-    assert figures._start(work, tmp_path, 2).finish() == []
+    assert figures.start_figures(work, tmp_path, 2).finish() == []
     assert {fd: os.lseek(fd, 0, os.SEEK_CUR) for fd in fds} == before
+
+
+def test_a_twist_figure_on_prepared_axes_is_the_one_drawn_afresh(tmp_path):
+    """``prepare_twist`` (what a figure server does while it waits for the run) builds and
+    draws the next twist figure's axes ahead; the figure drawn on them has the bytes of
+    one drawn from nothing, and an |e| panel with nothing finite to show stays linear."""
+    run = make_run(n=10)
+    run.metrics = {"threshold": 1e-3}
+    want = plots.plot_twist(run, tmp_path / "fresh", ("png",))[0].read_bytes()
+    plots.prepare_twist()
+    assert len(plots._PREPARED_TWIST) == 1
+    got = plots.plot_twist(run, tmp_path / "prepared", ("png",))[0].read_bytes()
+    assert plots._PREPARED_TWIST == []  # taken by that figure, not by a later one
+    assert got == want
+
+    run.v_C = np.full_like(run.v_C, np.nan)  # no finite error: no log axis
+    assert plots.twist_figure(run).axes[3].get_yscale() == "linear"
+    plots.prepare_twist()
+    assert plots.twist_figure(run).axes[3].get_yscale() == "linear"

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "prepare_twist",
     "twist_figure",
     "plot_twist",
     "paper_figure",
@@ -129,6 +130,32 @@ def _draw_twist(axes: Any, run: RunResult, t_from: float, t_to: float, legends: 
     ax_e.set_xlim(t_from, t_to)
 
 
+#: twist figures whose axes :func:`prepare_twist` built and drew ahead; the next
+#: :func:`twist_figure` of this process takes one
+_PREPARED_TWIST: list[tuple[Figure, Any]] = []
+
+
+def _twist_axes() -> tuple[Figure, Any]:
+    """The empty figure and four axes of :func:`twist_figure` (call in ``paper_style``)."""
+    fig = new_figure(4.2, 6.2, rows=4)
+    return fig, fig.subplots(4, 1, sharex=True)
+
+
+def prepare_twist() -> None:
+    """Build the axes of this process's next :func:`twist_figure` and draw them once, so
+    that it starts from them: the first draw of a figure creates its ticks (paper-n10's
+    twist figure has 92, 32 of them the log axis' minor ticks), a third of its drawing
+    time, and a later draw reuses them for the new limits. For a process that waits for
+    a run to draw (``viz.server.FigureServer``); the figure's pixels are the same
+    (``tests/viz/test_plots.py``)."""
+    with paper_style():
+        fig, axes = _twist_axes()
+        axes[3].set_yscale("log")  # (the |e| axis: its minor ticks too)
+        fig.canvas.draw()
+        axes[3].set_yscale("linear")  # (log_axis sets it again where there is data)
+    _PREPARED_TWIST.append((fig, axes))
+
+
 def twist_figure(
     run: RunResult, *, t_from: float | None = None, t_to: float | None = None
 ) -> Figure:
@@ -136,8 +163,7 @@ def twist_figure(
     ``t_control`` if finite) to the end."""
     t_from, t_to = _twist_window(run, t_from, t_to)
     with paper_style():
-        fig = new_figure(4.2, 6.2, rows=4)
-        axes = fig.subplots(4, 1, sharex=True)
+        fig, axes = _PREPARED_TWIST.pop() if _PREPARED_TWIST else _twist_axes()
         _draw_twist(axes, run, t_from, t_to, legends=True)
     return fig
 
