@@ -262,6 +262,47 @@ def test_a_run_stopped_before_its_first_sample_leaves_no_figure_process(tmp_path
         assert mp.active_children() == []
 
 
+def test_the_command_forks_its_figure_process_first_and_stops_it_on_any_error(
+    tmp_path, monkeypatch, capsys
+):
+    """``coopmanip run`` forks the figure process before its own imports (the server's
+    module needs only the standard library: numpy, numba and matplotlib are the process's
+    own to import), and a command that fails after the fork (a bad scenario, a taken
+    output directory, a failed pre-flight check) leaves no child behind."""
+    import multiprocessing as mp
+    import subprocess
+    import sys
+
+    from coopmanip.viz import server
+
+    code = (
+        "import sys, coopmanip.viz.server\n"
+        "print(sorted(m for m in ('numpy', 'numba', 'matplotlib') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+    forked: list[object] = []
+    real = server.FigureServer.__init__
+
+    def counted(self):
+        real(self)
+        forked.append(self)
+
+    monkeypatch.setattr(server.FigureServer, "__init__", counted)
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "x").write_text("")
+    for argv in (
+        ["run", "no-such-scenario", "--out", str(tmp_path / "a")],
+        ["run", "paper-n4", "--out", str(tmp_path / "taken")],
+        ["run", "paper-n4", "--set", "dt=2", "--out", str(tmp_path / "b")],
+    ):
+        assert main(argv) != 0
+        assert mp.active_children() == []
+    assert len(forked) == 3 or not server.FigureServer.wanted()
+    capsys.readouterr()
+
+
 def test_the_command_freezes_the_collector_only_as_a_program_of_its_own(monkeypatch, capsys):
     """``coopmanip`` (the console script) skips the shutdown's collection over the objects
     numba and matplotlib leave; ``main`` itself (called by tests and scripts) does not."""

@@ -7,6 +7,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from coopmanip.viz.server import FigureServer
 
 __all__ = ["cmd_run", "fmt_s", "progress_bar", "run_summary", "warn"]
 
@@ -78,6 +82,24 @@ def run_summary(run, out: Path, plots: bool) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    # the figure process first: it imports matplotlib while this process imports the rest
+    # (about half a second) and simulates (viz.server)
+    server = None if args.no_plots else _figure_server()
+    try:
+        return _run(args, server)
+    finally:
+        if server is not None:
+            server.close()  # (a no-op once it was handed the run)
+
+
+def _figure_server() -> FigureServer | None:
+    """The run's figure process, where one can help (``fork``, 2+ CPUs), else None."""
+    from coopmanip.viz.server import FigureServer
+
+    return FigureServer() if FigureServer.wanted() else None
+
+
+def _run(args: argparse.Namespace, server: FigureServer | None) -> int:
     from coopmanip.errors import EXIT_DIVERGED, EXIT_ESTIMATION_FAILED
     from coopmanip.io.rundir import check_output_dir
     from coopmanip.runner import STATUS_DIVERGED, run_scenario
@@ -93,8 +115,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         # it runs a loop without its code: nothing for the helper to do)
         with compile_helper(bool(scenario.estimator.enabled)):
             run = run_scenario(
-                scenario, out, progress=update, plots=not args.no_plots, overwrite=args.overwrite
-            )
+                scenario, out, progress=update, plots=not args.no_plots,
+                overwrite=args.overwrite, figures=server,
+            )  # fmt: skip
     except KeyboardInterrupt:
         close()
         if (out / "metrics.json").is_file():

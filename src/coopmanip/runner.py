@@ -103,6 +103,7 @@ def run_scenario(
     plots: bool = True,
     overwrite: bool = False,
     g_hat: bool = True,
+    figures: FigureServer | None = None,
 ) -> RunResult:
     """Simulate a resolved scenario; if ``out_dir`` is given, write the run directory.
 
@@ -127,13 +128,26 @@ def run_scenario(
     be computed later if wanted (``control.tuning.g_hat_from_run``); campaign trials that
     keep no run directory do so (a few ms of a paper-n4 trial).
 
+    ``figures``: a figure process the caller started (``viz.server.FigureServer``, as
+    ``coopmanip run`` does before its imports), used when figures are drawn and closed
+    here if it draws none; without one, one is started after the pre-flight check.
+
     Raises :class:`coopmanip.errors.CoopmanipError` before simulating for a run that
     cannot fit in memory, is known to be unstable, or cannot be written at ``out_dir``.
     """
     start = datetime.datetime.now(datetime.UTC)
     t_start = time.perf_counter()
-    size = preflight(scenario)
-    server = _figure_server() if plots and out_dir is not None else None
+    try:
+        size = preflight(scenario)
+    except BaseException:
+        if figures is not None:
+            figures.close()
+        raise
+    server = None
+    if plots and out_dir is not None:
+        server = figures if figures is not None else _figure_server()
+    elif figures is not None:
+        figures.close()
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )

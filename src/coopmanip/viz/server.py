@@ -1,7 +1,9 @@
 """The figure process of ``coopmanip run`` (:class:`FigureServer`): forked before the run
 is simulated, it imports matplotlib and warms its caches meanwhile, on the other CPU, then
 draws the run's first-look figures (:data:`coopmanip.viz.figures.FIRST_LOOK`) with the
-workers of :mod:`coopmanip.viz.figures`.
+workers of :mod:`coopmanip.viz.figures`. This module imports only the standard library
+and :mod:`coopmanip.viz.procs`, so that ``coopmanip run`` forks the process first, before
+its own imports (about half a second): the process imports the figure modules itself.
 """
 
 from __future__ import annotations
@@ -9,22 +11,19 @@ from __future__ import annotations
 import contextlib
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from coopmanip.results import RunResult
-from coopmanip.viz.figures import (
-    PendingFigures,
+from coopmanip.viz.procs import (
     can_fork_workers,
     default_jobs,
-    figure_jobs,
     flush_std,
-    own_font_files,
-    preload,
-    start_figures,
     stop_workers,
     worker_dies_with_parent,
 )
-from coopmanip.viz.plots import prepare_twist
+
+if TYPE_CHECKING:
+    from coopmanip.results import RunResult
+    from coopmanip.viz.figures import PendingFigures
 
 __all__ = ["FigureServer", "NOT_FIRST_LOOK"]
 
@@ -69,6 +68,8 @@ class FigureServer:
         """Hand ``run`` to the server: the figures of :func:`plot_run` (``quick``: those of
         :data:`FIRST_LOOK`, PNG) into ``out_dir``. Returns their :class:`PendingFigures`."""
         import pickle
+
+        from coopmanip.viz.figures import PendingFigures, figure_jobs
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -135,6 +136,9 @@ def _serve(jobs: Any, send: Any, parent: int) -> None:
     from coopmanip import signals
 
     worker_dies_with_parent(parent)
+    from coopmanip.viz.figures import own_font_files, preload, start_figures
+    from coopmanip.viz.plots import prepare_twist
+
     own_font_files()  # (fonts its parent had open: it reads none while this draws)
     with signals.interrupts_from_signals():
         try:
