@@ -84,19 +84,14 @@ def run_summary(run, out: Path, plots: bool) -> list[str]:
 def cmd_run(args: argparse.Namespace) -> int:
     # the figure process first: it imports matplotlib while this process imports the rest
     # (about half a second) and simulates (viz.server)
-    server = None if args.no_plots else _figure_server()
+    from coopmanip.viz.server import FigureServer
+
+    server = None if args.no_plots else FigureServer.if_wanted()
     try:
         return _run(args, server)
     finally:
         if server is not None:
             server.close()  # (a no-op once it was handed the run)
-
-
-def _figure_server() -> FigureServer | None:
-    """The run's figure process, where one can help (``fork``, 2+ CPUs), else None."""
-    from coopmanip.viz.server import FigureServer
-
-    return FigureServer() if FigureServer.wanted() else None
 
 
 def _run(args: argparse.Namespace, server: FigureServer | None) -> int:

@@ -79,15 +79,6 @@ def _simulate(scenario: Scenario, progress: Callable[[int, int], None] | None):
     return simulate(spec, progress=progress)
 
 
-def _figure_server() -> FigureServer | None:
-    """The figure process of a run that draws figures, forked before it is simulated (it
-    imports matplotlib meanwhile, :class:`~coopmanip.viz.server.FigureServer`), where it
-    can help (``fork``, 2+ CPUs); else None (the figures are drawn after the run)."""
-    from coopmanip.viz.server import FigureServer
-
-    return FigureServer() if FigureServer.wanted() else None
-
-
 def _interrupt_reason(t_end: float) -> str:
     from coopmanip import signals
 
@@ -143,11 +134,7 @@ def run_scenario(
         if figures is not None:
             figures.close()
         raise
-    server = None
-    if plots and out_dir is not None:
-        server = figures if figures is not None else _figure_server()
-    elif figures is not None:
-        figures.close()
+    server = _figures_for(plots and out_dir is not None, figures)
     stage = (
         contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
     )
@@ -175,6 +162,21 @@ def run_scenario(
         if server is not None:
             server.close()  # (a no-op once it was handed the run)
     return run
+
+
+def _figures_for(wanted: bool, given: FigureServer | None) -> FigureServer | None:
+    """The figure process of a run: ``given`` (closed if the run draws no figures, not
+    ``wanted``), else one forked now where it helps: it imports matplotlib while the run
+    is simulated (:class:`~coopmanip.viz.server.FigureServer`)."""
+    if not wanted:
+        if given is not None:
+            given.close()
+        return None
+    if given is not None:
+        return given
+    from coopmanip.viz.server import FigureServer
+
+    return FigureServer.if_wanted()
 
 
 @contextlib.contextmanager

@@ -1,7 +1,7 @@
 """Every figure of a run at once (:func:`plot_run`), drawn by forked worker processes when
 there are several; what ``coopmanip run`` draws (:data:`FIRST_LOOK`) and ``coopmanip plot``.
-The process that ``coopmanip run`` forks before it simulates, to import matplotlib meanwhile
-and draw those figures afterwards, is :class:`coopmanip.viz.server.FigureServer`.
+The process that ``coopmanip run`` forks first of all, to import matplotlib while the run
+is simulated and draw those figures afterwards, is :class:`coopmanip.viz.server.FigureServer`.
 """
 
 from __future__ import annotations

@@ -62,6 +62,12 @@ class FigureServer:
         (``COOPMANIP_PLOT_JOBS=1`` turns it off, as it does the workers)."""
         return default_jobs() >= 2 and can_fork_workers()
 
+    @classmethod
+    def if_wanted(cls) -> FigureServer | None:
+        """A new server where one can help (:meth:`wanted`), else None (the figures are
+        then drawn after the run)."""
+        return cls() if cls.wanted() else None
+
     def draw(
         self, run: RunResult, out_dir: str | os.PathLike, quick: bool = True
     ) -> PendingFigures:
