@@ -295,12 +295,26 @@ def test_the_command_forks_its_figure_process_first_and_stops_it_on_any_error(
     for argv in (
         ["run", "no-such-scenario", "--out", str(tmp_path / "a")],
         ["run", "paper-n4", "--out", str(tmp_path / "taken")],
-        ["run", "paper-n4", "--set", "dt=2", "--out", str(tmp_path / "b")],
+        ["run", "paper-n4", "--set", "duration=1e7", "--out", str(tmp_path / "b")],  # memory
     ):
         assert main(argv) != 0
         assert mp.active_children() == []
     assert len(forked) == 3 or not server.FigureServer.wanted()
     capsys.readouterr()
+
+    # run_scenario itself closes a server it was given when the pre-flight check fails
+    from coopmanip.errors import CoopmanipError
+    from coopmanip.runner import run_scenario
+    from coopmanip.scenario.loader import load_scenario
+
+    given = server.FigureServer.if_wanted()
+    try:
+        with pytest.raises(CoopmanipError, match="memory"):
+            run_scenario(load_scenario("paper-n4", ["duration=1e7"]), tmp_path / "c", figures=given)
+        assert mp.active_children() == []
+    finally:
+        if given is not None:
+            given.close()  # (a no-op if run_scenario closed it; else this test ends)
 
 
 def test_the_command_freezes_the_collector_only_as_a_program_of_its_own(monkeypatch, capsys):
