@@ -128,17 +128,15 @@ def run_scenario(
     """
     start = datetime.datetime.now(datetime.UTC)
     t_start = time.perf_counter()
+    server = figures  # (closed however this ends: a no-op once it was handed the run)
     try:
         size = preflight(scenario)
-    except BaseException:
-        if figures is not None:
-            figures.close()
-        raise
-    server = _figures_for(plots and out_dir is not None, figures)
-    stage = (
-        contextlib.nullcontext(None) if out_dir is None else _staged(out_dir, overwrite, size.disk)
-    )
-    try:
+        server = _figures_for(plots and out_dir is not None, figures)
+        stage = (
+            contextlib.nullcontext(None)
+            if out_dir is None
+            else _staged(out_dir, overwrite, size.disk)
+        )
         with stage as tmp:
             arrays, completed = _simulate(scenario, progress)
             divergence = getattr(arrays, "divergence", None)
@@ -160,7 +158,7 @@ def run_scenario(
                 raise KeyboardInterrupt
     finally:
         if server is not None:
-            server.close()  # (a no-op once it was handed the run)
+            server.close()
     return run
 
 

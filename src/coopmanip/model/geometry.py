@@ -134,7 +134,9 @@ def world_points(
     """World-frame positions of the body-frame points ``body`` (m, 2) of a rigid body at
     the poses ``p`` (K, >= 2: positions in its first two columns, m) with attitude cosines
     and sines ``c, s`` (K,): ``out[j, i] = p[j, 0:2] + R(theta_j) body[i]`` (K, m, 2), m.
-    The same operations, in the same order, as numpy's broadcasting of that expression."""
+    The same operations, in the same order, as numpy's broadcasting of that expression;
+    the compiler may fuse a product and a sum into one rounding (``coopmanip._jit``), so
+    the two agree to round-off."""
     for j in range(p.shape[0]):
         px = p[j, 0]
         py = p[j, 1]
